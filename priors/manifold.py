@@ -1,0 +1,556 @@
+"""Geometry of the pose manifold: unit spheres, their tangent frames, and products.
+
+A pose is the direction of every bone, one point on the unit sphere S^2 per bone.  On
+S^2 the Riemannian exponential and logarithm have closed forms: for a base point ``x``
+and a tangent vector ``v`` (``v . x = 0``),
+
+    exp_x(v) = cos|v| x + sin|v| v / |v|,
+    log_x(y) = theta (y - cos(theta) x) / sin(theta),   theta = d(x, y) = angle(x, y).
+
+Both are evaluated with the careful numerics geomstats uses: the angle comes from
+``atan2(|x cross y|, x . y)`` (accurate near 0 and near pi, no ``arccos`` of a rounded dot
+product), and ``sin(t)/t`` and ``t/sin(t)`` switch to their Taylor series near 0.
+
+**Antipode.**  ``log_x(-x)`` has no unique answer (every direction is a geodesic).  We
+define it: the result has length pi and points along ``x cross a`` normalised, where
+``a`` is the coordinate axis least aligned with ``x``.  It is deterministic and finite;
+``dist`` is pi there.
+
+**Tangent frames.**  A density over tangent vectors needs coordinates, so every bone
+carries a *reference direction* ``r`` and an orthonormal basis ``(e1, e2)`` of the tangent
+plane at ``r``.  The frame at any other point ``x`` is that basis carried by parallel
+transport along the shortest geodesic from ``r`` to ``x`` (equivalently, rotated by the
+minimal rotation taking ``r`` to ``x``):
+
+    P u = u - (x . u) / (1 + r . x) (r + x).
+
+It is smooth everywhere but at ``x = -r``, so the reference is chosen where the data are
+(the normalised Euclidean mean of the training directions, see :func:`reference_from_data`)
+and the frame's antipode is never visited; :meth:`BoneSpheres.check_frames` raises a
+``ValueError`` for points closer than a tolerance to it.  A frame is an isometry of the
+tangent plane, so densities do not depend on which reference is chosen.
+
+**Bones with fewer degrees of freedom.**  Some bones are confined by the body frame: a
+bone in the body's sagittal plane lives on a great circle (S^1), a bone along a body axis
+is fixed, and a bone can be tied to another (the right hip is the antipode of the left
+one).  :class:`BoneSpheres` therefore maps between the *full* layout ``(..., B, 2)`` (two
+frame coordinates per bone) and the *reduced* coordinates ``(..., D)`` of the manifold
+actually modelled, through a linear map ``full = reduced @ basis``.  A great-circle bone
+uses the frame whose second axis is the circle's normal, so only its first coordinate is
+kept.
+
+**Products.**  :class:`ProductManifold` joins factors (for example poses and Euclidean
+velocity coordinates) over flat point vectors, the representation a generic mixture model
+works on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence
+
+import numpy as np
+
+__all__ = [
+    "sphere_exp",
+    "sphere_log",
+    "sphere_dist",
+    "parallel_transport",
+    "slerp",
+    "normalize",
+    "tangent_basis",
+    "reference_from_data",
+    "frechet_mean",
+    "Manifold",
+    "BoneSpheres",
+    "Euclidean",
+    "ProductManifold",
+]
+
+_TAYLOR = 1e-4  # below this angle (radians) sin(t)/t and t/sin(t) use their series
+
+
+def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Return ``v`` scaled to unit length along ``axis`` (zero vectors stay zero)."""
+    n = np.linalg.norm(v, axis=axis, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _sinc(t: np.ndarray) -> np.ndarray:
+    """``sin(t) / t`` with its Taylor branch near 0."""
+    small = t < _TAYLOR
+    safe = np.where(small, 1.0, t)
+    return np.where(small, 1.0 - t * t / 6.0, np.sin(safe) / safe)
+
+
+def _least_aligned_axis(x: np.ndarray) -> np.ndarray:
+    """The coordinate axis with the smallest ``|x_i|`` (ties: the first)."""
+    idx = np.argmin(np.abs(x), axis=-1)
+    return np.eye(3)[idx]
+
+
+def sphere_exp(x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Exponential map on S^2.
+
+    Parameters
+    ----------
+    x : ndarray, shape (..., 3)
+        Base points, unit vectors.
+    v : ndarray, shape (..., 3)
+        Tangent vectors at ``x`` (radians); broadcast against ``x``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``exp_x(v)``, renormalised to unit length.
+    """
+    t = np.linalg.norm(v, axis=-1, keepdims=True)
+    y = np.cos(t) * x + _sinc(t) * v
+    return normalize(y)
+
+
+def sphere_log(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Logarithm map on S^2: the tangent vector at ``x`` pointing to ``y``.
+
+    Parameters
+    ----------
+    x, y : ndarray, shape (..., 3)
+        Unit vectors; broadcast against each other.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``log_x(y)``, of length ``d(x, y)`` radians.  At the antipode ``y = -x`` it has
+        length pi along a fixed direction (see the module notes).
+    """
+    x, y = np.broadcast_arrays(x, y)
+    c = np.sum(x * y, axis=-1, keepdims=True)
+    u = y - c * x
+    s = np.linalg.norm(u, axis=-1, keepdims=True)
+    theta = np.arctan2(s, c)
+    # theta / sin(theta) = 1 / sinc(theta); for theta -> pi the ratio blows up, which is
+    # the antipode case handled below.
+    scale = 1.0 / _sinc(theta)
+    out = scale * u
+    anti = (s[..., 0] < 1e-12) & (c[..., 0] < 0)
+    if np.any(anti):
+        xa = x[anti]
+        d = normalize(np.cross(xa, _least_aligned_axis(xa)))
+        out = out.copy()
+        out[anti] = np.pi * d
+    return out
+
+
+def sphere_dist(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Geodesic distance on S^2 in radians, shape ``broadcast(x, y).shape[:-1]``."""
+    c = np.sum(x * y, axis=-1)
+    s = np.linalg.norm(np.cross(x, y), axis=-1)
+    return np.arctan2(s, c)
+
+
+def parallel_transport(u: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Carry ``u`` in T_a S^2 to T_b S^2 along the shortest geodesic from ``a`` to ``b``.
+
+    ``P u = u - (b . u) / (1 + a . b) (a + b)``, which is the minimal rotation taking ``a``
+    to ``b`` applied to ``u``.  Undefined at ``b = -a``; the denominator is clipped there so
+    the result stays finite (callers check with :meth:`BoneSpheres.check_frames`).
+    """
+    denom = np.maximum(1.0 + np.sum(a * b, axis=-1, keepdims=True), 1e-12)
+    return u - (np.sum(b * u, axis=-1, keepdims=True) / denom) * (a + b)
+
+
+def slerp(x: np.ndarray, y: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+    """Geodesic interpolation ``exp_x(t log_x(y))``; ``t`` broadcasts as ``(..., 1)``."""
+    t = np.asarray(t, dtype=float)
+    return sphere_exp(x, t[..., None] * sphere_log(x, y) if t.ndim else t * sphere_log(x, y))
+
+
+def tangent_basis(r: np.ndarray, normal: np.ndarray | None = None) -> np.ndarray:
+    """An orthonormal basis ``(e1, e2)`` of the tangent plane at each ``r``.
+
+    Parameters
+    ----------
+    r : ndarray, shape (..., 3)
+        Unit vectors.
+    normal : ndarray, shape (..., 3), optional
+        For a bone on a great circle: the circle's unit normal (orthogonal to ``r``).  Then
+        ``e1 = normal x r`` runs along the circle and ``e2 = normal``.  Without it, ``e1``
+        is built from the coordinate axis least aligned with ``r``.
+
+    Returns
+    -------
+    ndarray, shape (..., 2, 3)
+    """
+    if normal is None:
+        e1 = normalize(np.cross(_least_aligned_axis(r), r))
+    else:
+        e1 = normalize(np.cross(normal, r))
+    e2 = np.cross(r, e1)
+    return np.stack([e1, e2], axis=-2)
+
+
+def reference_from_data(directions: np.ndarray, min_norm: float = 0.2) -> np.ndarray:
+    """Per-bone reference directions: the normalised Euclidean mean of the data.
+
+    Parameters
+    ----------
+    directions : ndarray, shape (M, B, 3)
+    min_norm : float
+        If the mean resultant length of a bone is below this, its directions are spread
+        over the whole sphere and no reference keeps the frame's antipode away: raise.
+
+    Returns
+    -------
+    ndarray, shape (B, 3)
+    """
+    m = np.mean(directions, axis=0)
+    n = np.linalg.norm(m, axis=-1)
+    bad = np.flatnonzero(n < min_norm)
+    if bad.size:
+        raise ValueError(
+            f"bones {bad.tolist()} have directions spread over the whole sphere (mean "
+            f"resultant length {n[bad].round(3).tolist()} < {min_norm}); no tangent-frame "
+            "reference avoids them"
+        )
+    return m / n[:, None]
+
+
+def frechet_mean(
+    points: np.ndarray,
+    weights: np.ndarray | None = None,
+    init: np.ndarray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 100,
+    chunk: int = 2_000_000,
+) -> tuple[np.ndarray, int]:
+    """Weighted Frechet (Karcher) mean of points on products of spheres.
+
+    Gradient descent ``m <- exp_m(sum_n w_n log_m(x_n) / sum_n w_n)`` (Karcher 1977),
+    independently for every sphere factor and every set of weights, until the largest
+    step is below ``tol`` radians or ``max_iter`` iterations.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, B, 3)
+    weights : ndarray, shape (K, N) or (N,), optional
+        Non-negative; one mean is computed per row.  Default: equal weights.
+    init : ndarray, shape (K, B, 3) or (B, 3), optional
+        Starting points.  Default: the normalised Euclidean weighted mean.
+    tol : float
+        Step size (radians) at which to stop.
+    max_iter : int
+        Iteration cap.
+    chunk : int
+        Bound on ``K * N * B`` per array operation, to cap memory.
+
+    Returns
+    -------
+    mean : ndarray, shape (K, B, 3) (or (B, 3) for 1-d ``weights``)
+    n_iter : int
+        Iterations used (``max_iter`` if the tolerance was not reached).
+    """
+    points = np.asarray(points, dtype=float)
+    n, b, _ = points.shape
+    one = weights is None or np.ndim(weights) == 1
+    w = np.ones((1, n)) if weights is None else np.atleast_2d(np.asarray(weights, float))
+    k = w.shape[0]
+    wsum = w.sum(axis=1)
+    wn = w / np.where(wsum > 0, wsum, 1.0)[:, None]
+    if init is None:
+        m = normalize(np.einsum("kn,nbd->kbd", wn, points))
+        # a zero Euclidean mean (perfectly spread data) gets any data point instead
+        zero = np.linalg.norm(np.einsum("kn,nbd->kbd", wn, points), axis=-1) < 1e-12
+        m[zero] = points[0][np.nonzero(zero)[1]]
+    else:
+        m = np.broadcast_to(normalize(np.asarray(init, float)), (k, b, 3)).copy()
+    step = max(1, chunk // max(1, n * b))
+    it = 0
+    active = np.ones(k, dtype=bool)
+    for it in range(1, max_iter + 1):
+        idx = np.flatnonzero(active)
+        moves = np.zeros(k)
+        for s in range(0, idx.size, step):
+            sel = idx[s : s + step]
+            # (N, k', B, 3) tangent vectors at the current means
+            lg = sphere_log(m[sel][None], points[:, None])
+            g = np.einsum("kn,nkbd->kbd", wn[sel], lg)
+            m[sel] = sphere_exp(m[sel], g)
+            moves[sel] = np.linalg.norm(g, axis=-1).max(axis=-1)
+        active &= moves >= tol
+        if not active.any():
+            break
+    return (m[0] if one else m), it
+
+
+class Manifold(Protocol):
+    """What a geodesic mixture needs of the space it lives on.
+
+    Points are flat vectors ``(..., ambient_dim)``; tangent vectors are coordinates
+    ``(..., dim)`` in an orthonormal frame at the base point.
+    """
+
+    dim: int
+    ambient_dim: int
+
+    def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray: ...
+
+    def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray: ...
+
+    def dist(self, x: np.ndarray, y: np.ndarray) -> np.ndarray: ...
+
+    def mean(
+        self, x: np.ndarray, weights: np.ndarray, init: np.ndarray, tol: float, max_iter: int
+    ) -> np.ndarray: ...
+
+    def project(self, x: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class BoneSpheres:
+    """A product of unit spheres, one per bone, with tangent frames and reduced coordinates.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (B, 3)
+        Reference direction of each bone's frame (unit vectors).
+    basis_ref : ndarray, shape (B, 2, 3)
+        Orthonormal tangent basis at each reference (see :func:`tangent_basis`).
+    coords : ndarray, shape (D, 2B)
+        Linear map from reduced to full coordinates, ``full = reduced @ coords`` with
+        ``full`` flattened to ``(..., 2B)`` as ``(bone, axis)``.  Each row holds a 1 at the
+        coordinate it represents; a tied coordinate repeats a row's entry (with a sign).
+    names : sequence of str, optional
+        Bone names, for messages.
+
+    Notes
+    -----
+    Points are ``(..., B, 3)``.  The reduced coordinate ``j`` of a tangent vector ``V`` in
+    full layout is ``V.reshape(2B)[source[j]]`` where ``source[j]`` is the first nonzero
+    column of row ``j``.
+    """
+
+    reference: np.ndarray
+    basis_ref: np.ndarray
+    coords: np.ndarray
+    names: Sequence[str] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        self.reference = normalize(np.asarray(self.reference, dtype=float))
+        self.basis_ref = np.asarray(self.basis_ref, dtype=float)
+        self.coords = np.asarray(self.coords, dtype=float)
+        b = self.reference.shape[0]
+        if self.reference.shape != (b, 3) or self.basis_ref.shape != (b, 2, 3):
+            raise ValueError("reference must be (B, 3) and basis_ref (B, 2, 3)")
+        if self.coords.ndim != 2 or self.coords.shape[1] != 2 * b:
+            raise ValueError(f"coords must be (D, {2 * b})")
+        self.source = np.argmax(self.coords != 0, axis=1)
+        if not self.names:
+            self.names = tuple(f"bone{i}" for i in range(b))
+
+    # -- sizes ------------------------------------------------------------------
+    @property
+    def n_bones(self) -> int:
+        return self.reference.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.coords.shape[0]
+
+    @property
+    def ambient_dim(self) -> int:
+        return 3 * self.n_bones
+
+    @property
+    def coordinate_bones(self) -> np.ndarray:
+        """Bone index of each reduced coordinate, shape (D,)."""
+        return self.source // 2
+
+    # -- frames -----------------------------------------------------------------
+    def frames(self, x: np.ndarray) -> np.ndarray:
+        """Tangent basis at ``x`` (..., B, 3): shape (..., B, 2, 3)."""
+        r = self.reference
+        return parallel_transport(self.basis_ref, r[:, None, :], x[..., None, :])
+
+    def check_frames(self, x: np.ndarray, tol: float = 1e-3, what: str = "poses") -> None:
+        """Raise ``ValueError`` if any point is within ``tol`` radians of its frame's antipode."""
+        c = np.einsum("...bd,bd->...b", x, self.reference)
+        near = c < -np.cos(tol)
+        if np.any(near):
+            bones = sorted({self.names[i] for i in np.nonzero(near)[-1]})
+            raise ValueError(
+                f"{what}: bones {bones} point opposite to their tangent-frame reference, "
+                "where the frame is undefined; refit the reference on data that covers them"
+            )
+
+    # -- coordinates ------------------------------------------------------------
+    def to_full(self, v: np.ndarray) -> np.ndarray:
+        """Reduced coordinates (..., D) -> full layout (..., B, 2)."""
+        return (v @ self.coords).reshape(*v.shape[:-1], self.n_bones, 2)
+
+    def to_reduced(self, full: np.ndarray) -> np.ndarray:
+        """Full layout (..., B, 2) -> reduced coordinates (..., D)."""
+        return full.reshape(*full.shape[:-2], 2 * self.n_bones)[..., self.source]
+
+    def tangent_to_coords(self, u: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """Ambient tangent vectors (..., B, 3) at ``base`` -> reduced coordinates (..., D)."""
+        return self.to_reduced(np.einsum("...bkd,...bd->...bk", self.frames(base), u))
+
+    def coords_to_tangent(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """Reduced coordinates (..., D) -> ambient tangent vectors (..., B, 3) at ``base``."""
+        return np.einsum("...bk,...bkd->...bd", self.to_full(v), self.frames(base))
+
+    # -- geometry (points (..., B, 3)) ------------------------------------------
+    def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """``log_base(x)`` in reduced coordinates of the frame at ``base``: (..., D)."""
+        x, base = np.broadcast_arrays(x, base)
+        return self.tangent_to_coords(sphere_log(base, x), base)
+
+    def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """``exp_base(v)`` for reduced coordinates ``v`` (..., D): points (..., B, 3)."""
+        return sphere_exp(base, self.coords_to_tangent(v, base))
+
+    def dist(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Product geodesic distance ``sqrt(sum_b d_b^2)`` over modelled bones."""
+        d = sphere_dist(x, y)
+        w = np.zeros(self.n_bones)
+        w[np.unique(self.coordinate_bones)] = 1.0
+        return np.sqrt(np.sum(w * d * d, axis=-1))
+
+    def mean(
+        self,
+        x: np.ndarray,
+        weights: np.ndarray | None = None,
+        init: np.ndarray | None = None,
+        tol: float = 1e-10,
+        max_iter: int = 100,
+    ) -> np.ndarray:
+        """Weighted Frechet mean, see :func:`frechet_mean`."""
+        return frechet_mean(x, weights, init, tol, max_iter)[0]
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """Nearest points on the manifold: unit bones, ties and fixed bones restored.
+
+        Bones without a reduced coordinate of their own keep their position along their
+        frame (fixed bones snap to the reference); tied bones follow their source.
+        """
+        x = normalize(np.asarray(x, dtype=float))
+        v = self.log(x, np.broadcast_to(self.reference, x.shape))
+        return self.exp(v, np.broadcast_to(self.reference, x.shape))
+
+    def check_points(self, x: np.ndarray, what: str = "poses", atol: float = 1e-6) -> np.ndarray:
+        """Validate an array of poses; return it as float ``(..., B, 3)``.
+
+        Raises ``ValueError`` naming the problem for a wrong shape, NaN or infinite
+        entries, or bone vectors that are not unit length within ``atol``.
+        """
+        x = np.asarray(x, dtype=float)
+        if x.ndim < 2 or x.shape[-2:] != (self.n_bones, 3):
+            raise ValueError(f"{what} must have shape (..., {self.n_bones}, 3), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"{what} contain NaN or infinite values")
+        err = np.abs(np.linalg.norm(x, axis=-1) - 1.0)
+        if err.size and err.max() > atol:
+            raise ValueError(
+                f"{what} must hold unit bone directions (largest |norm - 1| = {err.max():.3g})"
+            )
+        return x
+
+
+@dataclass
+class Euclidean:
+    """R^d with the identity frame; ``log(x, base) = x - base``."""
+
+    dim: int
+
+    @property
+    def ambient_dim(self) -> int:
+        return self.dim
+
+    def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray:
+        return x - base
+
+    def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
+        return base + v
+
+    def dist(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(x - y, axis=-1)
+
+    def mean(self, x, weights=None, init=None, tol=0.0, max_iter=0):
+        x = np.asarray(x, dtype=float)
+        if weights is None:
+            return x.mean(axis=0)
+        w = np.asarray(weights, dtype=float)
+        if w.ndim == 1:
+            return w @ x / w.sum()
+        s = w.sum(axis=1, keepdims=True)
+        return (w @ x) / np.where(s > 0, s, 1.0)
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=float)
+
+
+class ProductManifold:
+    """Product of manifolds over flat point vectors.
+
+    A point is the concatenation of its factors' points, each flattened: for a
+    :class:`BoneSpheres` factor the ``(B, 3)`` pose becomes ``3B`` numbers.  Tangent
+    coordinates are the concatenation of the factors' coordinates, so a covariance over
+    the product can be block-structured by factor.
+
+    Parameters
+    ----------
+    factors : sequence
+        Objects with ``dim``, ``ambient_dim``, ``log``, ``exp``, ``dist``, ``mean`` and
+        ``project`` (:class:`BoneSpheres`, :class:`Euclidean`).
+    """
+
+    def __init__(self, factors: Sequence) -> None:
+        self.factors = list(factors)
+        self.dims = [f.dim for f in self.factors]
+        self.ambient_dims = [f.ambient_dim for f in self.factors]
+        self.dim = int(sum(self.dims))
+        self.ambient_dim = int(sum(self.ambient_dims))
+        self._a = np.cumsum([0] + self.ambient_dims)
+        self._d = np.cumsum([0] + self.dims)
+
+    def _shape(self, f, flat: np.ndarray) -> np.ndarray:
+        if isinstance(f, BoneSpheres):
+            return flat.reshape(*flat.shape[:-1], f.n_bones, 3)
+        return flat
+
+    def split(self, x: np.ndarray) -> list[np.ndarray]:
+        """Flat points (..., ambient_dim) -> each factor's points in its own shape."""
+        return [self._shape(f, x[..., a:b]) for f, a, b in zip(self.factors, self._a, self._a[1:])]
+
+    def join(self, parts: Sequence[np.ndarray]) -> np.ndarray:
+        """Inverse of :meth:`split`."""
+        flat = [p.reshape(*p.shape[:-2], -1) if isinstance(f, BoneSpheres) else p
+                for f, p in zip(self.factors, parts)]
+        return np.concatenate(flat, axis=-1)
+
+    def split_tangent(self, v: np.ndarray) -> list[np.ndarray]:
+        return [v[..., a:b] for a, b in zip(self._d, self._d[1:])]
+
+    def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray:
+        return np.concatenate(
+            [f.log(xi, bi) for f, xi, bi in zip(self.factors, self.split(x), self.split(base))],
+            axis=-1,
+        )
+
+    def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
+        return self.join(
+            [f.exp(vi, bi) for f, vi, bi in zip(self.factors, self.split_tangent(v), self.split(base))]
+        )
+
+    def dist(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        d2 = sum(f.dist(a, b) ** 2 for f, a, b in zip(self.factors, self.split(x), self.split(y)))
+        return np.sqrt(d2)
+
+    def mean(self, x, weights=None, init=None, tol=1e-10, max_iter=100):
+        parts = self.split(x)
+        inits = self.split(init) if init is not None else [None] * len(parts)
+        return self.join(
+            [f.mean(p, weights, i, tol, max_iter) for f, p, i in zip(self.factors, parts, inits)]
+        )
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        return self.join([f.project(p) for f, p in zip(self.factors, self.split(x))])
