@@ -1,0 +1,97 @@
+"""The interface every motion prior implements, and the checks they share.
+
+A motion prior is a conditional density over the next pose given the current one,
+``p(x_{t+1} | x_t)``, on the pose manifold (one unit sphere per bone, see
+:mod:`priors.manifold`).  Every prior expresses it through the velocity
+
+    v_t = log_{x_t}(x_{t+1}),
+
+in the *reduced tangent coordinates* of the pose manifold at ``x_t`` (radians per frame,
+one coordinate per degree of freedom).  ``log_prob`` is always the density of ``v`` with
+respect to Lebesgue measure in those coordinates.  Tangent frames are orthonormal, so the
+value does not depend on a prior's choice of frame reference, and numbers from different
+priors are directly comparable (a prior that rescales velocities internally adds the
+Jacobian of that scaling).
+"""
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
+
+__all__ = ["MotionPrior", "check_pairs", "default_manifold", "resolve_manifold", "manifold_state",
+           "manifold_from_state"]
+
+
+@runtime_checkable
+class MotionPrior(Protocol):
+    """What the tracker needs of a prior over the next pose."""
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "MotionPrior":
+        """Learn from consecutive pose pairs ``(M, B, 3)``, ``(M, B, 3)``."""
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One next pose per current pose: ``(N, B, 3) -> (N, B, 3)``."""
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+        """``log p(v | x)`` of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
+
+
+def default_manifold(poses: np.ndarray) -> BoneSpheres:
+    """All bones free on S^2, frame references at the data's mean directions."""
+    ref = reference_from_data(np.asarray(poses, float))
+    b = ref.shape[0]
+    return BoneSpheres(ref, tangent_basis(ref), np.eye(2 * b))
+
+
+def resolve_manifold(manifold, poses: np.ndarray) -> BoneSpheres:
+    """A prior's ``manifold`` parameter: a :class:`BoneSpheres`, a callable building one
+    from the training poses, or ``None`` for :func:`default_manifold`."""
+    if manifold is None:
+        return default_manifold(poses)
+    if isinstance(manifold, BoneSpheres):
+        return manifold
+    if callable(manifold):
+        return manifold(poses)
+    raise ValueError(f"manifold must be a BoneSpheres, a callable or None, got {type(manifold)!r}")
+
+
+def check_pairs(manifold: BoneSpheres | None, poses, next_poses, what: str = "poses"):
+    """Validate current/next pose arrays of the same shape ``(N, B, 3)``.
+
+    Raises ``ValueError`` for different shapes, a shape that does not match the
+    manifold's skeleton, NaN/inf, or bone vectors that are not unit length.
+    """
+    poses = np.asarray(poses, dtype=float)
+    next_poses = np.asarray(next_poses, dtype=float)
+    if poses.shape != next_poses.shape:
+        raise ValueError(f"{what} and next_{what} differ in shape: {poses.shape} vs {next_poses.shape}")
+    if poses.ndim != 3 or poses.shape[-1] != 3:
+        raise ValueError(f"{what} must have shape (N, B, 3), got {poses.shape}")
+    if poses.shape[0] == 0:
+        raise ValueError(f"{what}: no samples")
+    if manifold is not None:
+        manifold.check_points(poses, what)
+        manifold.check_points(next_poses, "next_" + what)
+    else:
+        for name, arr in ((what, poses), ("next_" + what, next_poses)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} contain NaN or infinite values")
+            err = np.abs(np.linalg.norm(arr, axis=-1) - 1).max()
+            if err > 1e-6:
+                raise ValueError(f"{name} must hold unit bone directions (largest |norm - 1| = {err:.3g})")
+    return poses, next_poses
+
+
+def manifold_state(m: BoneSpheres) -> dict[str, np.ndarray]:
+    """Arrays that describe a :class:`BoneSpheres`, for saving."""
+    return {"manifold_reference": m.reference, "manifold_basis": m.basis_ref,
+            "manifold_coords": m.coords}
+
+
+def manifold_from_state(arrays, names) -> BoneSpheres:
+    """Inverse of :func:`manifold_state`."""
+    return BoneSpheres(np.asarray(arrays["manifold_reference"]), np.asarray(arrays["manifold_basis"]),
+                       np.asarray(arrays["manifold_coords"]), names=tuple(names))

@@ -1,0 +1,144 @@
+"""Gaussian diffusion baselines on the pose manifold.
+
+The classic motion model of a particle filter is a random walk: ``x_{t+1} = exp_{x_t}(v)``
+with ``v ~ N(0, Sigma)`` in the tangent frame at ``x_t``.  Two variants, as in Simo-Serra
+et al. (MVA 2015, Sec. 5):
+
+* :class:`GaussianDiffusion` — one sigma for every coordinate (``Sigma = sigma^2 I``);
+* :class:`LocalDiffusion` — one sigma per bone (both coordinates of a bone share it).
+
+Both are fitted by maximum likelihood on the training velocities ``v = log_x(x_next)``:
+the zero-mean Gaussian MLE ``sigma^2 = mean(v_j^2)`` over the coordinates ``j`` a sigma
+covers.  ``log_prob`` is the density of ``v`` in the reduced tangent coordinates
+(radians per frame), the convention of :mod:`priors.base`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pathlib import Path
+from typing import Sequence
+
+from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.manifold import BoneSpheres
+
+__all__ = ["GaussianDiffusion", "LocalDiffusion"]
+
+_LOG_2PI = np.log(2.0 * np.pi)
+FORMAT_VERSION = 1
+
+
+class _Diffusion:
+    """Zero-mean Gaussian velocity with one sigma per group of coordinates."""
+
+    per_bone = False
+    kind = "diffusion"
+
+    def __init__(self, manifold: BoneSpheres | None = None, min_sigma: float = 1e-6) -> None:
+        self.manifold = manifold
+        self.min_sigma = min_sigma
+
+    def _groups(self, m: BoneSpheres) -> np.ndarray:
+        if self.per_bone:
+            _, inv = np.unique(m.coordinate_bones, return_inverse=True)
+            return inv
+        return np.zeros(m.dim, dtype=int)
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "_Diffusion":
+        """Maximum-likelihood sigma(s) from consecutive pose pairs ``(M, B, 3)``."""
+        poses, next_poses = check_pairs(None, poses, next_poses)
+        m = resolve_manifold(self.manifold, poses)
+        check_pairs(m, poses, next_poses)
+        v = m.log(next_poses, poses)                       # (M, D) rad/frame
+        g = self._groups(m)
+        ms = np.bincount(g, weights=np.mean(v * v, axis=0)) / np.bincount(g)
+        self.manifold_ = m
+        self.group_sigma_ = np.maximum(np.sqrt(ms), self.min_sigma)
+        self.sigma_ = self.group_sigma_[g]                 # (D,) per coordinate
+        self.n_samples_ = poses.shape[0]
+        return self
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "sigma_"):
+            raise ValueError(f"{type(self).__name__} is not fitted; call fit first")
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Next poses ``exp_x(v)``, ``v ~ N(0, diag(sigma^2))``: ``(N, B, 3) -> (N, B, 3)``."""
+        self._check_fitted()
+        poses = self.manifold_.check_points(poses)
+        v = rng.standard_normal(poses.shape[:-2] + (self.manifold_.dim,)) * self.sigma_
+        return self.manifold_.exp(v, poses)
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+        """Log density of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        v = self.manifold_.log(next_poses, poses)
+        z = v / self.sigma_
+        return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(self.sigma_)) - 0.5 * v.shape[-1] * _LOG_2PI
+
+    def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
+        """Mean log-likelihood per frame."""
+        return float(np.mean(self.log_prob(poses, next_poses)))
+
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted prior to ``path`` (``.npz`` with a JSON metadata record)."""
+        from priors.persist import save_arrays
+
+        self._check_fitted()
+        meta = {"kind": self.kind, "format_version": FORMAT_VERSION,
+                "bones": list(self.manifold_.names), "n_train": int(self.n_samples_)}
+        return save_arrays(path, meta, {"sigma": self.sigma_, **manifold_state(self.manifold_)})
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None):
+        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
+        from priors.persist import load_arrays
+
+        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
+        prior = cls()
+        try:
+            prior.manifold_ = manifold_from_state(arrays, meta["bones"])
+            sigma = np.asarray(arrays["sigma"], float)
+        except KeyError as exc:
+            raise ValueError(f"{path}: corrupt {cls.kind} model (missing {exc})") from exc
+        if sigma.shape != (prior.manifold_.dim,) or not np.all(sigma > 0):
+            raise ValueError(f"{path}: corrupt {cls.kind} model (bad sigma)")
+        prior.sigma_ = sigma
+        g = prior._groups(prior.manifold_)
+        prior.group_sigma_ = np.bincount(g, weights=sigma) / np.bincount(g)
+        prior.n_samples_ = meta.get("n_train", 0)
+        return prior
+
+
+class GaussianDiffusion(_Diffusion):
+    """Random walk with one sigma for all bones (radians per frame).
+
+    Parameters
+    ----------
+    manifold : BoneSpheres or callable or None
+        The pose manifold, or a function building it from the training poses
+        (e.g. ``tracker.body.fitted_pose_manifold``); ``None``: every bone on S^2.
+    min_sigma : float
+        Lower bound on the fitted sigma.
+
+    Attributes
+    ----------
+    sigma_ : ndarray, shape (D,)
+        Standard deviation of every velocity coordinate (all equal).
+    group_sigma_ : ndarray, shape (1,)
+    manifold_ : BoneSpheres
+    """
+
+    per_bone = False
+
+
+class LocalDiffusion(_Diffusion):
+    """Random walk with one sigma per bone (radians per frame).
+
+    Parameters and attributes as :class:`GaussianDiffusion`; ``group_sigma_`` has one
+    entry per modelled bone (bones without coordinates of their own are skipped).
+    """
+
+    per_bone = True
+    kind = "local"

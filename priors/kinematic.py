@@ -1,0 +1,434 @@
+"""The kinematic prior of Simo-Serra, Torras and Moreno-Noguer (MVA 2015).
+
+A geodesic finite mixture (:class:`priors.gfmm.GeodesicMixture`) is fitted on the joint
+manifold of poses and velocities,
+
+    M = P x R^D,   a point (x, u),   u = s * log_x(x_next),
+
+where ``P`` is the pose manifold (:class:`priors.manifold.BoneSpheres`, ``D`` reduced
+coordinates), ``log_x(x_next)`` is expressed in the tangent frame at ``x``, and ``s`` is
+the velocity scale (30 in the paper) that puts velocities on the scale of poses.  Each
+component ``k`` is a Gaussian in the tangent space at its mean ``(mu_x, mu_u)``; its
+tangent coordinates are ``l_k(x) = log_{mu_x}(x)`` for the pose and ``u - mu_u`` for the
+velocity, with covariance blocks ``S_xx, S_ux, S_uu``.
+
+**Conditional prior** (MVA 2015, Sec. 4.2).  Conditioning every component on the pose
+gives, in closed form, a new mixture over the velocity:
+
+    p(u | x) = sum_k pi_k(x) N(u; mu_u + A_k l_k(x), C_k),
+    pi_k(x) ∝ alpha_k N(l_k(x); 0, S_xx),
+    A_k = S_ux S_xx^-1,   C_k = S_uu - S_ux S_xx^-1 S_xu.
+
+``A_k``, the Cholesky factor of ``C_k`` and the precision factors are computed once at
+fit time, so conditioning costs O(K) and a sample O(1) after that.  The next pose is
+``exp_x(u / s)``.
+
+**Density convention.**  :meth:`GFMMPrior.log_prob` is the density of the *unscaled*
+velocity ``v = u / s`` in reduced tangent coordinates (radians per frame), the
+convention of :mod:`priors.base`: ``log p(v | x) = log p(u | x) + D log s``.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.special import logsumexp
+
+from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp, sphere_log
+
+__all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
+
+FORMAT_VERSION = 1
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def _tri_inv_T(L: np.ndarray) -> np.ndarray:
+    """``inv(L).T`` for stacked lower Cholesky factors ``(K, D, D)``: the precision factor
+    ``P`` with ``P P^T = (L L^T)^-1``."""
+    eye = np.broadcast_to(np.eye(L.shape[-1]), L.shape)
+    return np.swapaxes(np.linalg.solve(L, eye), -1, -2)
+
+
+@dataclass
+class _Conditional:
+    """Per-component quantities of ``p(u | x)`` in scaled velocity coordinates."""
+
+    log_weights: np.ndarray   # (K,) log alpha_k
+    mu_x: np.ndarray          # (K, B, 3) pose means
+    frames: np.ndarray        # (K, B, 2, 3) tangent frames at mu_x
+    mu_u: np.ndarray          # (K, D) velocity means (scaled)
+    prec_x: np.ndarray        # (K, D, D) precision factor of S_xx
+    logdet_x: np.ndarray      # (K,) log det prec_x
+    gain: np.ndarray          # (K, D, D) A_k, rows act on column vectors: m = mu_u + A l
+    chol_c: np.ndarray        # (K, D, D) lower Cholesky factor of C_k (scaled)
+    prec_c: np.ndarray        # (K, D, D) precision factor of C_k (scaled)
+    logdet_c: np.ndarray      # (K,) log det prec_c
+
+
+class ConditionalMixture:
+    """``p(v | x)`` for one pose ``x``: a mixture of Gaussians over the velocity.
+
+    Produced by :meth:`GFMMPrior.condition`.  Velocities are unscaled reduced tangent
+    coordinates at ``x`` (radians per frame).
+
+    Attributes
+    ----------
+    pose : ndarray, shape (B, 3)
+    weights : ndarray, shape (K,)
+        ``pi_k(x)``.
+    means : ndarray, shape (K, D)
+    covariances_cholesky : ndarray, shape (K, D, D)
+        Lower Cholesky factors of the component covariances.
+    """
+
+    def __init__(self, manifold: BoneSpheres, pose, log_weights, means, chol, prec, logdet):
+        self.manifold = manifold
+        self.pose = pose
+        self.log_weights = log_weights
+        self.weights = np.exp(log_weights)
+        self.means = means
+        self.covariances_cholesky = chol
+        self._prec = prec
+        self._logdet = logdet
+        self._tangent = manifold.frames(pose)         # (B, 2, 3), fixed for this pose
+        self._cdf = np.cumsum(self.weights)
+        self._cdf /= self._cdf[-1]
+
+    def sample_velocities(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``n`` velocities ``(n, D)``, i.i.d. and in random order."""
+        k = np.searchsorted(self._cdf, rng.random(n), side="right")
+        k = np.minimum(k, len(self._cdf) - 1)
+        z = rng.standard_normal((n, self.means.shape[1]))
+        order = np.argsort(k, kind="stable")
+        ks = k[order]
+        bounds = np.flatnonzero(np.diff(ks)) + 1
+        out = np.empty_like(z)
+        for lo, hi in zip(np.r_[0, bounds], np.r_[bounds, n]):
+            c = ks[lo]
+            idx = order[lo:hi]
+            out[idx] = z[idx] @ self.covariances_cholesky[c].T + self.means[c]
+        return out
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``n`` next poses ``(n, B, 3)``."""
+        v = self.sample_velocities(n, rng)
+        full = self.manifold.to_full(v)                               # (n, B, 2)
+        u = np.einsum("nbk,bkd->nbd", full, self._tangent)
+        return sphere_exp(self.pose, u)
+
+    def log_prob_velocities(self, v: np.ndarray) -> np.ndarray:
+        """Log density of velocities ``(n, D)``: ``(n,)``."""
+        d = v[:, None, :] - self.means[None]                          # (n, K, D)
+        w = np.einsum("nkd,kde->nke", d, self._prec)
+        logn = -0.5 * np.sum(w * w, axis=-1) + self._logdet - 0.5 * v.shape[1] * _LOG_2PI
+        return logsumexp(logn + self.log_weights, axis=1)
+
+    def log_prob(self, next_poses: np.ndarray) -> np.ndarray:
+        """Log density of ``v = log_x(next)`` for next poses ``(n, B, 3)``: ``(n,)``."""
+        nxt = self.manifold.check_points(next_poses, "next_poses")
+        return self.log_prob_velocities(self.manifold.log(nxt, self.pose))
+
+
+class GFMMPrior:
+    """Kinematic prior: a geodesic mixture on pose x velocity, conditioned on the pose.
+
+    Parameters
+    ----------
+    manifold : BoneSpheres or callable or None
+        The pose manifold, or a function building it from the training poses (the tracker
+        passes ``tracker.body.fitted_pose_manifold``); ``None``: every bone free on S^2
+        with frame references at the mean directions.
+    velocity_scale : float
+        ``s``: velocities are multiplied by it before fitting (30 in the paper).
+    max_components : int or None
+        Components at the start of the MML search (``None``: the mixture's default).
+    covariance : {"block", "full", "diag"}
+        Covariance structure of the joint Gaussians.
+    groups : {"bone"} or sequence of sequences of int
+        For ``"block"``: which bones share a block.  ``"bone"``: one block per bone with
+        its pose and velocity coordinates; a list of bone-index lists (e.g. limbs) joins
+        bones into larger blocks.
+    shrinkage : {None, "oas", "ledoit_wolf"}
+    reg_covar : float
+        Covariance floor, see :class:`priors.gfmm.GeodesicMixture`.
+    subsample : float in (0, 1]
+        Fraction of the training pairs used, drawn at random with ``random_state``
+        (the paper fits on 15%).
+    fps : float or None
+        Frame rate of the training data; stored with the model.
+    random_state : int, Generator or None
+    verbose : int
+    mixture_params : dict, optional
+        Further keyword arguments for :class:`~priors.gfmm.GeodesicMixture`.
+
+    Attributes
+    ----------
+    mixture_ : GeodesicMixture
+        The joint model.
+    manifold_ : BoneSpheres
+    n_components_ : int
+    n_train_ : int
+        Pairs used in the fit (after subsampling).
+    fit_seconds_ : float
+    """
+
+    def __init__(
+        self,
+        manifold: BoneSpheres | Callable | None = None,
+        velocity_scale: float = 30.0,
+        max_components: int | None = None,
+        covariance: str = "block",
+        groups: str | Sequence[Sequence[int]] = "bone",
+        shrinkage: str | None = None,
+        reg_covar: float = 1e-6,
+        subsample: float = 1.0,
+        fps: float | None = None,
+        random_state=None,
+        verbose: int = 0,
+        mixture_params: dict | None = None,
+    ) -> None:
+        self.manifold = manifold
+        self.velocity_scale = velocity_scale
+        self.max_components = max_components
+        self.covariance = covariance
+        self.groups = groups
+        self.shrinkage = shrinkage
+        self.reg_covar = reg_covar
+        self.subsample = subsample
+        self.fps = fps
+        self.random_state = random_state
+        self.verbose = verbose
+        self.mixture_params = mixture_params
+
+    # -- fitting ------------------------------------------------------------------
+    def _coordinate_groups(self, m: BoneSpheres) -> list[np.ndarray] | None:
+        if self.covariance != "block":
+            return None
+        bones = m.coordinate_bones
+        if isinstance(self.groups, str):
+            if self.groups != "bone":
+                raise ValueError(f"groups must be 'bone' or a list of bone lists, got {self.groups!r}")
+            sets = [[b] for b in np.unique(bones)]
+        else:
+            sets = [list(g) for g in self.groups]
+            flat = sorted(b for g in sets for b in g)
+            if flat != sorted(set(flat)):
+                raise ValueError("groups: a bone appears in more than one group")
+            missing = sorted(set(np.unique(bones)) - set(flat))
+            if missing:
+                raise ValueError(f"groups: bones {missing} with coordinates are in no group")
+        out = []
+        for g in sets:
+            idx = np.flatnonzero(np.isin(bones, g))
+            if idx.size:
+                out.append(np.concatenate([idx, idx + m.dim]))
+        return out
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "GFMMPrior":
+        """Fit the joint mixture on consecutive pose pairs.
+
+        Parameters
+        ----------
+        poses, next_poses : ndarray, shape (M, B, 3)
+            Unit bone directions at ``t`` and ``t + 1``.
+        """
+        from priors.gfmm import GeodesicMixture
+
+        if not (0.0 < float(self.subsample) <= 1.0):
+            raise ValueError(f"subsample must be in (0, 1], got {self.subsample}")
+        if not (np.isfinite(self.velocity_scale) and self.velocity_scale > 0):
+            raise ValueError(f"velocity_scale must be positive, got {self.velocity_scale}")
+        poses, next_poses = check_pairs(None, poses, next_poses)
+        rng = np.random.default_rng(self.random_state)
+        if self.subsample < 1.0:
+            n = max(1, int(round(self.subsample * poses.shape[0])))
+            keep = np.sort(rng.choice(poses.shape[0], n, replace=False))
+            poses, next_poses = poses[keep], next_poses[keep]
+        m = resolve_manifold(self.manifold, poses)
+        check_pairs(m, poses, next_poses)
+        m.check_frames(poses)
+        t0 = time.perf_counter()
+        u = self.velocity_scale * m.log(next_poses, poses)
+        joint = ProductManifold([m, Euclidean(m.dim)])
+        X = joint.join([poses, u])
+        mix = GeodesicMixture(
+            joint,
+            max_components=self.max_components,
+            covariance=self.covariance,
+            groups=self._coordinate_groups(m),
+            shrinkage=self.shrinkage,
+            reg_covar=self.reg_covar,
+            random_state=rng,
+            verbose=self.verbose,
+            **(self.mixture_params or {}),
+        )
+        mix.fit(X)
+        self.fit_seconds_ = time.perf_counter() - t0
+        self.manifold_ = m
+        self.mixture_ = mix
+        self.n_train_ = poses.shape[0]
+        self._set_components(mix.weights_, mix.means_, mix.covariances_)
+        return self
+
+    def _set_components(self, weights, means, covariances) -> None:
+        m = self.manifold_
+        d = m.dim
+        k = len(weights)
+        joint = ProductManifold([m, Euclidean(d)])
+        mu_x, mu_u = joint.split(np.asarray(means, float))
+        cov = np.asarray(covariances, float)
+        sxx, sux, suu = cov[:, :d, :d], cov[:, d:, :d], cov[:, d:, d:]
+        lxx = np.linalg.cholesky(sxx)
+        # A = S_ux S_xx^-1 through the Cholesky factor: solve S_xx A^T = S_xu
+        at = np.linalg.solve(np.swapaxes(lxx, -1, -2), np.linalg.solve(lxx, np.swapaxes(sux, -1, -2)))
+        gain = np.swapaxes(at, -1, -2)
+        c = suu - gain @ np.swapaxes(sux, -1, -2)
+        c = 0.5 * (c + np.swapaxes(c, -1, -2))
+        lc = np.linalg.cholesky(c)
+        px, pc = _tri_inv_T(lxx), _tri_inv_T(lc)
+        self.weights_ = np.asarray(weights, float)
+        self.means_ = np.asarray(means, float)
+        self.covariances_ = cov
+        self.n_components_ = k
+        self._cond = _Conditional(
+            log_weights=np.log(self.weights_),
+            mu_x=mu_x,
+            frames=m.frames(mu_x),
+            mu_u=mu_u,
+            prec_x=px,
+            logdet_x=np.sum(np.log(np.diagonal(px, axis1=-2, axis2=-1)), axis=-1),
+            gain=gain,
+            chol_c=lc,
+            prec_c=pc,
+            logdet_c=np.sum(np.log(np.diagonal(pc, axis1=-2, axis2=-1)), axis=-1),
+        )
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "_cond"):
+            raise ValueError("GFMMPrior is not fitted; call fit or load first")
+
+    # -- conditioning -------------------------------------------------------------
+    def _pose_coords(self, poses: np.ndarray) -> np.ndarray:
+        """``l_k(x)`` for poses ``(N, B, 3)``: ``(K, N, D)``."""
+        c = self._cond
+        lg = sphere_log(c.mu_x[:, None], poses[None])                 # (K, N, B, 3)
+        full = np.einsum("knbd,kbjd->knbj", lg, c.frames)             # (K, N, B, 2)
+        return self.manifold_.to_reduced(full)
+
+    def _log_resp(self, l: np.ndarray) -> np.ndarray:
+        """``log pi_k(x)`` from pose coordinates ``(K, N, D)``: ``(N, K)``."""
+        c = self._cond
+        w = l @ c.prec_x                                              # (K, N, D)
+        logp = -0.5 * np.sum(w * w, axis=-1) + (c.logdet_x + c.log_weights)[:, None]
+        logp = logp.T
+        return logp - logsumexp(logp, axis=1, keepdims=True)
+
+    def condition(self, pose: np.ndarray) -> ConditionalMixture:
+        """The conditional mixture ``p(v | x)`` for one pose ``(B, 3)``."""
+        self._check_fitted()
+        pose = self.manifold_.check_points(np.asarray(pose, float)[None], "pose")[0]
+        c = self._cond
+        s = self.velocity_scale
+        l = self._pose_coords(pose[None])                             # (K, 1, D)
+        logpi = self._log_resp(l)[0]
+        means = (c.mu_u + np.einsum("kij,kj->ki", c.gain, l[:, 0])) / s
+        return ConditionalMixture(self.manifold_, pose, logpi, means, c.chol_c / s,
+                                  c.prec_c * s, c.logdet_c + self.manifold_.dim * np.log(s))
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One next pose per current pose, each drawn from ``p(. | x_n)``.
+
+        Parameters
+        ----------
+        poses : ndarray, shape (N, B, 3)
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        ndarray, shape (N, B, 3)
+        """
+        self._check_fitted()
+        poses = self.manifold_.check_points(poses)
+        c = self._cond
+        n = poses.shape[0]
+        l = self._pose_coords(poses)                                  # (K, N, D)
+        logpi = self._log_resp(l)                                     # (N, K)
+        cdf = np.cumsum(np.exp(logpi), axis=1)
+        k = (rng.random(n)[:, None] * cdf[:, -1:] > cdf).sum(axis=1)
+        k = np.minimum(k, c.mu_u.shape[0] - 1)
+        ln = l[k, np.arange(n)]                                       # (N, D)
+        z = rng.standard_normal((n, self.manifold_.dim))
+        u = c.mu_u[k] + np.einsum("nij,nj->ni", c.gain[k], ln) + np.einsum("nij,nj->ni", c.chol_c[k], z)
+        return self.manifold_.exp(u / self.velocity_scale, poses)
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+        """``log p(v | x)`` of ``v = log_x(next)`` (radians per frame), ``(N,)``.
+
+        Includes the Jacobian ``D log s`` of the velocity scaling, so values compare
+        directly with the diffusion priors'.
+        """
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        c = self._cond
+        s = self.velocity_scale
+        u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
+        l = self._pose_coords(poses)                                  # (K, N, D)
+        logpi = self._log_resp(l)                                     # (N, K)
+        r = u[None] - c.mu_u[:, None] - l @ np.swapaxes(c.gain, -1, -2)   # (K, N, D)
+        w = r @ c.prec_c
+        logn = -0.5 * np.sum(w * w, axis=-1) + c.logdet_c[:, None] - 0.5 * u.shape[1] * _LOG_2PI
+        return logsumexp(logn.T + logpi, axis=1) + self.manifold_.dim * np.log(s)
+
+    def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
+        """Mean log-likelihood per frame."""
+        return float(np.mean(self.log_prob(poses, next_poses)))
+
+    # -- persistence --------------------------------------------------------------
+    def _metadata(self) -> dict:
+        return {
+            "kind": "gfmm",
+            "format_version": FORMAT_VERSION,
+            "bones": list(self.manifold_.names),
+            "fps": self.fps,
+            "velocity_scale": float(self.velocity_scale),
+            "covariance": self.covariance,
+            "groups": self.groups if isinstance(self.groups, str) else [list(map(int, g)) for g in self.groups],
+            "n_components": int(self.n_components_),
+            "n_train": int(getattr(self, "n_train_", 0)),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted prior to ``path`` (``.npz``) with a JSON metadata record."""
+        self._check_fitted()
+        from priors.persist import save_arrays
+
+        return save_arrays(path, self._metadata(), {
+            "weights": self.weights_, "means": self.means_, "covariances": self.covariances_,
+            **manifold_state(self.manifold_),
+        })
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "GFMMPrior":
+        """Read a prior written by :meth:`save`.
+
+        Raises ``ValueError`` for a file of another format version, another kind of
+        prior, or (when ``bones`` is given) another skeleton.
+        """
+        from priors.persist import load_arrays
+
+        meta, arrays = load_arrays(path, "gfmm", FORMAT_VERSION, bones)
+        groups = meta.get("groups", "bone")
+        prior = cls(velocity_scale=meta["velocity_scale"], covariance=meta["covariance"],
+                    groups=groups, fps=meta.get("fps"))
+        prior.manifold_ = manifold_from_state(arrays, meta["bones"])
+        prior.n_train_ = meta.get("n_train", 0)
+        try:
+            prior._set_components(arrays["weights"], arrays["means"], arrays["covariances"])
+        except (KeyError, ValueError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"{path}: corrupt GFMM model ({exc})") from exc
+        return prior

@@ -1,0 +1,78 @@
+"""Saving and loading fitted priors: ``.npz`` arrays plus one JSON metadata record.
+
+Files are read with ``allow_pickle=False``; the metadata names the kind of prior, the
+format version and the skeleton's bone names, so a file of another version, another kind
+or another skeleton is refused with a message instead of being misread.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+__all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior"]
+
+
+def save_arrays(path: str | Path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` and ``metadata`` (as the JSON string ``metadata``) to ``path``."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise ValueError(f"{path}: a model file must end in .npz")
+    if not path.parent.exists():
+        raise FileNotFoundError(f"{path.parent}: no such directory")
+    with open(path, "wb") as f:
+        np.savez(f, metadata=np.array(json.dumps(metadata)), **arrays)
+    return path
+
+
+def read_metadata(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read any file written by :func:`save_arrays`; ``ValueError`` if it is not one."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # zipfile, pickle refusal, truncation: all mean "not ours"
+        raise ValueError(f"{path}: not a kinetrack model file ({exc})") from exc
+    if "metadata" not in arrays:
+        raise ValueError(f"{path}: not a kinetrack model file (no metadata record)")
+    try:
+        meta = json.loads(str(arrays.pop("metadata")))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: corrupt metadata record ({exc})") from exc
+    if not isinstance(meta, dict) or "kind" not in meta or "format_version" not in meta:
+        raise ValueError(f"{path}: metadata lacks 'kind' or 'format_version'")
+    return meta, arrays
+
+
+def load_arrays(path, kind: str, version: int, bones: Sequence[str] | None = None):
+    """Read a file of the given ``kind`` and ``version``; check the skeleton if ``bones``."""
+    meta, arrays = read_metadata(path)
+    if meta["kind"] != kind:
+        raise ValueError(f"{path}: holds a '{meta['kind']}' prior, not '{kind}'")
+    if meta["format_version"] != version:
+        raise ValueError(f"{path}: model format version {meta['format_version']}, this kinetrack "
+                         f"reads version {version}; refit the model")
+    if bones is not None and list(meta.get("bones", [])) != list(bones):
+        raise ValueError(f"{path}: model is for the skeleton {meta.get('bones')}, not {list(bones)}")
+    return meta, arrays
+
+
+def save_prior(prior, path: str | Path) -> Path:
+    """Save any fitted kinetrack prior (each implements ``save``)."""
+    return prior.save(path)
+
+
+def load_prior(path: str | Path, bones: Sequence[str] | None = None):
+    """Load a prior of whatever kind the file holds."""
+    from priors.diffusion import GaussianDiffusion, LocalDiffusion
+    from priors.kinematic import GFMMPrior
+
+    meta, _ = read_metadata(path)
+    classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion}
+    if meta["kind"] not in classes:
+        raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
+    return classes[meta["kind"]].load(path, bones=bones)
