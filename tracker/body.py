@@ -308,3 +308,28 @@ def fitted_pose_manifold(directions: np.ndarray) -> BoneSpheres:
     """:func:`pose_manifold` with references from data (:func:`reference_from_data`)."""
     d = np.asarray(directions, dtype=float).reshape(-1, N_BONES, 3)
     return pose_manifold(reference_from_data(d))
+
+
+class BodyModel:
+    """A subject's skeleton: bone lengths and the forward kinematics over them.
+
+    Parameters
+    ----------
+    lengths : ndarray, shape (14,)
+        Bone lengths in metres (e.g. :func:`subject_lengths` of a recording).
+    """
+
+    def __init__(self, lengths: np.ndarray) -> None:
+        lengths = np.asarray(lengths, dtype=float)
+        if lengths.shape != (N_BONES,) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
+            raise ValueError(f"bone lengths must be {N_BONES} positive finite numbers, got {lengths!r}")
+        self.lengths = lengths
+
+    @classmethod
+    def from_positions(cls, positions: np.ndarray, what: str = "positions") -> "BodyModel":
+        """The skeleton of a recording ``(T, 15, 3)`` (median bone lengths)."""
+        return cls(subject_lengths(decompose(positions, what).lengths))
+
+    def joints(self, rotation: np.ndarray, translation: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Joint positions ``(..., 15, 3)`` for root poses and bone directions."""
+        return compose(rotation, translation, directions, self.lengths)

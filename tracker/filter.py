@@ -1,0 +1,320 @@
+"""Particle filter for 3D pose tracking with a pluggable motion prior.
+
+A particle is a root pose (rotation, translation and their velocities, see
+:mod:`tracker.root`) plus one direction per bone in the body frame.  Every frame
+
+1. the motion prior draws next bone directions, ``x_{t+1} ~ p(. | x_t)``
+   (``prior.sample``), and the root model moves the root (or the true root is used);
+2. forward kinematics gives the joints ``(N, 15, 3)``;
+3. the observation model scores them: ``l_i = log p(z_t | joints_i)``;
+4. the log-weights are updated, ``log w_i += l_i``; the log-evidence increment is
+   ``log sum_i W_i exp(l_i)`` with the normalised previous weights ``W``;
+5. the estimate is the weighted mean of the particles' joints (and the best particle);
+6. when the effective sample size ``1 / sum W_i^2`` falls below ``ess_threshold * N``,
+   the particles are resampled (systematic by default, :mod:`tracker.resampling`).
+
+This is the bootstrap filter: the prior is the proposal, which is exactly what makes the
+prior matter.  With ``anneal_layers > 0`` each frame is refined by annealing layers
+(Deutscher, Blake and Reid, CVPR 2000): layer ``m`` weights the particles by
+``exp(beta_m l)`` with ``beta_m`` found by bisection so that ESS/N hits
+``anneal_target``, resamples, and re-diffuses the particles with noise that shrinks by
+``anneal_decay`` per layer; the last weighting uses ``beta = 1``.  Annealing trades the
+filter's probabilistic meaning (its log-evidence is then only a score) for accuracy.
+
+**Degenerate frames.**  If every new log-weight is zero, NaN or -inf (every detection
+missing or absurd), the frame keeps the previous weights, the estimate carries the
+particles forward, and the frame is marked degenerate; no NaN ever reaches an estimate.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+from scipy.special import logsumexp
+
+from tracker.body import BodyModel
+from tracker.root import ConstantVelocityRoot, RootState
+from tracker import resampling
+
+__all__ = ["ParticleFilter", "TrackResult", "InitialState"]
+
+
+class Likelihood(Protocol):
+    def log_likelihood(self, joints, uv, visible, confidence=None, temperature: float = 1.0) -> np.ndarray: ...
+
+
+@dataclass
+class InitialState:
+    """Where the particles start: a root pose, bone directions and root velocities."""
+
+    rotation: np.ndarray            # (3, 3)
+    translation: np.ndarray         # (3,) metres
+    directions: np.ndarray          # (14, 3)
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # metres per frame
+    omega: np.ndarray = field(default_factory=lambda: np.zeros(3))      # radians per frame
+
+    @classmethod
+    def from_decomposition(cls, rotation, translation, directions, frame: int = 0) -> "InitialState":
+        """The state at ``frame`` of a decomposed recording, velocities from the next frame."""
+        from tracker.root import _rotvec_between
+
+        r, t, d = np.asarray(rotation), np.asarray(translation), np.asarray(directions)
+        j = min(frame + 1, len(t) - 1)
+        vel = (t[j] - t[frame]) if j > frame else np.zeros(3)
+        om = _rotvec_between(r[frame:frame + 1], r[j:j + 1])[0] if j > frame else np.zeros(3)
+        return cls(r[frame], t[frame], d[frame], vel, om)
+
+
+@dataclass
+class TrackResult:
+    """What a run of the filter produced; arrays are per frame.
+
+    Attributes
+    ----------
+    estimates : (T, 15, 3) weighted-mean joints, metres
+    best : (T, 15, 3) joints of the highest-weight particle
+    ess : (T,) effective sample size after weighting (before any resampling)
+    log_evidence : (T,) per-frame log-evidence increments
+    degenerate : (T,) bool, frames whose weights were unusable
+    seconds : (T,) wall time per frame
+    n_resamples : int
+    n_particles : int
+    """
+
+    estimates: np.ndarray
+    best: np.ndarray
+    ess: np.ndarray
+    log_evidence: np.ndarray
+    degenerate: np.ndarray
+    seconds: np.ndarray
+    n_resamples: int
+    n_particles: int
+
+    @property
+    def fps(self) -> float:
+        """Frames per second of the run (excluding the first, unpropagated frame)."""
+        s = self.seconds[1:] if len(self.seconds) > 1 else self.seconds
+        return float(len(s) / max(np.sum(s), 1e-12))
+
+
+class ParticleFilter:
+    """Bootstrap particle filter (optionally annealed) over root pose and bone directions.
+
+    Parameters
+    ----------
+    prior : MotionPrior
+        Fitted prior over the next bone directions (``sample``).
+    likelihood : object
+        ``log_likelihood(joints (N,15,3), uv (C,15,2), visible (C,15), confidence=None,
+        temperature=1.0) -> (N,)``, e.g. :class:`observations.keypoints.KeypointLikelihood`.
+    body : BodyModel
+        The tracked subject's bone lengths.
+    n_particles : int
+    resampling : str
+        A scheme of :data:`tracker.resampling.SCHEMES`.
+    ess_threshold : float
+        Resample when ESS < ``ess_threshold * n_particles``.
+    anneal_layers : int
+        Annealing layers per frame (0: plain bootstrap filter).
+    anneal_target : float
+        ESS/N each layer aims for.
+    anneal_decay : float
+        Factor by which the re-diffusion noise shrinks per layer.
+    anneal_sigma : float
+        Re-diffusion noise of the bone directions at the first layer (radians).
+    root_model : ConstantVelocityRoot or None
+        Root dynamics; required unless the true root is given to :meth:`run`.
+    """
+
+    def __init__(
+        self,
+        prior,
+        likelihood,
+        body: BodyModel,
+        n_particles: int = 500,
+        resampling: str = "systematic",
+        ess_threshold: float = 0.5,
+        anneal_layers: int = 0,
+        anneal_target: float = 0.5,
+        anneal_decay: float = 0.5,
+        anneal_sigma: float = 0.02,
+        root_model: ConstantVelocityRoot | None = None,
+    ) -> None:
+        if int(n_particles) < 1:
+            raise ValueError(f"n_particles must be at least 1, got {n_particles}")
+        if resampling not in resampling_schemes():
+            raise ValueError(f"unknown resampling scheme {resampling!r}; "
+                             f"choose from {sorted(resampling_schemes())}")
+        if not 0.0 <= ess_threshold <= 1.0:
+            raise ValueError(f"ess_threshold must be in [0, 1], got {ess_threshold}")
+        if int(anneal_layers) < 0:
+            raise ValueError(f"anneal_layers must be >= 0, got {anneal_layers}")
+        self.prior = prior
+        self.likelihood = likelihood
+        self.body = body
+        self.n_particles = int(n_particles)
+        self.resampling = resampling
+        self.ess_threshold = ess_threshold
+        self.anneal_layers = int(anneal_layers)
+        self.anneal_target = anneal_target
+        self.anneal_decay = anneal_decay
+        self.anneal_sigma = anneal_sigma
+        self.root_model = root_model
+
+    # -- pieces -------------------------------------------------------------------
+    def _score(self, root: RootState, dirs, uv, vis, conf, temperature=1.0):
+        joints = self.body.joints(root.rotation, root.translation, dirs)
+        ll = self.likelihood.log_likelihood(joints, uv, vis, confidence=conf, temperature=temperature)
+        return joints, np.asarray(ll, dtype=float)
+
+    def _jitter(self, root: RootState, dirs, rng, bone_sigma: float, root_scale: float):
+        """Gaussian noise of ``bone_sigma`` radians per tangent coordinate on the bones and
+        ``root_scale`` times the root model's noise on the root."""
+        m = getattr(self.prior, "manifold_", None)
+        if m is not None and bone_sigma > 0:
+            dirs = m.exp(bone_sigma * rng.standard_normal((dirs.shape[0], m.dim)), dirs)
+        if self.root_model is not None and root_scale > 0:
+            root = self.root_model.jitter(root, rng, root_scale)
+        return root, dirs
+
+    @staticmethod
+    def _beta(ll: np.ndarray, target: float) -> float:
+        """Largest ``beta`` in (0, 1] with ESS(beta * ll) / N >= target (bisection)."""
+        n = ll.size
+
+        def ess(b):
+            return resampling.effective_sample_size(b * ll) / n
+
+        if ess(1.0) >= target:
+            return 1.0
+        lo, hi = 0.0, 1.0
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if ess(mid) >= target:
+                lo = mid
+            else:
+                hi = mid
+        return max(lo, 1e-12)
+
+    # -- the run ------------------------------------------------------------------
+    def run(
+        self,
+        keypoints,
+        init: InitialState,
+        rng: np.random.Generator,
+        log: Callable | None = None,
+        init_noise: float = 0.0,
+        root_truth: tuple[np.ndarray, np.ndarray] | None = None,
+        truth: np.ndarray | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> TrackResult:
+        """Track a sequence of 2D keypoints.
+
+        Parameters
+        ----------
+        keypoints : Keypoints2D-like
+            ``uv (C, T, 15, 2)``, ``visible (C, T, 15)``, optional ``confidence (C, T, 15)``.
+        init : InitialState
+            State at frame 0.
+        rng : numpy.random.Generator
+        log : callable, optional
+            ``log(frame, estimate=..., particles=..., weights=..., ess=..., log_evidence=...)``
+            after every frame (e.g. a :class:`tracker.rerun_log.RerunLogger` adapter).
+        init_noise : float
+            Spread of the initial particles: radians per tangent coordinate on the bones,
+            and one step of the root model's noise on the root when it is nonzero.
+        root_truth : (rotation (T,3,3), translation (T,3)), optional
+            Use the true root every frame ("known root"): a pure pose-prior comparison.
+        truth : (T, 15, 3), optional
+            Passed through to ``log`` only.
+        progress : callable, optional
+            ``progress(frame, n_frames)``.
+        """
+        uv = np.asarray(keypoints.uv, dtype=float)
+        vis = np.asarray(keypoints.visible, dtype=bool)
+        conf = getattr(keypoints, "confidence", None)
+        if uv.ndim != 4 or uv.shape[2:] != (15, 2) or vis.shape != uv.shape[:3]:
+            raise ValueError(f"keypoints must be uv (C, T, 15, 2) with visible (C, T, 15); got "
+                             f"{uv.shape} and {vis.shape}")
+        n_frames = uv.shape[1]
+        if n_frames < 2:
+            raise ValueError(f"a sequence to track needs at least 2 frames, got {n_frames}")
+        if root_truth is None and self.root_model is None:
+            raise ValueError("give a root_model to the filter, or the true root (root_truth)")
+        if root_truth is not None:
+            rt_rot, rt_trans = (np.asarray(a, float) for a in root_truth)
+            if len(rt_rot) < n_frames or len(rt_trans) < n_frames:
+                raise ValueError("root_truth has fewer frames than the keypoints")
+        n = self.n_particles
+        root = RootState.repeat(init.rotation, init.translation, n, init.omega, init.velocity)
+        dirs = np.repeat(np.asarray(init.directions, float)[None], n, axis=0)
+        if init_noise > 0:
+            root, dirs = self._jitter(root, dirs, rng, init_noise, 1.0)
+        logw = np.full(n, -np.log(n))
+        out = dict(
+            estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
+            ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
+            degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
+        )
+        n_resamples = 0
+        prev_est = None
+        for k in range(n_frames):
+            t0 = time.perf_counter()
+            if k > 0:
+                dirs = self.prior.sample(dirs, rng)
+                root = self.root_model.sample(root, rng) if self.root_model is not None else root
+            if root_truth is not None:
+                root = RootState.repeat(rt_rot[k], rt_trans[k], n)
+            c = None if conf is None else conf[:, k]
+            joints, ll = self._score(root, dirs, uv[:, k], vis[:, k], c)
+            for layer in range(self.anneal_layers):
+                if not np.any(np.isfinite(ll)):
+                    break
+                beta = self._beta(np.where(np.isfinite(ll), ll, -np.inf), self.anneal_target)
+                if beta >= 1.0 and layer > 0:
+                    break
+                w, _ = resampling.normalise_log_weights(beta * ll)
+                idx = resampling.resample(w, rng, self.resampling)
+                root, dirs = root.take(idx), dirs[idx]
+                shrink = self.anneal_decay ** layer
+                root, dirs = self._jitter(root, dirs, rng, self.anneal_sigma * shrink, shrink)
+                if root_truth is not None:
+                    root = RootState.repeat(rt_rot[k], rt_trans[k], n)
+                logw = np.full(n, -np.log(n))
+                joints, ll = self._score(root, dirs, uv[:, k], vis[:, k], c)
+            new = logw + ll
+            if resampling.is_degenerate(new):
+                out["degenerate"][k] = True
+                w, _ = resampling.normalise_log_weights(logw)
+            else:
+                out["log_evidence"][k] = logsumexp(new) - logsumexp(logw)
+                w, _ = resampling.normalise_log_weights(new)
+                logw = np.log(np.maximum(w, 1e-300))
+            est = np.einsum("n,njd->jd", w, joints)
+            if not np.all(np.isfinite(est)):
+                est = prev_est if prev_est is not None else joints[0]
+            out["estimates"][k] = est
+            out["best"][k] = joints[int(np.argmax(w))]
+            ess = 1.0 / float(np.sum(w * w))
+            out["ess"][k] = ess
+            if log is not None:
+                log(k, estimate=est, particles=joints, weights=w, ess=ess,
+                    log_evidence=out["log_evidence"][k],
+                    truth=None if truth is None else truth[k])
+            if ess < self.ess_threshold * n:
+                idx = resampling.resample(w, rng, self.resampling)
+                root, dirs = root.take(idx), dirs[idx]
+                logw = np.full(n, -np.log(n))
+                n_resamples += 1
+            prev_est = est
+            out["seconds"][k] = time.perf_counter() - t0
+            if progress is not None:
+                progress(k + 1, n_frames)
+        return TrackResult(n_resamples=n_resamples, n_particles=n, **out)
+
+
+def resampling_schemes() -> dict:
+    """The registered resampling schemes (name -> function)."""
+    return resampling.SCHEMES

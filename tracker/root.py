@@ -1,0 +1,127 @@
+"""Motion model of the root (hip centre position and body-frame orientation).
+
+The pose priors model bone directions in the body frame; the body frame itself moves by
+a constant-velocity model with Gaussian noise, the same for every pose prior so that a
+comparison isolates the pose prior:
+
+    t_{k+1} = t_k + (t_k - t_{k-1}) + e_t,            e_t ~ N(0, diag(sigma_t^2)),
+    R_{k+1} = Exp(w_k + e_w) R_k,  w_k = Log(R_k R_{k-1}^T),   e_w ~ N(0, sigma_w^2 I),
+
+with ``Exp``/``Log`` the rotation-vector maps of SO(3) (world axes).  ``sigma_t``
+(metres per frame, per world axis) and ``sigma_w`` (radians per frame) are the
+maximum-likelihood standard deviations of the constant-velocity residuals on training
+recordings at the working frame rate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = ["RootState", "ConstantVelocityRoot"]
+
+
+@dataclass
+class RootState:
+    """Root of every particle: rotation ``(N, 3, 3)``, translation ``(N, 3)`` (metres) and
+    their per-frame velocities ``omega (N, 3)`` (rotation vector, radians per frame) and
+    ``velocity (N, 3)`` (metres per frame)."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    omega: np.ndarray
+    velocity: np.ndarray
+
+    def take(self, idx: np.ndarray) -> "RootState":
+        return RootState(self.rotation[idx], self.translation[idx], self.omega[idx], self.velocity[idx])
+
+    @classmethod
+    def repeat(cls, rotation, translation, n, omega=None, velocity=None) -> "RootState":
+        z = np.zeros(3)
+        return cls(
+            np.repeat(np.asarray(rotation, float)[None], n, axis=0),
+            np.repeat(np.asarray(translation, float)[None], n, axis=0),
+            np.repeat(np.asarray(z if omega is None else omega, float)[None], n, axis=0),
+            np.repeat(np.asarray(z if velocity is None else velocity, float)[None], n, axis=0),
+        )
+
+
+def _rotvec_between(r_prev: np.ndarray, r_next: np.ndarray) -> np.ndarray:
+    """Rotation vectors of ``r_next r_prev^T`` for stacked matrices ``(T, 3, 3)``."""
+    rel = np.einsum("tij,tkj->tik", r_next, r_prev)
+    return Rotation.from_matrix(rel).as_rotvec()
+
+
+class ConstantVelocityRoot:
+    """Constant-velocity root model with noise fitted on training recordings.
+
+    Parameters
+    ----------
+    sigma_translation : float or array of 3, optional
+        Metres per frame; overrides the fitted value.
+    sigma_rotation : float, optional
+        Radians per frame; overrides the fitted value.
+    min_sigma : float
+        Lower bound of the fitted values.
+
+    Attributes
+    ----------
+    sigma_translation_ : ndarray, shape (3,)
+    sigma_rotation_ : float
+    """
+
+    def __init__(self, sigma_translation=None, sigma_rotation=None, min_sigma: float = 1e-4):
+        self.sigma_translation = sigma_translation
+        self.sigma_rotation = sigma_rotation
+        self.min_sigma = min_sigma
+        if sigma_translation is not None and sigma_rotation is not None:
+            self.sigma_translation_ = np.broadcast_to(np.asarray(sigma_translation, float), (3,)).copy()
+            self.sigma_rotation_ = float(sigma_rotation)
+
+    def fit(self, roots: Iterable[tuple[np.ndarray, np.ndarray]]) -> "ConstantVelocityRoot":
+        """Fit on ``(rotation (T,3,3), translation (T,3))`` pairs, one per recording.
+
+        Recordings shorter than three frames carry no acceleration and are skipped.
+        """
+        acc_t, acc_w = [], []
+        for rot, trans in roots:
+            rot, trans = np.asarray(rot, float), np.asarray(trans, float)
+            if len(trans) < 3:
+                continue
+            acc_t.append(np.diff(trans, n=2, axis=0))
+            w = _rotvec_between(rot[:-1], rot[1:])
+            acc_w.append(np.diff(w, axis=0))
+        if not acc_t:
+            raise ValueError("root model: no recording with at least 3 frames to fit on")
+        at = np.concatenate(acc_t)
+        aw = np.concatenate(acc_w)
+        st = np.sqrt(np.mean(at * at, axis=0))
+        sw = np.sqrt(np.mean(aw * aw))
+        self.sigma_translation_ = np.maximum(
+            st if self.sigma_translation is None else np.broadcast_to(self.sigma_translation, (3,)), self.min_sigma)
+        self.sigma_rotation_ = max(sw if self.sigma_rotation is None else float(self.sigma_rotation), self.min_sigma)
+        return self
+
+    def _check(self) -> None:
+        if not hasattr(self, "sigma_translation_"):
+            raise ValueError("root model is not fitted; call fit or give both sigmas")
+
+    def sample(self, state: RootState, rng: np.random.Generator, scale: float = 1.0) -> RootState:
+        """Propagate every particle's root one frame; ``scale`` multiplies the noise."""
+        self._check()
+        n = state.translation.shape[0]
+        vel = state.velocity + scale * self.sigma_translation_ * rng.standard_normal((n, 3))
+        om = state.omega + scale * self.sigma_rotation_ * rng.standard_normal((n, 3))
+        rot = Rotation.from_rotvec(om).as_matrix() @ state.rotation
+        return RootState(rot, state.translation + vel, om, vel)
+
+    def jitter(self, state: RootState, rng: np.random.Generator, scale: float) -> RootState:
+        """Perturb positions and orientations without touching velocities (annealing)."""
+        self._check()
+        n = state.translation.shape[0]
+        dt = scale * self.sigma_translation_ * rng.standard_normal((n, 3))
+        dw = scale * self.sigma_rotation_ * rng.standard_normal((n, 3))
+        rot = Rotation.from_rotvec(dw).as_matrix() @ state.rotation
+        return RootState(rot, state.translation + dt, state.omega + dw, state.velocity + dt)
