@@ -1,0 +1,125 @@
+"""Fitting priors by name and scoring them: the paper's log-likelihood table.
+
+Simo-Serra et al. (MVA 2015, Table 2) compare priors by the mean log-likelihood per frame
+of held-out motion, ``mean_t log p(x_{t+1} | x_t)``, with every density over the same
+velocity coordinates (see :mod:`priors.base`).  :func:`loglik_table` reproduces that
+protocol on any recordings.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence as Seq
+
+import numpy as np
+
+from priors.diffusion import GaussianDiffusion, LocalDiffusion
+from priors.kinematic import GFMMPrior
+from tracker import body
+from tracker.dataset import PairSet, Prepared, pose_pairs
+
+__all__ = ["PRIOR_KINDS", "make_prior", "fit_prior", "score_prior", "loglik_table", "format_table"]
+
+PRIOR_KINDS = ("diffusion", "local", "gfmm")
+METHOD_NAMES = {"diffusion": "Global diffusion", "local": "Local diffusion", "gfmm": "GFMM prior"}
+
+
+def make_prior(kind: str, fps: float | None = None, subsample: float = 1.0,
+               max_components: int | None = None, covariance: str = "block",
+               seed: int | None = 0, verbose: int = 0, **gfmm_params):
+    """An unfitted prior of the given kind on the body model's pose manifold."""
+    if kind == "diffusion":
+        return GaussianDiffusion(body.fitted_pose_manifold)
+    if kind == "local":
+        return LocalDiffusion(body.fitted_pose_manifold)
+    if kind == "gfmm":
+        return GFMMPrior(body.fitted_pose_manifold, max_components=max_components,
+                         covariance=covariance, subsample=subsample, fps=fps,
+                         random_state=seed, verbose=verbose, **gfmm_params)
+    raise ValueError(f"unknown prior {kind!r}; choose from {PRIOR_KINDS}")
+
+
+def fit_prior(kind: str, pairs: PairSet, **params):
+    """Fit a prior of ``kind`` on pose pairs."""
+    return make_prior(kind, **params).fit(pairs.poses, pairs.next_poses)
+
+
+def score_prior(prior, pairs: PairSet, chunk: int = 4000) -> np.ndarray:
+    """``log p(x_{t+1} | x_t)`` of every pair, in chunks to bound memory: ``(M,)``."""
+    out = np.empty(len(pairs.poses))
+    for i in range(0, len(out), chunk):
+        out[i:i + chunk] = prior.log_prob(pairs.poses[i:i + chunk], pairs.next_poses[i:i + chunk])
+    return out
+
+
+@dataclass
+class TableRow:
+    method: str
+    kind: str
+    n_train: int
+    n_test: int
+    train_loglik: float
+    test_loglik: float
+    n_clusters: int | None
+    fit_seconds: float
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def loglik_table(
+    train: Seq[Prepared],
+    test: Seq[Prepared],
+    kinds: Seq[str] = PRIOR_KINDS,
+    fps: float | None = None,
+    subsample: float = 1.0,
+    max_components: int | None = None,
+    covariance: str = "block",
+    seed: int | None = 0,
+    verbose: int = 0,
+    log: Callable[[str], None] | None = None,
+    **gfmm_params,
+) -> tuple[list[TableRow], dict]:
+    """Fit every prior on ``train`` and score it on ``train`` and ``test``.
+
+    Returns
+    -------
+    rows : list of TableRow
+    info : dict
+        ``dropped_train`` and ``dropped_test``: pairs dropped as implausible steps.
+    """
+    tr, te = pose_pairs(train), pose_pairs(test)
+    rows = []
+    for kind in kinds:
+        if log:
+            log(f"fitting {METHOD_NAMES.get(kind, kind)} on {len(tr.poses)} pairs")
+        t0 = time.perf_counter()
+        prior = fit_prior(kind, tr, fps=fps, subsample=subsample, max_components=max_components,
+                          covariance=covariance, seed=seed, verbose=verbose, **gfmm_params)
+        secs = time.perf_counter() - t0
+        n_train = getattr(prior, "n_train_", len(tr.poses))
+        rows.append(TableRow(
+            method=METHOD_NAMES.get(kind, kind), kind=kind, n_train=int(n_train), n_test=len(te.poses),
+            train_loglik=float(np.mean(score_prior(prior, tr))),
+            test_loglik=float(np.mean(score_prior(prior, te))),
+            n_clusters=getattr(prior, "n_components_", None), fit_seconds=secs,
+        ))
+    return rows, {"dropped_train": tr.n_dropped, "dropped_test": te.n_dropped}
+
+
+def format_table(rows: Seq[TableRow]) -> str:
+    """Rows as a markdown table like Table 2 of the paper."""
+    head = ("| Method | Training samples | Test samples | Train log-lik/frame | Test log-lik/frame "
+            "| Clusters | Fit time (s) |")
+    sep = "|---|---:|---:|---:|---:|---:|---:|"
+    lines = [head, sep]
+    for r in rows:
+        k = "-" if r.n_clusters is None else str(r.n_clusters)
+        lines.append(f"| {r.method} | {r.n_train} | {r.n_test} | {r.train_loglik:.2f} | "
+                     f"{r.test_loglik:.2f} | {k} | {r.fit_seconds:.1f} |")
+    return "\n".join(lines)
+
+
+def stderr_log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
