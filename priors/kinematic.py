@@ -29,9 +29,7 @@ convention of :mod:`priors.base`: ``log p(v | x) = log p(u | x) + D log s``.
 """
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -39,35 +37,13 @@ import numpy as np
 from scipy.special import logsumexp
 
 from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp, sphere_log
 
 __all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
 
 FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
-
-
-def _tri_inv_T(L: np.ndarray) -> np.ndarray:
-    """``inv(L).T`` for stacked lower Cholesky factors ``(K, D, D)``: the precision factor
-    ``P`` with ``P P^T = (L L^T)^-1``."""
-    eye = np.broadcast_to(np.eye(L.shape[-1]), L.shape)
-    return np.swapaxes(np.linalg.solve(L, eye), -1, -2)
-
-
-@dataclass
-class _Conditional:
-    """Per-component quantities of ``p(u | x)`` in scaled velocity coordinates."""
-
-    log_weights: np.ndarray   # (K,) log alpha_k
-    mu_x: np.ndarray          # (K, B, 3) pose means
-    frames: np.ndarray        # (K, B, 2, 3) tangent frames at mu_x
-    mu_u: np.ndarray          # (K, D) velocity means (scaled)
-    prec_x: np.ndarray        # (K, D, D) precision factor of S_xx
-    logdet_x: np.ndarray      # (K,) log det prec_x
-    gain: np.ndarray          # (K, D, D) A_k, rows act on column vectors: m = mu_u + A l
-    chol_c: np.ndarray        # (K, D, D) lower Cholesky factor of C_k (scaled)
-    prec_c: np.ndarray        # (K, D, D) precision factor of C_k (scaled)
-    logdet_c: np.ndarray      # (K,) log det prec_c
 
 
 class ConditionalMixture:
@@ -277,36 +253,15 @@ class GFMMPrior:
 
     def _set_components(self, weights, means, covariances) -> None:
         m = self.manifold_
-        d = m.dim
-        k = len(weights)
-        joint = ProductManifold([m, Euclidean(d)])
+        joint = ProductManifold([m, Euclidean(m.dim)])
         mu_x, mu_u = joint.split(np.asarray(means, float))
-        cov = np.asarray(covariances, float)
-        sxx, sux, suu = cov[:, :d, :d], cov[:, d:, :d], cov[:, d:, d:]
-        lxx = np.linalg.cholesky(sxx)
-        # A = S_ux S_xx^-1 through the Cholesky factor: solve S_xx A^T = S_xu
-        at = np.linalg.solve(np.swapaxes(lxx, -1, -2), np.linalg.solve(lxx, np.swapaxes(sux, -1, -2)))
-        gain = np.swapaxes(at, -1, -2)
-        c = suu - gain @ np.swapaxes(sux, -1, -2)
-        c = 0.5 * (c + np.swapaxes(c, -1, -2))
-        lc = np.linalg.cholesky(c)
-        px, pc = _tri_inv_T(lxx), _tri_inv_T(lc)
         self.weights_ = np.asarray(weights, float)
         self.means_ = np.asarray(means, float)
-        self.covariances_ = cov
-        self.n_components_ = k
-        self._cond = _Conditional(
-            log_weights=np.log(self.weights_),
-            mu_x=mu_x,
-            frames=m.frames(mu_x),
-            mu_u=mu_u,
-            prec_x=px,
-            logdet_x=np.sum(np.log(np.diagonal(px, axis1=-2, axis2=-1)), axis=-1),
-            gain=gain,
-            chol_c=lc,
-            prec_c=pc,
-            logdet_c=np.sum(np.log(np.diagonal(pc, axis1=-2, axis2=-1)), axis=-1),
-        )
+        self.covariances_ = np.asarray(covariances, float)
+        self.n_components_ = len(self.weights_)
+        self._mu_x = mu_x
+        self._frames = m.frames(mu_x)                               # (K, B, 2, 3)
+        self._cond = ConditionalGaussians(self.weights_, mu_u, self.covariances_, m.dim)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "_cond"):
@@ -315,30 +270,16 @@ class GFMMPrior:
     # -- conditioning -------------------------------------------------------------
     def _pose_coords(self, poses: np.ndarray) -> np.ndarray:
         """``l_k(x)`` for poses ``(N, B, 3)``: ``(K, N, D)``."""
-        c = self._cond
-        lg = sphere_log(c.mu_x[:, None], poses[None])                 # (K, N, B, 3)
-        full = np.einsum("knbd,kbjd->knbj", lg, c.frames)             # (K, N, B, 2)
+        lg = sphere_log(self._mu_x[:, None], poses[None])             # (K, N, B, 3)
+        full = np.einsum("knbd,kbjd->knbj", lg, self._frames)         # (K, N, B, 2)
         return self.manifold_.to_reduced(full)
-
-    def _log_resp(self, l: np.ndarray) -> np.ndarray:
-        """``log pi_k(x)`` from pose coordinates ``(K, N, D)``: ``(N, K)``."""
-        c = self._cond
-        w = l @ c.prec_x                                              # (K, N, D)
-        logp = -0.5 * np.sum(w * w, axis=-1) + (c.logdet_x + c.log_weights)[:, None]
-        logp = logp.T
-        return logp - logsumexp(logp, axis=1, keepdims=True)
 
     def condition(self, pose: np.ndarray) -> ConditionalMixture:
         """The conditional mixture ``p(v | x)`` for one pose ``(B, 3)``."""
         self._check_fitted()
         pose = self.manifold_.check_points(np.asarray(pose, float)[None], "pose")[0]
-        c = self._cond
-        s = self.velocity_scale
-        l = self._pose_coords(pose[None])                             # (K, 1, D)
-        logpi = self._log_resp(l)[0]
-        means = (c.mu_u + np.einsum("kij,kj->ki", c.gain, l[:, 0])) / s
-        return ConditionalMixture(self.manifold_, pose, logpi, means, c.chol_c / s,
-                                  c.prec_c * s, c.logdet_c + self.manifold_.dim * np.log(s))
+        l = self._pose_coords(pose[None])[:, 0]                       # (K, D)
+        return ConditionalMixture(self.manifold_, pose, *self._cond.for_point(l, self.velocity_scale))
 
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One next pose per current pose, each drawn from ``p(. | x_n)``.
@@ -354,16 +295,7 @@ class GFMMPrior:
         """
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
-        c = self._cond
-        n = poses.shape[0]
-        l = self._pose_coords(poses)                                  # (K, N, D)
-        logpi = self._log_resp(l)                                     # (N, K)
-        cdf = np.cumsum(np.exp(logpi), axis=1)
-        k = (rng.random(n)[:, None] * cdf[:, -1:] > cdf).sum(axis=1)
-        k = np.minimum(k, c.mu_u.shape[0] - 1)
-        ln = l[k, np.arange(n)]                                       # (N, D)
-        z = rng.standard_normal((n, self.manifold_.dim))
-        u = c.mu_u[k] + np.einsum("nij,nj->ni", c.gain[k], ln) + np.einsum("nij,nj->ni", c.chol_c[k], z)
+        u = self._cond.sample(self._pose_coords(poses), rng)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -374,15 +306,9 @@ class GFMMPrior:
         """
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        c = self._cond
         s = self.velocity_scale
         u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
-        l = self._pose_coords(poses)                                  # (K, N, D)
-        logpi = self._log_resp(l)                                     # (N, K)
-        r = u[None] - c.mu_u[:, None] - l @ np.swapaxes(c.gain, -1, -2)   # (K, N, D)
-        w = r @ c.prec_c
-        logn = -0.5 * np.sum(w * w, axis=-1) + c.logdet_c[:, None] - 0.5 * u.shape[1] * _LOG_2PI
-        return logsumexp(logn.T + logpi, axis=1) + self.manifold_.dim * np.log(s)
+        return self._cond.log_prob(u, self._pose_coords(poses)) + self.manifold_.dim * np.log(s)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""
@@ -429,6 +355,6 @@ class GFMMPrior:
         prior.n_train_ = meta.get("n_train", 0)
         try:
             prior._set_components(arrays["weights"], arrays["means"], arrays["covariances"])
-        except (KeyError, ValueError, np.linalg.LinAlgError) as exc:
+        except (KeyError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
             raise ValueError(f"{path}: corrupt GFMM model ({exc})") from exc
         return prior

@@ -1,0 +1,105 @@
+"""Baseline: a Euclidean Gaussian mixture on one tangent plane per bone (scikit-learn).
+
+What a practitioner would try first instead of a geodesic mixture: log-map every pose
+to a single tangent plane per bone, at the bone's Frechet mean, fit
+:class:`sklearn.mixture.GaussianMixture` on ``[y, s v]`` (pose coordinates, scaled
+velocity), and condition it on the pose exactly as the GFMM prior does
+(:class:`priors.conditional.ConditionalGaussians`).  With ``structure="bone"`` every
+bone gets its own mixture over its pose and velocity coordinates and the conditional is
+the product of the bones' conditionals (the per-bone block model); ``"full"`` fits one
+mixture over all coordinates.
+
+scikit-learn is an optional dependency (the ``bench`` extra); only this module needs it.
+``log_prob`` follows the convention of :mod:`priors.base` (density of the unscaled
+velocity, Jacobian of the scaling included).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from priors.base import check_pairs, resolve_manifold
+from priors.conditional import ConditionalGaussians
+from priors.manifold import BoneSpheres, frechet_mean
+
+__all__ = ["TangentGMMPrior"]
+
+
+class TangentGMMPrior:
+    """Conditional tangent-plane Gaussian mixture (scikit-learn), a benchmark baseline.
+
+    Parameters
+    ----------
+    manifold : BoneSpheres or callable or None
+        The pose manifold (its frames give the velocity coordinates).
+    n_components : int
+    structure : {"bone", "full"}
+    velocity_scale : float
+    reg_covar : float
+        scikit-learn's covariance regulariser (added to the diagonal).
+    random_state : int or None
+    """
+
+    def __init__(self, manifold=None, n_components: int = 20, structure: str = "bone",
+                 velocity_scale: float = 30.0, reg_covar: float = 1e-4, random_state=0) -> None:
+        self.manifold = manifold
+        self.n_components = n_components
+        self.structure = structure
+        self.velocity_scale = velocity_scale
+        self.reg_covar = reg_covar
+        self.random_state = random_state
+
+    def _groups(self, m: BoneSpheres) -> list[np.ndarray]:
+        if self.structure == "full":
+            return [np.arange(m.dim)]
+        if self.structure == "bone":
+            return [np.flatnonzero(m.coordinate_bones == b) for b in np.unique(m.coordinate_bones)]
+        raise ValueError(f"structure must be 'bone' or 'full', got {self.structure!r}")
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "TangentGMMPrior":
+        try:
+            from sklearn.mixture import GaussianMixture
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("TangentGMMPrior needs scikit-learn: pip install 'kinetrack[bench]'") from exc
+        poses, next_poses = check_pairs(None, poses, next_poses)
+        m = resolve_manifold(self.manifold, poses)
+        check_pairs(m, poses, next_poses)
+        mean = frechet_mean(poses, tol=1e-10)[0]                       # (B, 3)
+        # coordinates of the pose in the frame at the bone mean: a manifold whose
+        # reference is the mean has the same reduced layout
+        self.plane_ = BoneSpheres(mean, m.frames(mean), m.coords, names=m.names)
+        y = self.plane_.log(poses, np.broadcast_to(mean, poses.shape))
+        u = self.velocity_scale * m.log(next_poses, poses)
+        self.manifold_, self.mean_ = m, mean
+        self.groups_ = self._groups(m)
+        self.parts_ = []
+        for g in self.groups_:
+            gm = GaussianMixture(min(self.n_components, len(y)), covariance_type="full",
+                                 reg_covar=self.reg_covar, random_state=self.random_state)
+            gm.fit(np.hstack([y[:, g], u[:, g]]))
+            d = len(g)
+            self.parts_.append((gm.means_[:, :d], ConditionalGaussians(gm.weights_, gm.means_[:, d:],
+                                                                      gm.covariances_, d)))
+        return self
+
+    def _coords(self, poses):
+        y = self.plane_.log(poses, np.broadcast_to(self.mean_, poses.shape))
+        return [(g, y[None, :, g] - mx[:, None]) for g, (mx, _) in zip(self.groups_, self.parts_)]
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        poses = self.manifold_.check_points(poses)
+        u = np.empty((poses.shape[0], self.manifold_.dim))
+        for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
+            u[:, g] = cond.sample(l, rng)
+        return self.manifold_.exp(u / self.velocity_scale, poses)
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        u = self.velocity_scale * self.manifold_.log(next_poses, poses)
+        out = np.full(poses.shape[0], self.manifold_.dim * np.log(self.velocity_scale))
+        for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
+            out += cond.log_prob(u[:, g], l)
+        return out
+
+    @property
+    def n_components_(self) -> int:
+        return int(sum(c.n_components for _, c in self.parts_))
