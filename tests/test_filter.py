@@ -1,0 +1,147 @@
+"""The particle filter: it tracks, survives missing detections, and is reproducible."""
+import numpy as np
+import pytest
+
+from observations.camera import CameraRig
+from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
+from priors.diffusion import LocalDiffusion
+from tracker import body
+from tracker.dataset import pose_pairs, prepare
+from tracker.filter import InitialState, ParticleFilter
+from tracker.metrics import mpjpe, per_frame_error
+from tracker.root import ConstantVelocityRoot
+from tracker.synthetic import generate, make_subject
+
+
+@pytest.fixture(scope="module")
+def setup():
+    subj = make_subject(1)
+    train = [prepare(generate(subj, a, 6.0, 30.0, np.random.default_rng(i)), None)
+             for i, a in enumerate(["walk", "run", "wave"])]
+    prior = LocalDiffusion(body.fitted_pose_manifold).fit(*_xy(pose_pairs(train)))
+    test = prepare(generate(subj, "walk", 1.5, 30.0, np.random.default_rng(99)), None)
+    rig = CameraRig.default(4)
+    noise = DetectorNoise(sigma_px=2.0, dropout_rate=0.0, outlier_rate=0.0, swap_rate=0.0)
+    kp = simulate(test.positions, rig, noise, np.random.default_rng(5))
+    lik = KeypointLikelihood(rig, sigma_px=2.0, outlier_rate=0.01)
+    root = ConstantVelocityRoot().fit([(p.rotation, p.translation) for p in train])
+    return prior, test, kp, lik, root
+
+
+def _xy(pairs):
+    return pairs.poses, pairs.next_poses
+
+
+class GuidedPrior:
+    """A proposal centred on the true next pose (noise ``sigma`` rad): it isolates the
+    filter's weighting, estimation and resampling from the quality of a learned prior."""
+
+    def __init__(self, truth_dirs, manifold, sigma=0.03):
+        self.truth, self.manifold_, self.sigma, self.k = truth_dirs, manifold, sigma, 0
+
+    def sample(self, poses, rng):
+        self.k += 1
+        target = np.broadcast_to(self.truth[self.k], poses.shape)
+        v = self.manifold_.log(target, poses) + self.sigma * rng.standard_normal((len(poses), self.manifold_.dim))
+        return self.manifold_.exp(v, poses)
+
+
+def _run(setup, seed=0, n=200, kp=None, lik=None, known_root=True, guided=True, **kw):
+    prior, test, kp0, lik0, root = setup
+    if guided:
+        prior = GuidedPrior(test.directions, prior.manifold_)
+    pf = ParticleFilter(prior, lik or lik0, body.BodyModel(test.lengths), n, root_model=root, **kw)
+    init = InitialState.from_decomposition(test.rotation, test.translation, test.directions)
+    rt = (test.rotation, test.translation) if known_root else None
+    return pf.run(kp or kp0, init, np.random.default_rng(seed), root_truth=rt)
+
+
+def test_tracks_with_accurate_detections(setup):
+    res = _run(setup)
+    truth = setup[1].positions
+    err = mpjpe(res.estimates, truth)
+    assert err < 30.0, err
+    assert np.all(np.isfinite(res.estimates))
+    assert res.n_resamples > 0
+    # with a flat likelihood nothing is selected: weights stay uniform, no resampling
+    class Flat:
+        def log_likelihood(self, joints, uv, visible, confidence=None, temperature=1.0):
+            return np.zeros(len(joints))
+    flat = _run(setup, lik=Flat())
+    np.testing.assert_allclose(flat.ess, 200.0)
+    assert flat.n_resamples == 0
+
+
+def test_tracks_with_the_root_model(setup):
+    # a likelihood as broad as a real detector's errors (10 px) keeps several particles
+    # alive; with 2 px the weights collapse onto one particle every frame
+    lik = KeypointLikelihood(setup[3].rig, sigma_px=10.0, outlier_rate=0.01)
+    errs = [mpjpe(_run(setup, known_root=False, n=300, lik=lik, seed=s).estimates, setup[1].positions)
+            for s in range(3)]
+    assert np.mean(errs) < 40.0, errs
+
+
+def test_runs_with_a_learned_prior(setup):
+    res = _run(setup, guided=False, n=100)
+    assert np.all(np.isfinite(res.estimates))
+    # a blind random walk loses much of the motion, but stays near the body
+    assert mpjpe(res.estimates, setup[1].positions) < 200.0
+
+
+def test_missing_detections_produce_no_nan_and_tracking_recovers(setup):
+    prior, test, kp, lik, root = setup
+    hole = kp.visible.copy()
+    hole[:, 10:20] = False
+    kp2 = type(kp)(np.where(hole[..., None], kp.uv, np.nan), hole)
+    res = _run(setup, kp=kp2)
+    assert np.all(np.isfinite(res.estimates)) and np.all(np.isfinite(res.ess))
+    err = per_frame_error(res.estimates, test.positions)
+    assert err[35:].mean() < 40.0
+
+
+def test_degenerate_weights_keep_previous_weights(setup):
+    prior, test, kp, lik, root = setup
+
+    class Broken:
+        """Returns -inf or NaN for frames 5-9, else the real likelihood."""
+        def __init__(self):
+            self.calls = 0
+
+        def log_likelihood(self, joints, uv, visible, confidence=None, temperature=1.0):
+            self.calls += 1
+            if 6 <= self.calls <= 10:
+                return np.full(len(joints), -np.inf if self.calls % 2 else np.nan)
+            return lik.log_likelihood(joints, uv, visible)
+
+    res = _run(setup, lik=Broken())
+    assert res.degenerate[5:10].all() and not res.degenerate[:5].any()
+    assert np.all(np.isfinite(res.estimates))
+    assert np.all(res.log_evidence[5:10] == 0.0)
+
+
+def test_same_seed_same_estimates_other_seed_differs(setup):
+    a, b, c = _run(setup, seed=3, n=50), _run(setup, seed=3, n=50), _run(setup, seed=4, n=50)
+    np.testing.assert_array_equal(a.estimates, b.estimates)
+    assert np.abs(a.estimates - c.estimates).max() > 1e-6
+
+
+def test_annealing_raises_ess_after_weighting(setup):
+    plain = _run(setup, n=200, guided=False)
+    annealed = _run(setup, n=200, anneal_layers=3, guided=False)
+    assert np.all(np.isfinite(annealed.estimates))
+    assert np.median(annealed.ess) > np.median(plain.ess)
+
+
+def test_bad_input(setup):
+    prior, test, kp, lik, root = setup
+    with pytest.raises(ValueError, match="n_particles"):
+        ParticleFilter(prior, lik, body.BodyModel(test.lengths), 0)
+    with pytest.raises(ValueError, match="resampling"):
+        ParticleFilter(prior, lik, body.BodyModel(test.lengths), 10, resampling="magic")
+    pf = ParticleFilter(prior, lik, body.BodyModel(test.lengths), 10, root_model=root)
+    init = InitialState.from_decomposition(test.rotation, test.translation, test.directions)
+    short = type(kp)(kp.uv[:, :1], kp.visible[:, :1])
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        pf.run(short, init, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="keypoints"):
+        pf.run(type("K", (), {"uv": kp.uv[..., :1], "visible": kp.visible})(), init, np.random.default_rng(0))

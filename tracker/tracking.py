@@ -1,0 +1,277 @@
+"""Tracking experiments: one recording in one setting, and the comparison grid.
+
+A *scenario* says what the cameras see:
+
+============  =======  ==========  =======  ========  =====  ==========================
+name          cameras  noise (px)  dropout  outliers  swaps  meaning
+============  =======  ==========  =======  ========  =====  ==========================
+multiview     4        5           0.05     0.02      0.00   a calibrated studio
+monocular     1        5           0.05     0.02      0.00   one view: depth is ambiguous
+occluded      4        8           0.30     0.10      0.03   heavy occlusion and clutter
+============  =======  ==========  =======  ========  =====  ==========================
+
+"noise" is the mean per-axis pixel noise; per joint it follows COCO's keypoint sigmas
+(wrists and ankles noisier than hips).  The likelihood is matched to the simulated
+detector (:meth:`observations.keypoints.KeypointLikelihood.from_noise`).  Tracking starts
+from the true first pose; with ``root="known"`` the true root is given every frame, which
+isolates the pose prior (the default of the comparison), with ``root="model"`` a
+constant-velocity root model fitted on the training recordings moves it.
+
+Random streams: the detections and the filter draw from independent children of
+``numpy.random.SeedSequence(seed)``, so a seed fixes a run and the detections do not
+change with the prior or the particle count.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable, Sequence as Seq
+
+import numpy as np
+
+from observations.camera import CameraRig
+from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px, simulate
+from tracker.body import BodyModel
+from tracker.dataset import Prepared
+from tracker.filter import InitialState, ParticleFilter, TrackResult
+from tracker.metrics import mpjpe, per_frame_error
+from tracker.root import ConstantVelocityRoot
+
+__all__ = ["Scenario", "SCENARIOS", "detector_noise", "track_prepared", "fit_root_model", "run_grid",
+           "summarise", "write_outputs"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Camera count and detector errors of a tracking setting."""
+
+    name: str
+    cameras: int = 4
+    noise_px: float = 5.0
+    dropout: float = 0.05
+    outlier_rate: float = 0.02
+    swap_rate: float = 0.0
+
+
+SCENARIOS = {
+    "multiview": Scenario("multiview", 4, 5.0, 0.05, 0.02, 0.0),
+    "monocular": Scenario("monocular", 1, 5.0, 0.05, 0.02, 0.0),
+    "occluded": Scenario("occluded", 4, 8.0, 0.30, 0.10, 0.03),
+}
+
+
+def detector_noise(sc: Scenario) -> DetectorNoise:
+    """COCO-shaped per-joint noise whose mean is ``sc.noise_px``."""
+    base = coco_sigma_px()
+    return DetectorNoise(base * (sc.noise_px / base.mean()), sc.dropout, sc.outlier_rate, sc.swap_rate)
+
+
+def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
+    """Root noise fitted on training recordings (at their working rate)."""
+    return ConstantVelocityRoot().fit((p.rotation, p.translation) for p in prepared)
+
+
+def track_prepared(
+    prep: Prepared,
+    prior,
+    scenario: Scenario,
+    n_particles: int,
+    seed: int = 0,
+    root: str = "known",
+    root_model: ConstantVelocityRoot | None = None,
+    anneal_layers: int = 0,
+    max_frames: int | None = None,
+    rig: CameraRig | None = None,
+    keypoints=None,
+    logger=None,
+    init_noise: float = 0.0,
+) -> tuple[TrackResult, dict]:
+    """Track one prepared recording against simulated (or given) keypoints.
+
+    Returns
+    -------
+    result : TrackResult
+    summary : dict
+        ``mpjpe_mm``, ``mpjpe_root_aligned_mm``, ``ess_mean``, ``ess_min``, ``fps``,
+        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``.
+    """
+    if root not in ("known", "model"):
+        raise ValueError(f"root must be 'known' or 'model', got {root!r}")
+    if root == "model" and root_model is None:
+        raise ValueError("root='model' needs a fitted root model")
+    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
+    if t < 2:
+        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
+    truth = prep.positions[:t]
+    obs_seq, pf_seq = np.random.SeedSequence(seed).spawn(2)
+    rig = rig if rig is not None else CameraRig.default(scenario.cameras)
+    noise = detector_noise(scenario)
+    if keypoints is None:
+        keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
+        likelihood = KeypointLikelihood.from_noise(rig, noise)
+    else:
+        if keypoints.n_cameras != len(rig):
+            raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
+        likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
+    pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
+                        anneal_layers=anneal_layers, root_model=root_model if root == "model" else None)
+    init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
+    log = None
+    if logger is not None:
+        log = logger.filter_callback(rig, keypoints, truth)
+    res = pf.run(keypoints, init, np.random.default_rng(pf_seq), log=log, init_noise=init_noise,
+                 root_truth=(prep.rotation, prep.translation) if root == "known" else None, truth=truth)
+    summary = {
+        "frames": int(t),
+        "mpjpe_mm": mpjpe(res.estimates, truth),
+        "mpjpe_root_aligned_mm": mpjpe(res.estimates, truth, root_aligned=True),
+        "ess_mean": float(np.mean(res.ess)),
+        "ess_min": float(np.min(res.ess)),
+        "fps": res.fps,
+        "n_resamples": int(res.n_resamples),
+        "degenerate_frames": int(np.sum(res.degenerate)),
+        "log_evidence": float(np.sum(res.log_evidence)),
+    }
+    return res, summary
+
+
+# -- the comparison grid ----------------------------------------------------------------
+def _job(args):
+    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal = args
+    _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames)
+    return {"prior": kind, "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
+            "particles": n, "seed": seed, **s}
+
+
+def run_grid(
+    priors: dict,
+    tests: Seq[Prepared],
+    scenarios: Seq[str],
+    particles: Seq[int],
+    seeds: int,
+    root: str = "known",
+    root_model: ConstantVelocityRoot | None = None,
+    max_frames: int | None = 150,
+    anneal_layers: int = 0,
+    jobs: int = 1,
+    on_result: Callable[[dict, int, int], None] | None = None,
+) -> list[dict]:
+    """Track every test recording with every prior, particle count, scenario and seed.
+
+    ``on_result(row, done, total)`` is called as each run finishes (to save progress);
+    on ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
+    """
+    for name in scenarios:
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}; choose from {sorted(SCENARIOS)}")
+    if any(int(n) < 1 for n in particles):
+        raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
+    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers)
+            for sc in scenarios for kind, prior in priors.items() for n in particles
+            for seed in range(seeds) for p in tests]
+    rows: list[dict] = []
+    total = len(work)
+    try:
+        if jobs <= 1:
+            for w in work:
+                rows.append(_job(w))
+                if on_result:
+                    on_result(rows[-1], len(rows), total)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                futs = [ex.submit(_job, w) for w in work]
+                try:
+                    for f in as_completed(futs):
+                        rows.append(f.result())
+                        if on_result:
+                            on_result(rows[-1], len(rows), total)
+                except KeyboardInterrupt:
+                    for f in futs:
+                        f.cancel()
+                    raise
+    except KeyboardInterrupt:
+        pass
+    return rows
+
+
+def summarise(rows: Seq[dict]) -> dict:
+    """Mean and spread of MPJPE over seeds (each seed averaged over test recordings).
+
+    Returns ``{scenario: {prior: {particles: {"mean", "std", "n_seeds", "ess_mean", "fps"}}}}``.
+    """
+    out: dict = {}
+    keys = sorted({(r["scenario"], r["prior"], r["particles"]) for r in rows})
+    for sc, kind, n in keys:
+        sel = [r for r in rows if (r["scenario"], r["prior"], r["particles"]) == (sc, kind, n)]
+        by_seed: dict[int, list[float]] = {}
+        for r in sel:
+            by_seed.setdefault(r["seed"], []).append(r["mpjpe_mm"])
+        per_seed = np.array([np.mean(v) for v in by_seed.values()])
+        out.setdefault(sc, {}).setdefault(kind, {})[n] = {
+            "mean": float(per_seed.mean()),
+            "std": float(per_seed.std(ddof=1)) if len(per_seed) > 1 else 0.0,
+            "n_seeds": len(per_seed),
+            "ess_mean": float(np.mean([r["ess_mean"] for r in sel])),
+            "fps": float(np.mean([r["fps"] for r in sel])),
+        }
+    return out
+
+
+def markdown_table(summary: dict) -> str:
+    """MPJPE (mm, mean ± std over seeds): one row per prior and particle count."""
+    scen = list(summary)
+    lines = ["| Prior | Particles | " + " | ".join(f"{s} MPJPE (mm)" for s in scen) + " |",
+             "|---|---:|" + "---:|" * len(scen)]
+    kinds = sorted({k for s in scen for k in summary[s]})
+    parts = sorted({n for s in scen for k in summary[s] for n in summary[s][k]})
+    for k in kinds:
+        for n in parts:
+            cells = []
+            for s in scen:
+                c = summary[s].get(k, {}).get(n)
+                cells.append("-" if c is None else f"{c['mean']:.1f} ± {c['std']:.1f}")
+            lines.append(f"| {k} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def plot_summary(summary: dict, path: Path) -> Path:
+    """``mpjpe_vs_particles.png``: one panel per scenario, one line per prior."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scen = list(summary)
+    fig, axes = plt.subplots(1, len(scen), figsize=(4.5 * len(scen), 3.8), squeeze=False)
+    for ax, s in zip(axes[0], scen):
+        for kind, cells in sorted(summary[s].items()):
+            ns = sorted(cells)
+            ax.errorbar(ns, [cells[n]["mean"] for n in ns], yerr=[cells[n]["std"] for n in ns],
+                        marker="o", capsize=3, label=kind)
+        ax.set_xscale("log")
+        ax.set_xlabel("particles")
+        ax.set_ylabel("MPJPE (mm)")
+        ax.set_title(s)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_outputs(rows: Seq[dict], out_dir: Path, config: dict) -> dict:
+    """``results.json``, ``results.md`` and ``mpjpe_vs_particles.png`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    summary = summarise(rows)
+    (out_dir / "results.json").write_text(json.dumps(
+        {"config": config, "runs": list(rows), "summary": summary}, indent=2, default=float))
+    md = markdown_table(summary) if rows else "(no finished runs)"
+    (out_dir / "results.md").write_text(md + "\n")
+    if rows:
+        plot_summary(summary, out_dir / "mpjpe_vs_particles.png")
+    return summary
