@@ -142,7 +142,7 @@ def cmd_loglik(args) -> int:
     seqs = load_recordings(args.data, list(args.train) + list(args.test), args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
     test = _prepared([s for s in seqs if s.subject in set(args.test)], args.fps)
-    rows, info = loglik_table(train, test, kinds=args.priors, fps=args.fps, subsample=args.subsample,
+    rows, _, info = loglik_table(train, test, kinds=args.priors, fps=args.fps, subsample=args.subsample,
                               max_components=args.max_components, covariance=args.covariance,
                               seed=args.seed, verbose=1, log=_info)
     print(format_table(rows))
@@ -153,6 +153,222 @@ def cmd_loglik(args) -> int:
                                         "train": args.train, "test": args.test, "fps": args.fps},
                                        indent=2))
         print(f"wrote {json_out}")
+    return 0
+
+
+# -- tracking -----------------------------------------------------------------------
+PRIOR_CHOICES = ("diffusion", "local", "gfmm", "sklearn")
+
+
+def _fit_named_prior(kind, pairs, args, log=_info):
+    """Fit a prior by name on pose pairs (``sklearn``: the tangent-plane baseline)."""
+    from tracker.experiments import fit_prior
+
+    log(f"fitting {kind} on {len(pairs.poses)} pose pairs")
+    if kind == "sklearn":
+        from priors.tangent_gmm import TangentGMMPrior
+        from tracker import body
+
+        return TangentGMMPrior(body.fitted_pose_manifold, n_components=20, structure="bone",
+                               random_state=args.seed).fit(pairs.poses, pairs.next_poses)
+    return fit_prior(kind, pairs, fps=args.fps, subsample=args.subsample,
+                     max_components=args.max_components, covariance=args.covariance,
+                     seed=args.seed, verbose=1 if kind == "gfmm" else 0)
+
+
+def _progress_bar(label: str):
+    """A one-line progress display on stderr for long loops."""
+    import time as _time
+
+    start = _time.perf_counter()
+
+    def show(done: int, total: int) -> None:
+        if not sys.stderr.isatty() and done not in (total,) and done % max(1, total // 10):
+            return
+        frac = done / max(total, 1)
+        el = _time.perf_counter() - start
+        eta = el / frac - el if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        end = "\n" if done >= total or not sys.stderr.isatty() else "\r"
+        print(f"{label} [{bar:<30}] {done}/{total}  {el:5.0f}s elapsed, ~{eta:4.0f}s left",
+              end=end, file=sys.stderr, flush=True)
+
+    return show
+
+
+def _scenario_from_args(args):
+    from tracker.tracking import Scenario
+
+    return Scenario("custom", args.cameras, args.noise_px, args.dropout, args.outlier_rate, args.swap_rate)
+
+
+def cmd_track(args) -> int:
+    from tracker import body
+    from tracker.dataset import pose_pairs, prepare
+    from tracker.io import load_sequence
+    from tracker.tracking import fit_root_model, track_prepared
+
+    if args.particles < 1:
+        raise ValueError(f"--particles must be at least 1, got {args.particles}")
+    rrd = _check_writable(args.rrd, "--rrd")
+    json_out = _check_writable(args.json, "--json")
+    seq = load_sequence(args.sequence, fps=args.seq_fps)
+    prep = prepare(seq, args.fps)
+    n_frames = len(prep.positions) if args.frames is None else min(args.frames, len(prep.positions))
+    if n_frames < 2:
+        raise ValueError(f"{args.sequence}: a sequence to track needs at least 2 frames, has {n_frames}")
+    rig = keypoints = None
+    if args.keypoints or args.rig:
+        if not (args.keypoints and args.rig):
+            raise ValueError("--keypoints and --rig go together")
+        from observations.camera import CameraRig
+        from observations.keypoints import Keypoints2D
+
+        rig = CameraRig.load(args.rig)
+        keypoints = Keypoints2D.load(args.keypoints)
+        if keypoints.n_cameras != len(rig):
+            raise ValueError(f"{args.keypoints}: {keypoints.n_cameras} cameras, {args.rig} has {len(rig)}")
+    model_file = args.prior.endswith(".npz")
+    if not model_file and args.prior not in PRIOR_CHOICES:
+        raise ValueError(f"--prior must be a model .npz or one of {PRIOR_CHOICES}, got {args.prior!r}")
+    train = None
+    if not model_file or args.root == "model":
+        seqs = load_recordings(args.data, args.train, args.fps)
+        if args.train is None:
+            seqs = [s for s in seqs if s.subject != seq.subject or not seq.subject]
+        if not seqs:
+            raise ValueError("no training recordings left (all belong to the tracked subject)")
+        train = _prepared(seqs, args.fps)
+    if model_file:
+        from priors.persist import load_prior
+
+        prior = load_prior(args.prior, bones=body.BONES)
+    else:
+        prior = _fit_named_prior(args.prior, pose_pairs(train), args)
+    root_model = fit_root_model(train) if args.root == "model" else None
+    res, summary = track_prepared(
+        prep, prior, _scenario_from_args(args), args.particles, seed=args.seed, root=args.root,
+        root_model=root_model, anneal_layers=args.anneal, max_frames=n_frames, rig=rig,
+        keypoints=keypoints, rrd=rrd, log_particles=args.log_particles,
+        progress=_progress_bar(f"tracking {prep.name}"))
+    print(f"{prep.name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}")
+    print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
+    print(f"  ESS mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
+          f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
+    print(f"  speed {summary['fps']:.1f} frames/s")
+    if rrd:
+        print(f"wrote {rrd}")
+    if json_out:
+        json_out.write_text(json.dumps({"sequence": args.sequence, "prior": args.prior,
+                                        "particles": args.particles, "seed": args.seed,
+                                        "root": args.root, **summary}, indent=2))
+        print(f"wrote {json_out}")
+    return 0
+
+
+def _run_comparison(priors, tests, args, out_dir: Path, config: dict) -> dict:
+    from tracker.tracking import run_grid, write_outputs
+
+    rows: list[dict] = []
+    bar = _progress_bar("tracking")
+
+    def on_result(row, done, total):
+        rows.append(row)
+        bar(done, total)
+        write_outputs(rows, out_dir, config)  # progress is on disk: Ctrl-C loses nothing
+
+    run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
+             root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
+             jobs=args.jobs, on_result=on_result)
+    config.pop("_root_model", None)
+    return write_outputs(rows, out_dir, config)
+
+
+def cmd_compare(args) -> int:
+    from tracker.dataset import pose_pairs
+    from tracker.tracking import SCENARIOS, fit_root_model, markdown_table
+
+    for k in args.priors:
+        if k not in PRIOR_CHOICES:
+            raise ValueError(f"--priors: unknown prior {k!r}; choose from {PRIOR_CHOICES}")
+    for sc in args.scenarios:
+        if sc not in SCENARIOS:
+            raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
+    if any(n < 1 for n in args.particles):
+        raise ValueError(f"--particles: counts must be >= 1, got {args.particles}")
+    if args.seeds < 1:
+        raise ValueError("--seeds must be at least 1")
+    overlap = set(args.train) & set(args.test)
+    if overlap:
+        raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _check_writable(str(out_dir / "results.json"), "--out")
+    seqs = load_recordings(args.data, list(args.train) + list(args.test), args.fps)
+    train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
+    tests = _prepared([s for s in seqs if s.subject in set(args.test)], args.fps)
+    if args.max_test is not None:
+        tests = tests[: args.max_test]
+    pairs = pose_pairs(train)
+    priors = {k: _fit_named_prior(k, pairs, args) for k in args.priors}
+    config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
+              "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
+              "root": args.root, "seeds": args.seeds, "anneal": args.anneal,
+              "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
+              "n_components": {k: getattr(p, "n_components_", None) for k, p in priors.items()}}
+    if args.root == "model":
+        config["_root_model"] = fit_root_model(train)
+    summary = _run_comparison(priors, tests, args, out_dir, config)
+    print(markdown_table(summary))
+    print(f"wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}, {out_dir / 'mpjpe_vs_particles.png'}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Fit the three priors on built-in motions (or ``--data``), track a held-out
+    recording with each, and write a table, a plot and a Rerun recording."""
+    import time as _time
+
+    from tracker.experiments import format_table, loglik_table
+    from tracker.tracking import SCENARIOS, markdown_table, track_prepared
+
+    t0 = _time.perf_counter()
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _check_writable(str(out_dir / "results.json"), "--out")
+    seqs = load_recordings(args.data, None, args.fps)
+    subjects = sorted({s.subject for s in seqs})
+    if len(subjects) < 2:
+        raise ValueError("the demo needs recordings of at least two subjects")
+    test_subject = args.test_subject or subjects[-1]
+    if test_subject not in subjects:
+        raise ValueError(f"--test-subject {test_subject!r}: not among {subjects}")
+    _info(f"{len(seqs)} recordings of {len(subjects)} subjects ({'real: ' + args.data if args.data else 'procedural'}); "
+          f"held out: {test_subject}")
+    train = _prepared([s for s in seqs if s.subject != test_subject], args.fps)
+    held = _prepared([s for s in seqs if s.subject == test_subject], args.fps)
+    rows, priors, info = loglik_table(train, held, fps=args.fps, subsample=args.subsample,
+                                      max_components=args.max_components, seed=args.seed, verbose=1,
+                                      log=_info)
+    table = format_table(rows)
+    print("Held-out log-likelihood per frame (higher is better):\n" + table + "\n")
+    (out_dir / "loglik.md").write_text(table + "\n")
+    order = {"walk": 0, "run": 1, "turn": 2}
+    test = sorted(held, key=lambda p: order.get(p.action, 9))[0]
+    args.scenarios, args.seeds, args.root, args.jobs = ["multiview"], 1, "known", 1
+    summary = _run_comparison(priors, [test], args, out_dir,
+                              {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
+                               "scenario": SCENARIOS["multiview"].__dict__})
+    print(f"Tracking {test.name} ({args.frames} frames, 4 cameras, known root), MPJPE in mm:\n"
+          + markdown_table(summary) + "\n")
+    rrd = out_dir / "gfmm_tracking.rrd"
+    n_rrd = max(args.particles)
+    _, s = track_prepared(test, priors["gfmm"], SCENARIOS["multiview"], n_rrd, seed=args.seed,
+                          max_frames=args.frames, rrd=rrd, log_particles=100)
+    print(f"GFMM with {n_rrd} particles: MPJPE {s['mpjpe_mm']:.1f} mm, {s['fps']:.0f} frames/s")
+    print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}")
+    print(f"open the recording with: rerun {rrd}")
+    print(f"done in {_time.perf_counter() - t0:.0f} s")
     return 0
 
 
@@ -202,6 +418,58 @@ def build_parser() -> argparse.ArgumentParser:
     ll.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"])
     ll.add_argument("--json", default=None)
     ll.set_defaults(func=cmd_loglik)
+
+    def common_track(q):
+        q.add_argument("--anneal", type=int, default=0, help="annealing layers per frame")
+        q.add_argument("--root", choices=["known", "model"], default="known",
+                       help="known: the true root each frame (isolates the pose prior); "
+                            "model: a constant-velocity root model fitted on the training data")
+
+    tr = sub.add_parser("track", help="track one recording against simulated or given 2D keypoints")
+    common_fit(tr)
+    common_track(tr)
+    tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
+    tr.add_argument("--prior", required=True, help="MODEL.npz, or diffusion|local|gfmm|sklearn to fit now")
+    tr.add_argument("--train", nargs="+", default=None,
+                    help="training subjects when fitting now (default: all but the tracked subject)")
+    tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
+    tr.add_argument("--particles", type=int, default=500)
+    tr.add_argument("--cameras", type=int, default=4)
+    tr.add_argument("--noise-px", type=float, default=5.0)
+    tr.add_argument("--dropout", type=float, default=0.1)
+    tr.add_argument("--outlier-rate", type=float, default=0.05)
+    tr.add_argument("--swap-rate", type=float, default=0.0)
+    tr.add_argument("--frames", type=int, default=None, help="track only the first N frames")
+    tr.add_argument("--keypoints", default=None, help="real detections (Keypoints2D .npz)")
+    tr.add_argument("--rig", default=None, help="camera rig JSON for --keypoints")
+    tr.add_argument("--rrd", default=None, help="write a Rerun recording")
+    tr.add_argument("--log-particles", type=int, default=100)
+    tr.add_argument("--json", default=None)
+    tr.set_defaults(func=cmd_track)
+
+    cmp_ = sub.add_parser("compare", help="priors x particle counts x scenarios x seeds")
+    common_fit(cmp_)
+    common_track(cmp_)
+    cmp_.add_argument("--train", nargs="+", required=True)
+    cmp_.add_argument("--test", nargs="+", required=True)
+    cmp_.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"])
+    cmp_.add_argument("--particles", type=_csv(int), default=[50, 100, 200, 500, 1000])
+    cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "monocular", "occluded"])
+    cmp_.add_argument("--seeds", type=int, default=3)
+    cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
+    cmp_.add_argument("--max-test", type=int, default=None, help="at most this many test recordings")
+    cmp_.add_argument("--jobs", type=int, default=1)
+    cmp_.add_argument("--out", required=True)
+    cmp_.set_defaults(func=cmd_compare)
+
+    demo = sub.add_parser("demo", help="the whole pipeline on built-in motions (or --data)")
+    common_fit(demo)
+    demo.add_argument("--out", default="kinetrack-demo")
+    demo.add_argument("--test-subject", default=None)
+    demo.add_argument("--particles", type=_csv(int), default=[50, 200, 500])
+    demo.add_argument("--frames", type=int, default=150)
+    demo.add_argument("--anneal", type=int, default=0)
+    demo.set_defaults(func=cmd_demo)
 
     return p
 

@@ -80,17 +80,19 @@ def loglik_table(
     verbose: int = 0,
     log: Callable[[str], None] | None = None,
     **gfmm_params,
-) -> tuple[list[TableRow], dict]:
+) -> tuple[list[TableRow], dict, dict]:
     """Fit every prior on ``train`` and score it on ``train`` and ``test``.
 
     Returns
     -------
     rows : list of TableRow
+    priors : dict
+        The fitted priors by kind.
     info : dict
         ``dropped_train`` and ``dropped_test``: pairs dropped as implausible steps.
     """
     tr, te = pose_pairs(train), pose_pairs(test)
-    rows = []
+    rows, priors = [], {}
     for kind in kinds:
         if log:
             log(f"fitting {METHOD_NAMES.get(kind, kind)} on {len(tr.poses)} pairs")
@@ -98,6 +100,7 @@ def loglik_table(
         prior = fit_prior(kind, tr, fps=fps, subsample=subsample, max_components=max_components,
                           covariance=covariance, seed=seed, verbose=verbose, **gfmm_params)
         secs = time.perf_counter() - t0
+        priors[kind] = prior
         n_train = getattr(prior, "n_train_", len(tr.poses))
         rows.append(TableRow(
             method=METHOD_NAMES.get(kind, kind), kind=kind, n_train=int(n_train), n_test=len(te.poses),
@@ -105,7 +108,7 @@ def loglik_table(
             test_loglik=float(np.mean(score_prior(prior, te))),
             n_clusters=getattr(prior, "n_components_", None), fit_seconds=secs,
         ))
-    return rows, {"dropped_train": tr.n_dropped, "dropped_test": te.n_dropped}
+    return rows, priors, {"dropped_train": tr.n_dropped, "dropped_test": te.n_dropped}
 
 
 def format_table(rows: Seq[TableRow]) -> str:

@@ -24,10 +24,8 @@ change with the prior or the particle count.
 from __future__ import annotations
 
 import json
-import os
-import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence as Seq
 
@@ -38,7 +36,7 @@ from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma
 from tracker.body import BodyModel
 from tracker.dataset import Prepared
 from tracker.filter import InitialState, ParticleFilter, TrackResult
-from tracker.metrics import mpjpe, per_frame_error
+from tracker.metrics import mpjpe
 from tracker.root import ConstantVelocityRoot
 
 __all__ = ["Scenario", "SCENARIOS", "detector_noise", "track_prepared", "fit_root_model", "run_grid",
@@ -87,8 +85,10 @@ def track_prepared(
     max_frames: int | None = None,
     rig: CameraRig | None = None,
     keypoints=None,
-    logger=None,
+    rrd: str | Path | None = None,
+    log_particles: int = 100,
     init_noise: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -112,6 +112,12 @@ def track_prepared(
     noise = detector_noise(scenario)
     if keypoints is None:
         keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
+    elif keypoints.n_frames < t:
+        raise ValueError(f"keypoints have {keypoints.n_frames} frames, the recording {t}")
+    elif keypoints.n_frames > t:
+        conf = getattr(keypoints, "confidence", None)
+        keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
+                                    None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood.from_noise(rig, noise)
     else:
         if keypoints.n_cameras != len(rig):
@@ -120,11 +126,19 @@ def track_prepared(
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
                         anneal_layers=anneal_layers, root_model=root_model if root == "model" else None)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
-    log = None
-    if logger is not None:
-        log = logger.filter_callback(rig, keypoints, truth)
-    res = pf.run(keypoints, init, np.random.default_rng(pf_seq), log=log, init_noise=init_noise,
-                 root_truth=(prep.rotation, prep.translation) if root == "known" else None, truth=truth)
+    logger = None
+    if rrd is not None:
+        from tracker.rerun_log import RerunLogger
+
+        logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=prep.fps)
+        logger.set_keypoints(keypoints.uv, keypoints.visible)
+    try:
+        res = pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
+                     root_truth=(prep.rotation[:t], prep.translation[:t]) if root == "known" else None,
+                     truth=truth, progress=progress)
+    finally:
+        if logger is not None:
+            logger.close()
     summary = {
         "frames": int(t),
         "mpjpe_mm": mpjpe(res.estimates, truth),
