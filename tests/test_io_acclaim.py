@@ -229,7 +229,8 @@ def test_fast_and_line_readers_agree(mini, tmp_path):
     (tmp_path / "mixed.amc").write_bytes(text.encode())
     ref = read_amc(d / "take.amc", sk, fast=False)
     data = (d / "take.amc").read_bytes()
-    assert acclaim._amc_fast(data.splitlines(), data, 1, sk) is not None  # the fast path ran
+    start, _ = acclaim._amc_header(data.splitlines(), "take.amc")
+    assert acclaim._amc_fast(data.splitlines(), data, start, sk) is not None  # fast path ran
     for path in (d / "take.amc", tmp_path / "mixed.amc"):
         got = read_amc(path, sk)
         np.testing.assert_array_equal(got.frames, ref.frames)
