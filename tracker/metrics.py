@@ -80,7 +80,9 @@ def mpjpe(estimate: np.ndarray, truth: np.ndarray, root_aligned: bool = False) -
     return float(joint_errors(estimate, truth, root_aligned).mean())
 
 
-def per_joint_error(estimate: np.ndarray, truth: np.ndarray, root_aligned: bool = False) -> np.ndarray:
+def per_joint_error(
+    estimate: np.ndarray, truth: np.ndarray, root_aligned: bool = False
+) -> np.ndarray:
     """Mean error of each joint over the frames, ``(J,)`` millimetres.
 
     Parameters as :func:`joint_errors`.
@@ -88,7 +90,9 @@ def per_joint_error(estimate: np.ndarray, truth: np.ndarray, root_aligned: bool 
     return joint_errors(estimate, truth, root_aligned).mean(axis=0)
 
 
-def per_frame_error(estimate: np.ndarray, truth: np.ndarray, root_aligned: bool = False) -> np.ndarray:
+def per_frame_error(
+    estimate: np.ndarray, truth: np.ndarray, root_aligned: bool = False
+) -> np.ndarray:
     """Mean error over the joints of each frame, ``(T,)`` millimetres.
 
     Parameters as :func:`joint_errors`.
