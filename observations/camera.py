@@ -543,7 +543,8 @@ class CameraRig:
             work = _Work(len(self), X.shape, dtype)
         else:
             if key not in self._work:
-                self._work.clear()  # keep one shape: a tracker uses one particle count
+                while len(self._work) >= 2:  # a tracker needs a chunk shape and a remainder
+                    self._work.pop(next(iter(self._work)))
                 self._work[key] = _Work(len(self), X.shape, dtype)
             work = self._work[key]
         return _project_inplace(self._stacks[dtype], X, Y, Z, work)

@@ -57,6 +57,9 @@ __all__ = [
 #: for limbs and hips, 1.75 px for the head.
 DEFAULT_SCALE_PX = 50.0
 
+#: Particles per block in the likelihood (the scratch planes of a block fit in cache).
+_CHUNK = 2048
+
 #: Joints of the two limb pairs a swap exchanges: legs, arms (left indices, right indices).
 _LIMBS = (((1, 2, 3), (4, 5, 6)), ((9, 10, 11), (12, 13, 14)))
 
@@ -418,6 +421,7 @@ class KeypointLikelihood:
         if dt not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(f"dtype: expected float32 or float64, got {dtype!r}")
         self.rig = rig
+        self.chunk = _CHUNK
         self.sigma_px = _sigma_array(sigma_px, None)
         self.outlier_rate = eps
         self.dtype = dt
@@ -534,8 +538,15 @@ class KeypointLikelihood:
         if not weight.any():
             return np.zeros(joints.shape[0])
         C, J = weight.shape
-        terms = self._softplus_terms(joints, uv).reshape(C * J, -1)
-        out = (weight.reshape(1, C * J).astype(self.dtype) @ terms)[0].astype(float)
+        w = weight.reshape(C * J).astype(self.dtype)
+        out = np.empty(joints.shape[0])
+        # Blocks of particles keep the scratch planes in cache (several times faster for
+        # 10,000 particles); einsum's own loop, not BLAS, whose threads stall when the
+        # other cores are busy.
+        for start in range(0, joints.shape[0], self.chunk):
+            block = slice(start, start + self.chunk)
+            terms = self._softplus_terms(joints[block], uv).reshape(C * J, -1)
+            out[block] = np.einsum("k,kn->n", w, terms)
         out += float((weight * self._log_floor[:, None]).sum())
         if temperature != 1.0:
             out /= temperature

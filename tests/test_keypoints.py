@@ -420,7 +420,7 @@ def test_loglik_rejects_bad_input(rig):
         KeypointLikelihood(rig, dtype="float16")
 
 
-def test_particle_count_can_change_between_calls(rig):
+def test_particle_count_and_blocking_do_not_change_the_result(rig):
     uv = rig.project(POSE)
     vis = np.ones((4, 15), bool)
     lik = KeypointLikelihood(rig)
@@ -429,3 +429,5 @@ def test_particle_count_can_change_between_calls(rig):
     full = lik.log_likelihood(big, uv, vis)
     np.testing.assert_allclose(lik.log_likelihood(big[:5], uv, vis), full[:5], rtol=1e-6)
     np.testing.assert_allclose(lik.log_likelihood(big, uv, vis), full, rtol=0)
+    lik.chunk = 10  # blocks of particles, with a remainder of 4
+    np.testing.assert_allclose(lik.log_likelihood(big, uv, vis), full, rtol=1e-6)
