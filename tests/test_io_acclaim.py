@@ -14,7 +14,7 @@ from tracker.io import acclaim, cache as io_cache
 from tracker.io import CacheWarning, TruncatedFrameWarning, load_amc, load_sequence, read_amc, read_asf
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
-            Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap")
+            Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()
 needs_data = pytest.mark.skipif(not (DATA / "index.csv").is_file(),
                                 reason=f"shared mocap corpus not found at {DATA}")
 M = 0.0254 / 0.45  # metres per Acclaim unit at ":units length 0.45"

@@ -58,16 +58,16 @@ def load_npz(path: str | Path, fps: float | None = None) -> Sequence:
         raise FileNotFoundError(f"npz file not found: {src}")
     try:
         with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in ("positions", "fps", "metadata") if k not in z.files]
-            if missing:
-                raise ValueError(f"{src}: not a kinetrack sequence (missing {', '.join(missing)})")
-            positions = z["positions"]
-            stored_fps = float(z["fps"])
-            text = str(z["metadata"])
-    except ValueError:
-        raise
+            files = set(z.files)
+            arrays = {k: z[k] for k in ("positions", "fps", "metadata") if k in files}
     except Exception as exc:
         raise ValueError(f"{src}: not a readable .npz file ({exc})") from None
+    missing = [k for k in ("positions", "fps", "metadata") if k not in arrays]
+    if missing:
+        raise ValueError(f"{src}: not a kinetrack sequence (missing {', '.join(missing)})")
+    positions = arrays["positions"]
+    stored_fps = float(arrays["fps"])
+    text = str(arrays["metadata"])
     try:
         meta = json.loads(text)
     except json.JSONDecodeError as exc:
