@@ -108,14 +108,20 @@ def main(argv=None) -> None:
         return [cv2.projectPoints(points, *p)[0] for p in cv_params]
 
     t_cv = timings(project_cv, args.repeats // 2)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    t_cv1 = timings(project_cv, args.repeats // 2)
+    cv2.setNumThreads(threads)
     X, Y, Z = np.ascontiguousarray(points.T, dtype=np.float32)
     t_hot = timings(lambda: rig._project_planes(X, Y, Z, reuse=True), args.repeats // 2)
     ours = rig.project(points)
     ref = np.stack([r.reshape(-1, 2) for r in project_cv()])
     print(f"  numpy float64 (CameraRig.project)   {fmt(t_np)}")
     print(f"  numpy float32 (likelihood hot path) {fmt(t_hot)}")
-    print(f"  cv2.projectPoints x {len(rig)}             {fmt(t_cv)}")
-    print(f"  speed-up of numpy float64 over OpenCV (medians): {np.median(t_cv) / np.median(t_np):.1f}x")
+    print(f"  cv2.projectPoints x {len(rig)} ({threads} threads) {fmt(t_cv)}")
+    print(f"  cv2.projectPoints x {len(rig)} (1 thread)  {fmt(t_cv1)}")
+    best_cv = min(np.median(t_cv), np.median(t_cv1))
+    print(f"  speed-up of numpy float64 over the faster OpenCV setting (medians): {best_cv / np.median(t_np):.1f}x")
     print(f"  max |numpy - OpenCV| = {np.abs(ours - ref).max():.2e} px "
           f"(distortion k1 = {', '.join(f'{c.dist[0]:.3f}' for c in rig)})")
 

@@ -207,7 +207,9 @@ class Camera:
         label = f"camera {name!r}"
         K = _as_float_array(K, (3, 3), f"{label}: K")
         if K[1, 0] != 0.0 or K[2, 0] != 0.0 or K[2, 1] != 0.0 or K[2, 2] != 1.0:
-            raise ValueError(f"{label}: K must have the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
+            raise ValueError(
+                f"{label}: K must have the form [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}"
+            )
         if K[0, 0] <= 0.0 or K[1, 1] <= 0.0:
             raise ValueError(f"{label}: K focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
         R = _as_float_array(R, (3, 3), f"{label}: R")
@@ -407,6 +409,11 @@ class CameraRig:
         self.sizes = np.array([c.size for c in cameras], dtype=float)  # (C, 2)
         self.image_areas = self.sizes.prod(axis=1)  # (C,)
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_work"] = {}  # scratch planes are not worth pickling (rigs go to worker processes)
+        return state
+
     # -- container ----------------------------------------------------------------------
     def __len__(self) -> int:
         return len(self.cameras)
@@ -448,14 +455,16 @@ class CameraRig:
         measured from +z towards +x), ``radius`` metres from the vertical through the
         origin and ``height`` metres above the ground, looking at ``target``; 1000 x 1000 px,
         focal ``focal_px``, principal point at the image centre.  With ``distortion`` each
-        camera gets a small barrel distortion of Human3.6M's magnitude (``k1`` near -0.2,
-        about 3 % radial at the middle of an image edge, 4-5 % in the corners) that differs slightly from
-        camera to camera; the map stays monotone over the whole image.
+        camera gets a small barrel distortion of Human3.6M's magnitude (``k1`` near -0.2:
+        about 3 % radial at the middle of an image edge, 4-5 % in the corners) that differs
+        slightly from camera to camera; the map stays monotone over the whole image.
 
-        Coverage: with the defaults (4.5 m, 1150 px) a standing person is fully visible in
-        all four views within about 1.25 m of the origin and in at least one view up to
-        3 m; a person 1.5 m or more from the centre can be fully visible in only one view.
-        For recordings that roam further use :meth:`covering`.
+        Coverage: with the defaults (4.5 m, 1150 px) a standing person (a cylinder of
+        0.4 m radius, 1.9 m tall) is fully inside all four images within 1.25 m of the
+        origin, inside at least three at 1.5 m, and from 1.75 m out to 3 m in only one
+        image at some positions (the nearest camera is too close to see the whole body,
+        and the person leaves the field of view of others).  The shared recordings roam
+        up to 3 m from the origin: for them use :meth:`covering`.
         """
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")
@@ -584,7 +593,9 @@ class CameraRig:
             "format": RIG_FORMAT,
             "version": RIG_VERSION,
             "units": {"translation": "metres", "intrinsics": "pixels"},
-            "convention": "OpenCV: Xc = R X + t (world -> camera); dist = [k1, k2, p1, p2, k3]; size = [width, height]",
+            "convention": (
+                "OpenCV: Xc = R X + t (world -> camera); dist = [k1, k2, p1, p2, k3]; size = [width, height]"
+            ),
             "cameras": [c.to_dict() for c in self.cameras],
         }
 

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 
 import cv2
 import numpy as np
@@ -214,3 +215,13 @@ def test_malformed_rig_json_names_the_file_and_field(tmp_path):
         CameraRig.load(write({"cameras": []}))
     with pytest.raises(FileNotFoundError, match="missing.json"):
         CameraRig.load(tmp_path / "missing.json")
+
+
+def test_rig_pickles_without_its_scratch_buffers():
+    rig = CameraRig.default(3)
+    pts = np.random.default_rng(5).normal([0, 1, 0], 1, (40, 3))
+    rig._project_planes(*pts.T.astype(np.float32).copy(), reuse=True)
+    assert rig._work
+    back = pickle.loads(pickle.dumps(rig))
+    assert back == rig and not back._work
+    np.testing.assert_array_equal(back.project(pts), rig.project(pts))

@@ -114,6 +114,13 @@ def test_dropout_outlier_and_swap_rates(rig):
     legs_swapped = kp.swapped[..., 2] | kp.swapped[..., 5]
     sw = kp.swapped[..., 2] & ~kp.outlier[..., 2]
     assert np.all(np.linalg.norm(kp.uv[..., 2, :][sw] - true_uv[..., 5, :][sw], axis=-1) < 8.0)
+    sw_right = kp.swapped[..., 5] & ~kp.outlier[..., 5]
+    assert sw_right.sum() > 100
+    assert np.all(np.linalg.norm(kp.uv[..., 5, :][sw_right] - true_uv[..., 2, :][sw_right], axis=-1) < 8.0)
+    both = kp.visible[..., 2] & kp.visible[..., 5]
+    np.testing.assert_array_equal(kp.swapped[..., 2][both], kp.swapped[..., 5][both])  # whole limb pairs
+    three = both & kp.visible[..., 3]
+    np.testing.assert_array_equal(kp.swapped[..., 2][three], kp.swapped[..., 3][three])
     frames = kp.visible[..., 2] & kp.visible[..., 5]
     assert abs(legs_swapped[frames].mean() - 0.15) < 4 * np.sqrt(0.15 * 0.85 / frames.sum())
     assert not kp.swapped[..., [0, 7, 8]].any()  # pelvis, neck, head have no side
