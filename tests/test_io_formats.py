@@ -50,6 +50,10 @@ def test_sequence_validation_names_the_source_and_frame():
     bad[3, 7, 1] = np.inf
     with pytest.raises(ValueError, match=r"frame 3"):
         Sequence(bad, 30, source="walk.amc")
+    bad = p.copy()
+    bad[5, body.JOINT_INDEX["lelbow"]] = bad[5, body.JOINT_INDEX["lshoulder"]]
+    with pytest.raises(ValueError, match=r"walk\.amc: frame 5: bone 'lupperarm' has zero length"):
+        Sequence(bad, 30, source="walk.amc")
     with pytest.raises(ValueError, match=r"shape \(T, 15, 3\)"):
         Sequence(p[:, :14], 30, source="x")
     with pytest.raises(ValueError, match="empty"):
@@ -339,11 +343,17 @@ def test_h36m_cdf_written_by_the_test(tmp_path):
     r = load_sequence(d / "Walking 1.cdf")
     np.testing.assert_allclose(r.positions, s.positions, atol=1e-9)
     assert (r.fps, r.subject, r.action, r.n_frames) == (50.0, "S9", "Walking 1", 7)
-    # Y up: the neck is above the pelvis when it is above in Z of the file
-    up = np.zeros((1, 32, 3))
-    up[0, 13, 2] = 500.0
-    write_pose_cdf(tmp_path / "up.cdf", up)
-    assert load_h36m(tmp_path / "up.cdf").positions[0, body.JOINT_INDEX["neck"], 1] == 0.5
+    # a person standing on the floor of the file (Z up, millimetres) stands up in Y
+    stand = np.zeros((1, 32, 3))
+    for joint, j in h36m.H36M_JOINTS.items():
+        side = {"l": -150.0, "r": 150.0}.get(joint[0], 0.0)
+        height = {"hip": 900, "knee": 500, "ankle": 80, "neck": 1450, "head": 1600,
+                  "shoulder": 1400, "elbow": 1100, "wrist": 850}[joint.lstrip("lr")]
+        stand[0, j] = [side, 0.0, height]
+    write_pose_cdf(tmp_path / "stand.cdf", stand)
+    up = load_h36m(tmp_path / "stand.cdf").positions[0]
+    np.testing.assert_allclose(up[:, 1], [0.9, 0.9, 0.5, 0.08, 0.9, 0.5, 0.08, 1.45, 1.6,
+                                          1.4, 1.1, 0.85, 1.4, 1.1, 0.85])
 
 
 def test_h36m_errors(tmp_path, monkeypatch):

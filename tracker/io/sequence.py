@@ -41,8 +41,9 @@ class Sequence:
     Raises
     ------
     ValueError
-        Wrong shape, no frames, NaN or infinite coordinates (naming the source and the
-        first bad frame), or a frame rate that is not a positive finite number.
+        Wrong shape, no frames, NaN or infinite coordinates, a zero-length bone (naming
+        the source and the first bad frame), or a frame rate that is not a positive
+        finite number.
     """
 
     positions: np.ndarray
@@ -56,8 +57,14 @@ class Sequence:
 
     def __post_init__(self) -> None:
         what = self.source or self.name or "sequence"
-        p = body.check_positions(self.positions, what)
-        self.positions = body.recentre_pelvis(p)
+        p = body.recentre_pelvis(body.check_positions(self.positions, what))
+        lengths = np.linalg.norm(p[:, body.BONE_CHILDREN] - p[:, body.BONE_PARENTS], axis=-1)
+        zero = lengths < 1e-6
+        if zero.any():
+            f, b = (int(i[0]) for i in np.nonzero(zero))
+            raise ValueError(f"{what}: frame {f}: bone '{body.BONES[b]}' has zero length "
+                             f"({int(zero.any(axis=1).sum())} such frames in all)")
+        self.positions = p
         try:
             fps = float(self.fps)
         except (TypeError, ValueError):
