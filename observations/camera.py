@@ -464,7 +464,9 @@ class CameraRig:
         origin, inside at least three at 1.5 m, and from 1.75 m out to 3 m in only one
         image at some positions (the nearest camera is too close to see the whole body,
         and the person leaves the field of view of others).  The shared recordings roam
-        up to 3 m from the origin: for them use :meth:`covering`.
+        up to 3 m from the origin; in about 1 % of their frames (up to a third of one
+        circling recording) this rig sees the whole body in fewer than two images.  For
+        them use :meth:`covering` (``covering(3.0)``: every frame in at least two).
         """
         if not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n: expected a positive integer, got {n!r}")

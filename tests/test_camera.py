@@ -225,3 +225,30 @@ def test_rig_pickles_without_its_scratch_buffers():
     back = pickle.loads(pickle.dumps(rig))
     assert back == rig and not back._work
     np.testing.assert_array_equal(back.project(pts), rig.project(pts))
+
+
+def _data_dir():
+    import os
+    from pathlib import Path
+
+    env = os.environ.get("KINETRACK_DATA")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+
+
+@pytest.mark.filterwarnings("ignore:.*is truncated")  # a known short last frame in the corpus
+def test_covering_rig_sees_every_shared_recording_in_two_views():
+    data = _data_dir()
+    if not (data / "index.csv").is_file():
+        pytest.skip(f"shared mocap data not found at {data} (set KINETRACK_DATA)")
+    load_sequence = pytest.importorskip("tracker.io").load_sequence
+    rigs = {"default": CameraRig.default(4), "covering": CameraRig.covering(3.0)}
+    seen = {k: 0 for k in rigs}
+    total = 0
+    for path in sorted(data.glob("*/*.amc")):
+        positions = load_sequence(path).positions[::8]
+        total += len(positions)
+        for name, rig in rigs.items():
+            seen[name] += int((rig.count_views(positions) >= 2).sum())
+    assert total > 5000
+    assert seen["covering"] == total  # every sampled frame, whole body, in >= 2 images
+    assert 0.9 * total < seen["default"] < total  # the Human3.6M-like rig misses some
