@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -444,9 +445,10 @@ def test_load_sequence_dispatch_and_errors(tmp_path):
 def test_convert_between_formats(tmp_path):
     s = synthetic(np.random.default_rng(12))
     save_npz(s, tmp_path / "a.npz")
-    out = convert(tmp_path / "a.npz", tmp_path / "b.bvh")
-    assert out.meta["bvh_max_error"] < 1e-9
-    convert(tmp_path / "b.bvh", tmp_path / "c.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # constant lengths: nothing to warn about
+        assert convert(tmp_path / "a.npz", tmp_path / "b.bvh") == tmp_path / "b.bvh"
+    assert convert(tmp_path / "b.bvh", str(tmp_path / "c.npz")) == tmp_path / "c.npz"
     np.testing.assert_allclose(load_npz(tmp_path / "c.npz").positions, s.positions, atol=1e-7)
     with pytest.raises(ValueError, match=r"can write \.npz or \.bvh"):
         convert(tmp_path / "a.npz", tmp_path / "a.csv")
@@ -457,8 +459,12 @@ def test_convert_between_formats(tmp_path):
 @needs_data
 def test_convert_real_amc(tmp_path):
     src = DATA / "cmu_87" / "87_backflip.amc"
-    s = convert(src, tmp_path / "flip.npz")
-    r = load_sequence(tmp_path / "flip.npz")
+    convert(src, tmp_path / "flip.npz")
+    s, r = load_sequence(src), load_sequence(tmp_path / "flip.npz")
     np.testing.assert_array_equal(r.positions, s.positions)
     assert (r.fps, r.subject, r.name) == (60.0, "cmu_87", "87_backflip")
     assert r.meta["converted_from"] == str(src)
+    with pytest.warns(UserWarning, match=r"median length, which moves joints by up to \d"):
+        convert(src, tmp_path / "flip.bvh")
+    np.testing.assert_allclose(body.decompose(load_sequence(tmp_path / "flip.bvh").positions)
+                               .directions, body.decompose(s.positions).directions, atol=1e-7)

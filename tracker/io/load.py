@@ -1,6 +1,7 @@
 """One entry point for every supported file type, and conversion between them."""
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 from tracker.io.acclaim import load_amc
@@ -49,7 +50,7 @@ def load_sequence(path: str | Path, fps: float | None = None, **kwargs) -> Seque
 
 
 def convert(in_path: str | Path, out_path: str | Path, fps: float | None = None,
-            **kwargs) -> Sequence:
+            **kwargs) -> Path:
     """Read ``in_path`` (any supported type) and write it to ``out_path`` (``.npz`` or ``.bvh``).
 
     Parameters
@@ -62,10 +63,10 @@ def convert(in_path: str | Path, out_path: str | Path, fps: float | None = None,
 
     Returns
     -------
-    Sequence
-        What was read (and written).  For ``.bvh`` output, bones whose length varies over
-        frames are written at their median length (see :func:`tracker.io.write_bvh`);
-        the largest resulting displacement in metres is in ``meta["bvh_max_error"]``.
+    Path
+        ``out_path``.  For ``.bvh`` output, bones whose length varies over frames are
+        written at their median length (see :func:`tracker.io.write_bvh`); a warning
+        gives the largest resulting joint displacement when it exceeds 0.1 mm.
     """
     out_path = Path(out_path)
     suffix = out_path.suffix.lower()
@@ -77,5 +78,9 @@ def convert(in_path: str | Path, out_path: str | Path, fps: float | None = None,
     if suffix == ".npz":
         save_npz(seq, out_path)
     else:
-        seq.meta["bvh_max_error"] = write_bvh(seq, out_path)
-    return seq
+        err = write_bvh(seq, out_path)
+        if err > 1e-4:
+            warnings.warn(f"{out_path}: BVH bones are rigid; bones of {in_path} whose length "
+                          f"varies were written at their median length, which moves joints by "
+                          f"up to {err * 1000:.1f} mm", stacklevel=2)
+    return out_path
