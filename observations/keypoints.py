@@ -3,10 +3,10 @@
 **Simulated detections** (:func:`simulate`).  The true joints are projected through every
 camera of a rig; then, per camera, frame and joint, independently and in this order:
 
-1. *left/right swap* -- with probability ``swap_rate`` per limb (each leg: hip, knee,
-   ankle; each arm: shoulder, elbow, wrist) the detector gives the left limb the right
-   limb's position and vice versa, both legs or both arms at once (the classic failure of a
-   2D detector on a person seen from behind or side-on);
+1. *left/right swap* -- with probability ``swap_rate``, drawn separately for the legs
+   (hip, knee, ankle) and for the arms (shoulder, elbow, wrist) of each camera and frame,
+   the two legs (or the two arms) exchange their labels: the classic failure of a 2D
+   detector on a person seen from behind or side-on;
 2. *pixel noise* -- isotropic Gaussian, per-axis standard deviation ``sigma_px[j]`` (by
    default proportional to COCO's keypoint sigmas, :data:`observations.coco.SIGMAS_15`);
 3. *outlier* -- with probability ``outlier_rate`` the detection is replaced by a point
@@ -61,7 +61,7 @@ DEFAULT_SCALE_PX = 50.0
 _CHUNK = 2048
 
 #: Joints of the two limb pairs a swap exchanges: legs, arms (left indices, right indices).
-_LIMBS = (((1, 2, 3), (4, 5, 6)), ((9, 10, 11), (12, 13, 14)))
+_LIMBS = tuple(tuple(zip(*LEFT_RIGHT_PAIRS[k : k + 3])) for k in (0, 3))
 
 
 def coco_sigma_px(scale_px: float = DEFAULT_SCALE_PX) -> np.ndarray:
@@ -291,7 +291,9 @@ class Keypoints2D:
         Layouts, the 17 -> 15 mapping and the choice of person are described in
         :mod:`observations.coco`.  Frame ``t`` of the result is image/frame id
         ``first_frame + t`` (default: the smallest id in any file); ``n_frames`` defaults
-        to reach the largest id.  Frames a camera has no detection for are invisible there.
+        to reach the largest id, and detections outside ``[first_frame, first_frame +
+        n_frames)`` are left out.  Frames a camera has no detection for are invisible
+        there.  The files must be in the order of the rig's cameras.
         """
         paths = [Path(p) for p in paths]
         if not paths:
