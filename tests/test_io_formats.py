@@ -320,7 +320,7 @@ def test_unmapped_or_unit_less_bvh_needs_help(tmp_path):
 
 
 def write_pose_cdf(path: Path, pose_zup_mm: np.ndarray) -> None:
-    cdflib = pytest.importorskip("cdflib")
+    pytest.importorskip("cdflib")
     from cdflib.cdfwrite import CDF
     T = pose_zup_mm.shape[0]
     flat = pose_zup_mm.reshape(1, T, -1)   # the layout of the Human3.6M files: (1, T, 96)
@@ -328,7 +328,6 @@ def write_pose_cdf(path: Path, pose_zup_mm: np.ndarray) -> None:
     cdf.write_var({"Variable": "Pose", "Data_Type": CDF.CDF_DOUBLE, "Num_Elements": 1,
                    "Rec_Vary": True, "Dim_Sizes": list(flat.shape[1:])}, var_data=flat)
     cdf.close()
-    del cdflib
 
 
 def test_h36m_cdf_written_by_the_test(tmp_path):
@@ -358,7 +357,7 @@ def test_h36m_cdf_written_by_the_test(tmp_path):
 
 
 def test_h36m_errors(tmp_path, monkeypatch):
-    cdflib = pytest.importorskip("cdflib")
+    pytest.importorskip("cdflib")
     from cdflib.cdfwrite import CDF
     cdf = CDF(str(tmp_path / "other.cdf"), delete=True)
     cdf.write_var({"Variable": "Angles", "Data_Type": CDF.CDF_DOUBLE, "Num_Elements": 1,
@@ -372,7 +371,6 @@ def test_h36m_errors(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "cdflib", None)
     with pytest.raises(ImportError, match=r"pip install 'kinetrack\[h36m\]'"):
         load_h36m(tmp_path / "short.cdf")
-    del cdflib
 
 
 # --------------------------------------------------------------------------- resampling
