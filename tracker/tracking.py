@@ -10,8 +10,15 @@ monocular     1        5           0.05     0.02      0.00   one view: depth is 
 occluded      4        8           0.30     0.10      0.03   heavy occlusion and clutter
 ============  =======  ==========  =======  ========  =====  ==========================
 
-"noise" is the mean per-axis pixel noise; per joint it follows COCO's keypoint sigmas
-(wrists and ankles noisier than hips).  The likelihood is matched to the simulated
+"noise" is the mean per-axis pixel noise; per joint it follows the proportions of COCO's
+keypoint sigmas (hips the loosest, the head the tightest).
+
+**Capture volume.**  Simulated detections come from the rig
+:meth:`observations.camera.CameraRig.covering` (``n`` cameras placed so that a person
+anywhere within 3 m of the centre is seen whole), and a recording is first shifted
+horizontally so that the middle of its tracked root path is the centre of the volume.
+The shift moves nothing a pose prior sees.  Real detections (``keypoints`` with their
+``rig``) are used as they are.  The likelihood is matched to the simulated
 detector (:meth:`observations.keypoints.KeypointLikelihood.from_noise`).  Tracking starts
 from the true first pose; with ``root="known"`` the true root is given every frame, which
 isolates the pose prior (the default of the comparison), with ``root="model"`` a
@@ -25,7 +32,7 @@ from __future__ import annotations
 
 import json
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence as Seq
 
@@ -68,6 +75,27 @@ def detector_noise(sc: Scenario) -> DetectorNoise:
     return DetectorNoise(base * (sc.noise_px / base.mean()), sc.dropout, sc.outlier_rate, sc.swap_rate)
 
 
+_RIGS: dict[int, CameraRig] = {}
+
+
+def capture_rig(n_cameras: int) -> CameraRig:
+    """The simulation rig with ``n_cameras`` covering a 3 m capture volume (cached)."""
+    if n_cameras < 1:
+        raise ValueError(f"cameras must be at least 1, got {n_cameras}")
+    if n_cameras not in _RIGS:
+        _RIGS[n_cameras] = CameraRig.covering(3.0, n=n_cameras, min_views=min(2, n_cameras))
+    return _RIGS[n_cameras]
+
+
+def centred(prep: Prepared, n_frames: int | None = None) -> Prepared:
+    """The recording shifted horizontally (x, z) so that the middle of the range of its
+    root path over the first ``n_frames`` frames is the origin."""
+    t = prep.translation[:n_frames]
+    shift = np.zeros(3)
+    shift[[0, 2]] = 0.5 * (t[:, [0, 2]].min(axis=0) + t[:, [0, 2]].max(axis=0))
+    return replace(prep, positions=prep.positions - shift, translation=prep.translation - shift)
+
+
 def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
     """Root noise fitted on training recordings (at their working rate)."""
     return ConstantVelocityRoot().fit((p.rotation, p.translation) for p in prepared)
@@ -106,9 +134,11 @@ def track_prepared(
     t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
     if t < 2:
         raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
+    if keypoints is None:
+        prep = centred(prep, t)
     truth = prep.positions[:t]
     obs_seq, pf_seq = np.random.SeedSequence(seed).spawn(2)
-    rig = rig if rig is not None else CameraRig.default(scenario.cameras)
+    rig = rig if rig is not None else capture_rig(scenario.cameras)
     noise = detector_noise(scenario)
     if keypoints is None:
         keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
