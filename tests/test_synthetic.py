@@ -274,6 +274,16 @@ def test_walk_and_run_speeds(motions):
             assert ground_speed(motions[i, a][2]) < 0.2, (i, a)
 
 
+def test_gaits_move_along_the_body_frames_forward_axis(motions):
+    for i in SUBJECTS:
+        for a in ("walk", "run", "turn"):
+            _, m, p = motions[i, a]
+            v = np.diff(p[:, J["pelvis"]], axis=0)[:, [0, 2]]
+            fwd = m.rotation[:-1, :, 0][:, [0, 2]]
+            cos = np.sum(v * fwd, axis=1) / (np.linalg.norm(v, axis=1) * np.linalg.norm(fwd, axis=1))
+            assert np.median(cos) > 0.95, (i, a)
+
+
 def test_running_has_flight_and_walking_does_not(motions):
     for i in SUBJECTS:
         s, _, run = motions[i, "run"]

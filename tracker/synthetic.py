@@ -7,9 +7,10 @@ the ground); real recordings (:mod:`tracker.io`) stay the reference for every re
 figure.
 
 **Subjects.**  :func:`make_subject` draws a stature between 1.5 and 1.95 m and bone
-lengths from standard anthropometric proportions of stature (thigh 0.245 H, shin 0.246 H,
-upper arm 0.186 H, forearm 0.146 H, ...), each varied by a few per cent per subject; the
-two hip bones are equal because the pelvis joint is the hip centre.  A subject also has
+lengths as proportions of it (thigh 0.236 H, shin 0.248 H, spine 0.28 H, upper arm
+0.172 H, ...: those of the shared corpus's skeletons under this body model's landmarks),
+each varied by a few per cent per subject; the two hip bones are equal because the
+pelvis joint is the hip centre.  A subject also has
 a *style*: stride length and frequency, arm-swing amplitude, trunk lean, head tilt, arm
 carriage, step width.
 
@@ -33,10 +34,10 @@ body leaning into the curve), with lateral sway over the supporting foot.  Each 
 lands ahead of the pelvis, stays flat, rolls on its ball after heel-off, and swings to the
 next foothold along a cubic Hermite curve with a lift; the footholds are laid along the
 path, so the stance foot is planted.  Inverse kinematics of the two-segment leg gives
-hip flexion, abduction and knee flexion.  Walking sets the
-pelvis as high as the supporting legs reach with a phase-dependent knee flexion (the
-inverted-pendulum vault, about 4-6 cm of bob); running bounces on a spring-mass profile
-with a ballistic flight between steps.  Cycle phase advances at a slowly varying
+hip flexion, abduction and knee flexion.  Walking sets the pelvis as high as the
+supporting legs reach with a phase-dependent knee flexion (the inverted-pendulum vault,
+a few centimetres of bob); running bounces on a spring-mass profile with a ballistic
+flight between steps.  Cycle phase advances at a slowly varying
 frequency; stride, foot roll and swing lift vary per cycle.
 
 **Jumping and the arm actions** use keyframe curves of a cycle phase (monotone PCHIP,
@@ -52,8 +53,8 @@ ground is the plane ``y = 0`` under the soles; the ankle joints stand ``ankle_he
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
 from collections.abc import Sequence as _Seq
+from dataclasses import dataclass, field, fields
 from typing import Any, NamedTuple
 
 import numpy as np
