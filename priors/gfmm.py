@@ -489,13 +489,13 @@ class GeodesicMixture:
 
     # -- densities --------------------------------------------------------------------
     def _log_gauss(self, X: np.ndarray, means: np.ndarray, prec: Sequence[np.ndarray],
-                   logdet: np.ndarray) -> np.ndarray:
+                   logdet: np.ndarray, st: _Structure) -> np.ndarray:
         """``log N(log_{mu_k}(x_n); 0, Sigma_k)`` for every point and component: (N, K).
 
         Chunked over points so that the tangent vectors of one chunk, ``(K, n, D)``, stay
         within :data:`_CHUNK_ELEMENTS`.
         """
-        m, st = _as_flat(self.manifold), self._st
+        m = _as_flat(self.manifold)
         n, k, d = X.shape[0], means.shape[0], st.dim
         step = max(1, _CHUNK_ELEMENTS // (k * max(d, X.shape[1])))
         out = np.empty((n, k))
@@ -506,19 +506,21 @@ class GeodesicMixture:
         return out
 
     def _fitted_arrays(self):
+        """Means, precision-factor blocks, ``sum log diag P`` and the structure, from the
+        public fitted attributes (so a model whose attributes were set by hand scores too)."""
         self._check_fitted()
-        self._st = self._structure
-        prec = self._st.gather(np.asarray(self.precisions_cholesky_, float))
+        st = self._structure
+        prec = st.gather(np.asarray(self.precisions_cholesky_, float))
         logdet = sum(np.sum(np.log(np.diagonal(p, axis1=-2, axis2=-1)), axis=(-2, -1)) for p in prec)
-        return np.asarray(self.means_, float), prec, np.asarray(logdet)
+        return np.asarray(self.means_, float), prec, np.asarray(logdet), st
 
     def log_component_densities(self, X) -> np.ndarray:
         """``log N(log_{mu_k}(x); 0, Sigma_k)`` without the weights, shape (N, K).
 
         A density over tangent coordinates (no exponential-map Jacobian, see the module notes).
         """
-        means, prec, logdet = self._fitted_arrays()
-        return self._log_gauss(self._check_X(X), means, prec, logdet)
+        means, prec, logdet, st = self._fitted_arrays()
+        return self._log_gauss(self._check_X(X), means, prec, logdet, st)
 
     def _weighted(self, X):
         return self.log_component_densities(X) + np.log(self.weights_)
@@ -575,7 +577,7 @@ class GeodesicMixture:
         return _Params(weights, means, cov, prec, logdet)
 
     def _full_log_dens(self, X, p: _Params) -> np.ndarray:
-        return self._log_gauss(X, p.means, p.prec, p.logdet)
+        return self._log_gauss(X, p.means, p.prec, p.logdet, self._st)
 
     @staticmethod
     def _posterior(logd: np.ndarray, weights: np.ndarray) -> tuple[float, np.ndarray]:

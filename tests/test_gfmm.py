@@ -335,3 +335,25 @@ def test_verbose_prints_one_line_per_round(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == len(g.history_)
     assert all("components" in e and "message length" in e for e in err)
+
+
+def test_product_of_sphere_and_line_with_blocks():
+    # S^2 x R, the kinematic prior's kind of manifold, with a block mixing both factors;
+    # the number of components is fixed (min = max = 2): this checks the estimates
+    bone = BoneSpheres(REF[:1], tangent_basis(REF[:1]), np.eye(2))
+    m = ProductManifold([bone, Euclidean(1)])
+    rng = np.random.default_rng(6)
+    means = m.join([bone.exp(np.array([[0.0, 0.0], [0.9, -0.6]]), REF[:1][None]), np.array([[0.0], [2.0]])])
+    cov = np.array([[0.010, 0.0, 0.004], [0.0, 0.02, 0.0], [0.004, 0.0, 0.03]])
+    n = np.array([1200, 800])
+    x = np.concatenate([m.exp(rng.multivariate_normal(np.zeros(3), cov, size=n[k]), means[k][None])
+                        for k in range(2)])
+    groups = [np.array([0, 2]), np.array([1])]
+    g = GeodesicMixture(m, max_components=2, min_components=2, covariance="block", groups=groups,
+                        random_state=0).fit(x)
+    r, c = linear_sum_assignment(m.dist(g.means_[:, None], means[None]))
+    assert np.all(m.dist(g.means_[r], means[c]) < 0.02)
+    np.testing.assert_allclose(g.weights_[r], n[c] / n.sum(), atol=0.01)
+    for i in r:
+        np.testing.assert_allclose(g.covariances_[i], cov, atol=0.004)
+        assert g.covariances_[i][0, 1] == 0 and g.covariances_[i][1, 2] == 0

@@ -1,0 +1,154 @@
+"""Fit time and peak memory of :class:`priors.gfmm.GeodesicMixture` against N.
+
+The data are pose-velocity pairs on the kinematic prior's manifold
+``(S^1 x (S^2)^11) x R^23`` (dimension 46): bone directions ``x_t`` and velocities
+``30 log_{x_t}(x_{t+1})`` (the paper's velocity scale), fitted with one covariance block
+per bone holding its pose and velocity coordinates (12 blocks of size 2 or 4), from
+``--k0`` components.  By default the pairs come from the shared motion capture at 30 Hz
+(``--data``, default ``../shared/data/mocap`` or ``$KINETRACK_DATA``), subsampled at random
+without replacement; ``--synthetic`` draws them instead from a known block mixture on the
+same manifold.  Every N runs in a fresh subprocess, so the peak resident memory
+(``ru_maxrss``) is that of one fit.
+
+    python benchmarks/gfmm_fit.py [--n 5000 10000 20000] [--k0 50] [--synthetic]
+
+``OPENBLAS_CORETYPE`` is removed from the environment of the fits (it slows numpy here).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+VELOCITY_SCALE = 30.0
+
+
+def joint_manifold(pm):
+    """The pose x velocity product over the pose manifold ``pm``, and one coordinate group
+    per bone (its pose and velocity coordinates)."""
+    from priors.manifold import Euclidean, ProductManifold
+
+    bones = pm.coordinate_bones
+    groups = [np.concatenate([np.flatnonzero(bones == b), np.flatnonzero(bones == b) + pm.dim])
+              for b in np.unique(bones)]
+    return ProductManifold([pm, Euclidean(pm.dim)]), groups
+
+
+def real_pairs(data: Path, out: Path) -> int:
+    """Pose pairs of the whole corpus at 30 Hz, saved to ``out``; returns their number."""
+    import warnings
+
+    from tracker.dataset import pose_pairs, prepare
+    from tracker.io import load_corpus
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # truncated last frames are reported by the loader
+        seqs = load_corpus(data)
+    pairs = pose_pairs([prepare(s, 30.0) for s in seqs])
+    np.savez(out, poses=pairs.poses, next_poses=pairs.next_poses)
+    return len(pairs.poses)
+
+
+def synthetic_pairs(n: int, true_k: int = 12, seed: int = 0):
+    """``n`` flat points from a known ``true_k``-component block mixture on the joint manifold."""
+    from tracker.body import pose_manifold
+
+    pm = pose_manifold()
+    joint, groups = joint_manifold(pm)
+    rng = np.random.default_rng(seed)
+    d = pm.dim
+    base = joint.join([pm.reference[None], np.zeros((1, d))])
+    mus = joint.exp(np.concatenate([rng.normal(scale=0.35, size=(true_k, d)),
+                                    rng.normal(scale=0.5, size=(true_k, d))], 1), base)
+    chol = np.zeros((true_k, 2 * d, 2 * d))
+    for g in groups:
+        a = rng.normal(size=(true_k, g.size, g.size)) * 0.06
+        chol[:, g[:, None], g[None, :]] = np.linalg.cholesky(
+            a @ np.swapaxes(a, 1, 2) + 0.004 * np.eye(g.size))
+    lab = rng.choice(true_k, n, p=rng.dirichlet(np.full(true_k, 5.0)))
+    v = np.einsum("nij,nj->ni", chol[lab], rng.standard_normal((n, 2 * d)))
+    X = np.empty((n, joint.ambient_dim))
+    for k in range(true_k):
+        i = lab == k
+        X[i] = joint.exp(v[i], mus[k][None])
+    return X, joint, groups
+
+
+def one(n: int, k0: int, pairs: str | None) -> dict:
+    from priors.gfmm import GeodesicMixture
+    from tracker.body import fitted_pose_manifold
+
+    if pairs:
+        d = np.load(pairs)
+        rng = np.random.default_rng(0)
+        idx = np.sort(rng.choice(len(d["poses"]), n, replace=False))
+        x, y = d["poses"][idx], d["next_poses"][idx]
+        pm = fitted_pose_manifold(d["poses"])
+        joint, groups = joint_manifold(pm)
+        X = joint.join([x, VELOCITY_SCALE * pm.log(y, x)])
+    else:
+        X, joint, groups = synthetic_pairs(n)
+    t = time.perf_counter()
+    g = GeodesicMixture(joint, max_components=k0, covariance="block", groups=groups,
+                        random_state=0, verbose=1).fit(X)
+    sec = time.perf_counter() - t
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"n": n, "k0": k0, "seconds": sec, "peak_rss_mb": rss, "n_components": g.n_components_,
+            "rounds": len(g.history_), "em_iterations": g.n_iter_,
+            "mean_loglik": g.log_likelihood_ / n}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[5000, 10000, 20000])
+    ap.add_argument("--k0", type=int, default=50)
+    ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--pairs", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.one:
+        print(json.dumps(one(a.one, a.k0, a.pairs)))
+        return
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+    with tempfile.TemporaryDirectory() as tmp:
+        extra: list[str] = []
+        ns = a.n
+        if not a.synthetic:
+            data = a.data or Path(os.environ.get("KINETRACK_DATA", ROOT / ".." / "shared" / "data" / "mocap"))
+            if not data.is_dir():
+                raise SystemExit(f"{data}: no motion capture folder (pass --data or --synthetic)")
+            path = Path(tmp) / "pairs.npz"
+            total = real_pairs(data, path)
+            print(f"{total} pose pairs at 30 Hz from {data.resolve()}")
+            if any(n > total for n in ns):
+                print(f"(N above {total} skipped)")
+            ns = [n for n in ns if n <= total]
+            extra = ["--pairs", str(path)]
+        print(f"{'N':>7} {'K0':>4} {'K':>4} {'rounds':>6} {'EM it':>6} {'seconds':>8} {'peak MB':>8} "
+              f"{'loglik/pt':>10}")
+        for n in ns:
+            out = subprocess.run([sys.executable, __file__, "--one", str(n), "--k0", str(a.k0), *extra],
+                                 env=env, capture_output=True, text=True)
+            if out.returncode:
+                sys.stderr.write(out.stderr)
+                raise SystemExit(out.returncode)
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            print(f"{r['n']:>7} {r['k0']:>4} {r['n_components']:>4} {r['rounds']:>6} "
+                  f"{r['em_iterations']:>6} {r['seconds']:>8.1f} {r['peak_rss_mb']:>8.0f} "
+                  f"{r['mean_loglik']:>10.3f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
