@@ -38,6 +38,7 @@ from scipy.special import logsumexp
 
 from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
 from priors.conditional import ConditionalGaussians
+from priors.pruned import BoneBlockConditional, PoseMarginal, is_bone_block
 from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp, sphere_log
 
 __all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
@@ -262,6 +263,12 @@ class GFMMPrior:
         self._mu_x = mu_x
         self._frames = m.frames(mu_x)                               # (K, B, 2, 3)
         self._cond = ConditionalGaussians(self.weights_, mu_u, self.covariances_, m.dim)
+        self._fast = None
+        if is_bone_block(self.covariances_, np.r_[m.coordinate_bones, m.coordinate_bones]) and \
+                np.max(np.bincount(m.coordinate_bones)) <= 2:
+            marg = PoseMarginal(m, self._cond.log_weights, mu_x, self._frames, self._cond.prec_x,
+                                self._cond.logdet_x)
+            self._fast = BoneBlockConditional(marg, self._cond)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "_cond"):
@@ -295,7 +302,10 @@ class GFMMPrior:
         """
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
-        u = self._cond.sample(self._pose_coords(poses), rng)
+        if self._fast is not None:
+            u = self._fast.sample(poses, rng)
+        else:
+            u = self._cond.sample(self._pose_coords(poses), rng)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -308,7 +318,11 @@ class GFMMPrior:
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         s = self.velocity_scale
         u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
-        return self._cond.log_prob(u, self._pose_coords(poses)) + self.manifold_.dim * np.log(s)
+        if self._fast is not None:
+            lp = self._fast.log_prob(u, poses)
+        else:
+            lp = self._cond.log_prob(u, self._pose_coords(poses))
+        return lp + self.manifold_.dim * np.log(s)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""
