@@ -1,0 +1,122 @@
+"""Tracking figures: frames per second, where the time goes, and particle efficiency.
+
+    python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100]
+
+Fits a GFMM prior with at least ``--components`` components on the shared corpus (all
+subjects but ``--test-subject``, 30 Hz), then tracks the first ``--frames`` frames of
+one held-out recording with 4 cameras (5 px noise, the ``multiview`` scenario), the true
+root given:
+
+* **speed** — frames per second of the whole filter, and milliseconds per frame of each
+  stage (prior sampling, forward kinematics, likelihood, resampling) measured on their own;
+* **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter and of
+  the annealed filter with 1, 2 and 3 layers, for global diffusion and the GFMM.
+
+``--fast-blas`` re-runs the script with ``OPENBLAS_CORETYPE`` unset (it says so); the
+default leaves the environment as it is.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def data_root() -> Path:
+    env = os.environ.get("KINETRACK_DATA")
+    return Path(env) if env else ROOT.parent / "shared" / "data" / "mocap"
+
+
+def best_ms(fn, repeat=20) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--particles", type=int, default=1000)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--components", type=int, default=100)
+    ap.add_argument("--train-pairs", type=int, default=8000)
+    ap.add_argument("--test-subject", default="cmu_131")
+    ap.add_argument("--fast-blas", action="store_true")
+    args = ap.parse_args()
+    if args.fast_blas and "OPENBLAS_CORETYPE" in os.environ:
+        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
+        print("re-running with OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset", flush=True)
+        os.execve(sys.executable, [sys.executable, __file__] + [a for a in sys.argv[1:] if a != "--fast-blas"], env)
+    if not data_root().is_dir():
+        sys.exit(f"no corpus at {data_root()} (set KINETRACK_DATA)")
+
+    from priors.diffusion import GaussianDiffusion
+    from priors.kinematic import GFMMPrior
+    from tracker import body, resampling
+    from tracker.dataset import PairSet, pose_pairs, prepare
+    from tracker.io import load_corpus
+    from tracker.tracking import SCENARIOS, capture_rig, centred, detector_noise, track_prepared
+    from observations.keypoints import KeypointLikelihood, simulate
+
+    seqs = load_corpus(data_root())
+    prepared = [prepare(s, 30.0) for s in seqs]
+    train = [p for p in prepared if p.subject != args.test_subject]
+    test = next(p for p in prepared if p.subject == args.test_subject)
+    pairs = pose_pairs(train)
+    rng = np.random.default_rng(0)
+    idx = rng.choice(len(pairs.poses), min(args.train_pairs, len(pairs.poses)), replace=False)
+    sub = PairSet(pairs.poses[idx], pairs.next_poses[idx], pairs.sequence[idx], 0)
+    t0 = time.perf_counter()
+    gfmm = GFMMPrior(body.fitted_pose_manifold, max_components=args.components + 20, random_state=0,
+                     mixture_params={"min_components": args.components, "n_stall": 1}).fit(sub.poses, sub.next_poses)
+    print(f"GFMM: K = {gfmm.n_components_} components on {len(idx)} pairs, fitted in "
+          f"{time.perf_counter() - t0:.0f} s", flush=True)
+    diffusion = GaussianDiffusion(body.fitted_pose_manifold).fit(pairs.poses, pairs.next_poses)
+
+    sc = SCENARIOS["multiview"]
+    n = args.particles
+    _, s = track_prepared(test, gfmm, sc, n, seed=0, max_frames=args.frames)
+    print(f"\n== speed: {test.name}, {s['frames']} frames, {n} particles, 4 cameras, GFMM K = {gfmm.n_components_}")
+    print(f"  whole filter: {s['fps']:.1f} frames/s (MPJPE {s['mpjpe_mm']:.1f} mm)")
+    prep = centred(test, args.frames)
+    rig = capture_rig(4)
+    noise = detector_noise(sc)
+    kp = simulate(prep.positions[: args.frames], rig, noise, np.random.default_rng(1))
+    lik = KeypointLikelihood.from_noise(rig, noise)
+    model = body.BodyModel(prep.lengths)
+    dirs = np.repeat(prep.directions[:1], n, axis=0)
+    dirs = gfmm.sample(dirs, rng)
+    rot = np.repeat(prep.rotation[:1], n, axis=0)
+    tr = np.repeat(prep.translation[:1], n, axis=0)
+    joints = model.joints(rot, tr, dirs)
+    w = np.full(n, 1.0 / n)
+    stages = {
+        "prior sample (GFMM)": lambda: gfmm.sample(dirs, rng),
+        "prior sample (diffusion)": lambda: diffusion.sample(dirs, rng),
+        "forward kinematics": lambda: model.joints(rot, tr, dirs),
+        "likelihood": lambda: lik.log_likelihood(joints, kp.uv[:, 1], kp.visible[:, 1]),
+        "systematic resampling": lambda: resampling.resample(w, rng, "systematic"),
+    }
+    for name, fn in stages.items():
+        print(f"  {name:<26} {best_ms(fn):7.2f} ms per frame")
+
+    print(f"\n== particle efficiency: ESS/N after weighting and MPJPE, {n} particles, 4 cameras, 5 px")
+    for name, prior in (("global diffusion", diffusion), ("gfmm", gfmm)):
+        for layers in (0, 1, 2, 3):
+            _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, anneal_layers=layers)
+            print(f"  {name:<17} anneal {layers}: ESS/N mean {s['ess_mean'] / n:.4f} "
+                  f"(ESS {s['ess_mean']:.1f}), MPJPE {s['mpjpe_mm']:6.1f} mm, {s['fps']:6.1f} frames/s",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
