@@ -142,16 +142,16 @@ def track_prepared(
     noise = detector_noise(scenario)
     if keypoints is None:
         keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
-    elif keypoints.n_frames < t:
-        raise ValueError(f"keypoints have {keypoints.n_frames} frames, the recording {t}")
-    elif keypoints.n_frames > t:
-        conf = getattr(keypoints, "confidence", None)
-        keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
-                                    None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood.from_noise(rig, noise)
     else:
         if keypoints.n_cameras != len(rig):
             raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
+        if keypoints.n_frames < t:
+            raise ValueError(f"keypoints have {keypoints.n_frames} frames, the recording {t}")
+        if keypoints.n_frames > t:
+            conf = getattr(keypoints, "confidence", None)
+            keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
+                                        None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
                         anneal_layers=anneal_layers, root_model=root_model if root == "model" else None)
@@ -297,6 +297,9 @@ def plot_summary(summary: dict, path: Path) -> Path:
             ax.errorbar(ns, [cells[n]["mean"] for n in ns], yerr=[cells[n]["std"] for n in ns],
                         marker="o", capsize=3, label=kind)
         ax.set_xscale("log")
+        ticks = sorted({n for cells in summary[s].values() for n in cells})
+        ax.set_xticks(ticks, [str(n) for n in ticks])
+        ax.minorticks_off()
         ax.set_xlabel("particles")
         ax.set_ylabel("MPJPE (mm)")
         ax.set_title(s)
