@@ -1,0 +1,92 @@
+"""The command line: outputs of compare and demo-like runs, and errors before any work."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracker.cli import main
+from tracker.io import save_npz
+from tracker.synthetic import generate, make_subject
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap"
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    path = tmp_path_factory.mktemp("seq") / "walk.npz"
+    seq = generate(make_subject(11), "walk", 2.0, 30.0, np.random.default_rng(0))
+    save_npz(seq, path)
+    return path
+
+
+def test_compare_writes_all_three_outputs(tmp_path):
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors",
+               "diffusion,gfmm", "--particles", "20,40", "--scenarios", "multiview,monocular",
+               "--seeds", "2", "--frames", "12", "--max-test", "1", "--max-components", "3",
+               "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["runs"]) == 2 * 2 * 2 * 2
+    assert set(res["summary"]) == {"multiview", "monocular"}
+    assert all(np.isfinite(r["mpjpe_mm"]) for r in res["runs"])
+    assert "| gfmm | 40 |" in (out / "results.md").read_text()
+    assert (out / "mpjpe_vs_particles.png").stat().st_size > 1000
+
+
+def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
+    rc = main(["track", str(sequence), "--prior", "local", "--particles", "30", "--frames", "10",
+               "--json", str(tmp_path / "t.json"), "--rrd", str(tmp_path / "t.rrd")])
+    assert rc == 0
+    rec = json.loads((tmp_path / "t.json").read_text())
+    assert rec["frames"] == 10 and rec["mpjpe_mm"] > 0
+    assert (tmp_path / "t.rrd").stat().st_size > 1000
+    assert "MPJPE" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--particles", "0"], "particles"),
+    (["--json", "/nonexistent-dir/x.json"], "does not exist"),
+    (["--prior", "magic"], "--prior"),
+])
+def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
+    base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
+    # later options override earlier ones
+    assert main(base + args) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_track_refuses_short_sequence_and_foreign_model(tmp_path, capsys):
+    seq = generate(make_subject(3), "walk", 1.0, 30.0, np.random.default_rng(0))
+    short = tmp_path / "short.npz"
+    save_npz(type(seq)(seq.positions[:1], seq.fps, "s", "walk", "short"), short)
+    assert main(["track", str(short), "--prior", "local"]) == 2
+    assert "at least 2 frames" in capsys.readouterr().err
+    from priors.diffusion import GaussianDiffusion
+    from priors.manifold import BoneSpheres, tangent_basis
+
+    ref = np.array([[0.0, 1.0, 0.0]])
+    foreign = GaussianDiffusion(BoneSpheres(ref, tangent_basis(ref), np.eye(2), names=("tail",)))
+    x = np.repeat(ref[None], 10, axis=0)
+    foreign.fit(x, x)
+    foreign.save(tmp_path / "tail.npz")
+    long = tmp_path / "long.npz"
+    save_npz(seq, long)
+    assert main(["track", str(long), "--prior", str(tmp_path / "tail.npz")]) == 2
+    assert "skeleton" in capsys.readouterr().err
+
+
+def test_compare_refuses_unknown_scenario_and_overlap(tmp_path, capsys):
+    assert main(["compare", "--train", "synth_00", "--test", "synth_00", "--out", str(tmp_path)]) == 2
+    assert "both --train and --test" in capsys.readouterr().err
+    assert main(["compare", "--train", "synth_00", "--test", "synth_01", "--scenarios", "underwater",
+                 "--out", str(tmp_path)]) == 2
+    assert "underwater" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not DATA.is_dir(), reason="shared corpus not present at ../shared/data/mocap")
+def test_data_info_on_a_real_file(capsys):
+    assert main(["data", "info", str(DATA / "cmu_131" / "131_01.amc")]) == 0
+    out = capsys.readouterr().out
+    assert "frames 994" in out and "fps 120" in out and "dimension 23" in out
