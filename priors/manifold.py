@@ -71,8 +71,18 @@ _TAYLOR = 1e-4  # below this angle (radians) sin(t)/t and t/sin(t) use their ser
 
 def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
     """Return ``v`` scaled to unit length along ``axis`` (zero vectors stay zero)."""
-    n = np.linalg.norm(v, axis=axis, keepdims=True)
+    n = np.linalg.norm(v, axis=axis, keepdims=True) if axis != -1 or v.shape[-1] != 3 else _norm3(v)[..., None]
     return v / np.where(n > 0, n, 1.0)
+
+
+# Reductions over a last axis of length 3 are slow in numpy (a strided inner loop per
+# element); the sphere primitives below spell the three terms out.
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _norm3(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(_dot3(a, a))
 
 
 def _sinc(t: np.ndarray) -> np.ndarray:
@@ -103,9 +113,9 @@ def sphere_exp(x: np.ndarray, v: np.ndarray) -> np.ndarray:
     ndarray, shape (..., 3)
         ``exp_x(v)``, renormalised to unit length.
     """
-    t = np.linalg.norm(v, axis=-1, keepdims=True)
+    t = _norm3(v)[..., None]
     y = np.cos(t) * x + _sinc(t) * v
-    return normalize(y)
+    return y / _norm3(y)[..., None]
 
 
 def sphere_log(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -123,9 +133,9 @@ def sphere_log(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         length pi along a fixed direction (see the module notes).
     """
     x, y = np.broadcast_arrays(x, y)
-    c = np.sum(x * y, axis=-1, keepdims=True)
+    c = _dot3(x, y)[..., None]
     u = y - c * x
-    s = np.linalg.norm(u, axis=-1, keepdims=True)
+    s = _norm3(u)[..., None]
     theta = np.arctan2(s, c)
     # theta / sin(theta) = 1 / sinc(theta); for theta -> pi the ratio blows up, which is
     # the antipode case handled below.
@@ -142,8 +152,8 @@ def sphere_log(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def sphere_dist(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Geodesic distance on S^2 in radians, shape ``broadcast(x, y).shape[:-1]``."""
-    c = np.sum(x * y, axis=-1)
-    s = np.linalg.norm(np.cross(x, y), axis=-1)
+    c = _dot3(x, y)
+    s = _norm3(np.cross(x, y))
     return np.arctan2(s, c)
 
 
@@ -154,8 +164,8 @@ def parallel_transport(u: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
     to ``b`` applied to ``u``.  Undefined at ``b = -a``; the denominator is clipped there so
     the result stays finite (callers check with :meth:`BoneSpheres.check_frames`).
     """
-    denom = np.maximum(1.0 + np.sum(a * b, axis=-1, keepdims=True), 1e-12)
-    return u - (np.sum(b * u, axis=-1, keepdims=True) / denom) * (a + b)
+    denom = np.maximum(1.0 + _dot3(a, b), 1e-12)[..., None]
+    return u - (_dot3(b, u)[..., None] / denom) * (a + b)
 
 
 def slerp(x: np.ndarray, y: np.ndarray, t: np.ndarray | float) -> np.ndarray:
