@@ -356,7 +356,8 @@ class GeodesicMixture:
         Total log-likelihood of the training data under the returned model (nats).
     history_ : list of dict
         One record per removal round: ``n_components``, ``log_likelihood``,
-        ``message_length``, ``n_iter``, ``converged``, ``seconds``.
+        ``message_length``, ``n_iter``, ``converged``, ``seconds`` (wall time of the round;
+        the first includes the initialisation).
     converged_ : bool
         Whether EM converged in the round of the returned model.
     n_iter_ : int
@@ -699,7 +700,7 @@ class GeodesicMixture:
         # global scale: diagonal tangent second moment at the Frechet mean of all data
         mu0 = m.mean(X, np.ones((1, n)), means[:1], self.mean_tol, self.mean_max_iter)
         g = np.mean(m.log(X, mu0) ** 2, axis=0) * k0 ** (-2.0 / d)
-        g = np.maximum(g, max(float(np.mean(g)), np.finfo(float).tiny) * 1e-6)
+        g = np.maximum(g, 1e-6 * float(np.mean(g)))  # no zero variance from a flat coordinate
         prior = st.gather(np.diag(g)[None])
         per_class = [[] for _ in st.classes]
         counts = np.bincount(labels, minlength=k0).astype(float)
@@ -813,7 +814,7 @@ class GeodesicMixture:
                       f"{t1 - t0:.2f} s", file=sys.stderr)
             t0 = t1
             if best is None or length <= best_l:
-                best, best_l, best_ll, best_conv, best_it = p, length, ll, conv, it
+                best, best_l, best_ll, best_conv = p, length, ll, conv
                 stall = 0
             else:
                 stall += 1

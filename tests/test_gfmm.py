@@ -93,6 +93,7 @@ def test_one_gaussian_ends_at_one_component():
     x, _ = draw_mixture(rng, [1.0], mu[1:2], cov[1:2], 1200)
     g = GeodesicMixture(spheres3(), max_components=8, covariance="full", random_state=1).fit(x)
     assert g.n_components_ == 1
+    assert g.history_[0]["n_components"] == 1  # annihilated within the first EM round
     assert g.weights_ == pytest.approx([1.0])
     assert ProductManifold([spheres3()]).dist(g.means_[0], mu[1]) < 0.02
 
