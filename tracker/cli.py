@@ -308,7 +308,13 @@ def cmd_compare(args) -> int:
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
     tests = _prepared([s for s in seqs if s.subject in set(args.test)], args.fps)
     if args.max_test is not None:
-        tests = tests[: args.max_test]
+        per: dict[str, int] = {}
+        kept = []
+        for t in tests:
+            per[t.subject] = per.get(t.subject, 0) + 1
+            if per[t.subject] <= args.max_test:
+                kept.append(t)
+        tests = kept
     pairs = pose_pairs(train)
     priors = {k: _fit_named_prior(k, pairs, args) for k in args.priors}
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
@@ -457,7 +463,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "monocular", "occluded"])
     cmp_.add_argument("--seeds", type=int, default=3)
     cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
-    cmp_.add_argument("--max-test", type=int, default=None, help="at most this many test recordings")
+    cmp_.add_argument("--max-test", type=int, default=None,
+                      help="at most this many recordings of each test subject")
     cmp_.add_argument("--jobs", type=int, default=1)
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
