@@ -272,6 +272,10 @@ def frechet_mean(
         m[zero] = points[0][np.nonzero(zero)[1]]
     else:
         m = np.broadcast_to(normalize(np.asarray(init, float)), (k, b, 3)).copy()
+    # log_m(x) = theta / sin(theta) (x - c m) with c = x . m, so the weighted sum of logs is
+    # sum_n a_n x_n - (sum_n a_n c_n) m with a_n = w_n theta_n / sin(theta_n): two matrix
+    # products per bone and a few elementwise operations on (B, N, K).
+    pt = np.ascontiguousarray(points.transpose(1, 0, 2))                     # (B, N, 3)
     step = max(1, chunk // max(1, n * b))
     it = 0
     active = np.ones(k, dtype=bool)
@@ -280,10 +284,22 @@ def frechet_mean(
         moves = np.zeros(k)
         for s in range(0, idx.size, step):
             sel = idx[s : s + step]
-            # (N, k', B, 3) tangent vectors at the current means
-            lg = sphere_log(m[sel][None], points[:, None])
-            g = np.einsum("kn,nkbd->kbd", wn[sel], lg)
-            m[sel] = sphere_exp(m[sel], g)
+            ms = m[sel]                                                      # (k', B, 3)
+            c = np.clip(np.matmul(pt, ms.transpose(1, 2, 0)), -1.0, 1.0)      # (B, N, k')
+            sn = np.sqrt(np.maximum(1.0 - c * c, 0.0))
+            # theta / sin(theta), with sin(theta) = sqrt(1 - c^2) (its rounding cancels in the ratio)
+            ratio = np.arctan2(sn, c) / np.where(sn > 1e-12, sn, 1.0)
+            a = wn[sel].T[None] * np.where(sn > 1e-12, ratio, 1.0)          # (B, N, k')
+            anti = (sn < 1e-12) & (c < 0)
+            if np.any(anti):  # antipodal points: added below with sphere_log's convention
+                a[anti] = 0.0
+            g = np.matmul(np.swapaxes(a, 1, 2), pt)                          # (B, k', 3)
+            g = g.transpose(1, 0, 2) - np.sum(a * c, axis=1).T[..., None] * ms
+            if np.any(anti):
+                bi, ni, ki = np.nonzero(anti)
+                np.add.at(g, (ki, bi), wn[sel][ki, ni, None] * sphere_log(ms[ki, bi], points[ni, bi]))
+            g -= np.sum(g * ms, axis=-1, keepdims=True) * ms                 # tangent at m
+            m[sel] = sphere_exp(ms, g)
             moves[sel] = np.linalg.norm(g, axis=-1).max(axis=-1)
         active &= moves >= tol
         if not active.any():
@@ -374,6 +390,21 @@ class BoneSpheres:
         """Bone index of each reduced coordinate, shape (D,)."""
         return self.source // 2
 
+    def subset(self, bones: Sequence[int]) -> "BoneSpheres":
+        """The product over ``bones`` only (their frames, coordinates and ties).
+
+        Raises ``ValueError`` if a coordinate of the subset is tied to a bone outside it.
+        """
+        bones = np.asarray(sorted(bones), dtype=int)
+        cols = np.r_[[2 * b for b in bones], [2 * b + 1 for b in bones]]
+        cols = np.sort(cols)
+        rows = np.flatnonzero(np.isin(self.source // 2, bones))
+        outside = np.setdiff1d(np.arange(2 * self.n_bones), cols)
+        if np.any(self.coords[np.ix_(rows, outside)] != 0):
+            raise ValueError(f"bones {bones.tolist()} share a tied coordinate with bones outside them")
+        return BoneSpheres(self.reference[bones], self.basis_ref[bones], self.coords[np.ix_(rows, cols)],
+                           names=tuple(self.names[b] for b in bones))
+
     # -- frames -----------------------------------------------------------------
     def frames(self, x: np.ndarray) -> np.ndarray:
         """Tangent basis at ``x`` (..., B, 3): shape (..., B, 2, 3)."""
@@ -410,9 +441,35 @@ class BoneSpheres:
 
     # -- geometry (points (..., B, 3)) ------------------------------------------
     def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray:
-        """``log_base(x)`` in reduced coordinates of the frame at ``base``: (..., D)."""
-        x, base = np.broadcast_arrays(x, base)
-        return self.tangent_to_coords(sphere_log(base, x), base)
+        """``log_base(x)`` in reduced coordinates of the frame at ``base``: (..., D).
+
+        Computed from the projections of ``x`` on ``base`` and on the frame at ``base``
+        (``c = x . base``, ``t = (x . e1, x . e2)``, ``|t| = sin theta``), with the frame
+        evaluated at ``base`` as given, before broadcasting: for ``x`` (1, N, B, 3) and
+        ``base`` (K, 1, B, 3) the frames cost O(K B), not O(K N B).  Same values as
+        ``tangent_to_coords(sphere_log(base, x), base)``, including the antipode.
+        """
+        x = np.asarray(x, dtype=float)
+        base = np.asarray(base, dtype=float)
+        a = np.concatenate([base[..., None, :], self.frames(base)], axis=-2)   # (..., B, 3, 3)
+        if x.ndim == 4 and base.ndim == 4 and x.shape[0] == 1 and base.shape[1] == 1:
+            # all pairs of N points and K base points: one matrix product per bone
+            k, n, b = base.shape[0], x.shape[1], self.n_bones
+            p = np.matmul(a[:, 0].transpose(1, 0, 2, 3).reshape(b, 3 * k, 3), x[0].transpose(1, 2, 0))
+            p = p.reshape(b, k, 3, n).transpose(1, 3, 0, 2)                     # (K, N, B, 3)
+        else:
+            p = np.matmul(a, x[..., None])[..., 0]                             # (..., B, 3)
+        c, t = p[..., 0], p[..., 1:]
+        s = np.sqrt(t[..., 0] ** 2 + t[..., 1] ** 2)
+        full = t / _sinc(np.arctan2(s, c))[..., None]
+        anti = (s < 1e-12) & (c < 0)
+        if np.any(anti):
+            bb = np.broadcast_to(base, anti.shape + (3,))[anti]                # (m, 3)
+            fb = np.broadcast_to(a[..., 1:, :], anti.shape + (2, 3))[anti]     # (m, 2, 3)
+            d = normalize(np.cross(bb, _least_aligned_axis(bb)))
+            full = full.copy()
+            full[anti] = np.pi * np.einsum("mkd,md->mk", fb, d)
+        return self.to_reduced(full)
 
     def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
         """``exp_base(v)`` for reduced coordinates ``v`` (..., D): points (..., B, 3)."""
