@@ -69,10 +69,12 @@ def save_prior(prior, path: str | Path) -> Path:
 def load_prior(path: str | Path, bones: Sequence[str] | None = None):
     """Load a prior of whatever kind the file holds."""
     from priors.diffusion import GaussianDiffusion, LocalDiffusion
+    from priors.factored import FactoredGFMM
     from priors.kinematic import GFMMPrior
 
     meta, _ = read_metadata(path)
-    classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion}
+    classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion,
+               "factored": FactoredGFMM}
     if meta["kind"] not in classes:
         raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
     return classes[meta["kind"]].load(path, bones=bones)

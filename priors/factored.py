@@ -1,0 +1,173 @@
+"""A product of kinematic priors over groups of bones.
+
+The GFMM prior of the paper is one mixture over the whole body: every component is a
+whole-body configuration and its velocity field.  Recorded subjects differ in style, so
+a held-out subject's *combination* of bone states often matches no component well.
+:class:`FactoredGFMM` instead fits an independent geodesic mixture
+(:class:`priors.kinematic.GFMMPrior`, pose x velocity of the group's bones) per group of
+bones, and models
+
+    p(x_{t+1} | x_t) = prod_g p_g(x_{t+1}[g] | x_t[g]).
+
+Groups of one bone each (``"bone"``) give the geodesic counterpart of per-bone
+tangent-plane mixtures; a list of bone lists (limbs) keeps the coupling inside a limb.
+Bones with no coordinates of their own (fixed by the body frame) keep their direction;
+bones tied to another stay in the group of the bone they are tied to.  ``log_prob`` is
+the sum of the groups' densities, which is the density over the whole body's reduced
+tangent coordinates (the groups partition them), the convention of :mod:`priors.base`.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.kinematic import GFMMPrior
+from priors.manifold import BoneSpheres
+
+__all__ = ["FactoredGFMM", "bone_groups"]
+
+FORMAT_VERSION = 1
+
+
+def bone_groups(m: BoneSpheres) -> list[list[int]]:
+    """One group per bone with coordinates, each with the bones tied to it."""
+    groups = []
+    for b in np.unique(m.coordinate_bones):
+        rows = np.flatnonzero(m.coordinate_bones == b)
+        cols = np.flatnonzero(np.any(m.coords[rows] != 0, axis=0))
+        groups.append(sorted(set((cols // 2).tolist())))
+    return groups
+
+
+class FactoredGFMM:
+    """Independent GFMM priors over groups of bones, multiplied.
+
+    Parameters
+    ----------
+    manifold : BoneSpheres or callable or None
+        The whole body's pose manifold (or a function building it from the poses).
+    groups : "bone" or sequence of sequences of int
+        Bone groups; ``"bone"``: :func:`bone_groups`.  Every bone with coordinates must
+        be in exactly one group, together with the bones tied to it.
+    max_components : int or None
+        Components at the start of each group's MML search.
+    subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance
+        As :class:`priors.kinematic.GFMMPrior`, for every group.
+    """
+
+    kind = "factored"
+
+    def __init__(self, manifold: BoneSpheres | Callable | None = None, groups="bone",
+                 max_components: int | None = 20, velocity_scale: float = 30.0,
+                 covariance: str = "full", reg_covar: float = 1e-4, subsample: float = 1.0,
+                 fps: float | None = None, random_state=0, verbose: int = 0) -> None:
+        self.manifold = manifold
+        self.groups = groups
+        self.max_components = max_components
+        self.velocity_scale = velocity_scale
+        self.covariance = covariance
+        self.reg_covar = reg_covar
+        self.subsample = subsample
+        self.fps = fps
+        self.random_state = random_state
+        self.verbose = verbose
+
+    def _groups(self, m: BoneSpheres) -> list[list[int]]:
+        groups = bone_groups(m) if isinstance(self.groups, str) else [sorted(map(int, g)) for g in self.groups]
+        if isinstance(self.groups, str) and self.groups != "bone":
+            raise ValueError(f"groups must be 'bone' or a list of bone lists, got {self.groups!r}")
+        flat = [b for g in groups for b in g]
+        if len(flat) != len(set(flat)):
+            raise ValueError("groups: a bone appears in more than one group")
+        missing = sorted(set(np.unique(m.coordinate_bones).tolist()) - set(flat))
+        if missing:
+            raise ValueError(f"groups: bones {missing} with coordinates are in no group")
+        return groups
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "FactoredGFMM":
+        """Fit one GFMM prior per group on consecutive pose pairs ``(M, B, 3)``."""
+        poses, next_poses = check_pairs(None, poses, next_poses)
+        m = resolve_manifold(self.manifold, poses)
+        check_pairs(m, poses, next_poses)
+        t0 = time.perf_counter()
+        ss = np.random.SeedSequence(self.random_state if isinstance(self.random_state, int) else None)
+        self.parts_ = []
+        for g, seed in zip(self._groups(m), ss.spawn(len(self._groups(m)))):
+            sub = m.subset(g)
+            prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
+                              covariance=self.covariance, reg_covar=self.reg_covar, subsample=self.subsample,
+                              fps=self.fps, random_state=np.random.default_rng(seed), verbose=self.verbose)
+            self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))
+        self.manifold_ = m
+        self.n_train_ = self.parts_[0][1].n_train_
+        self.fit_seconds_ = time.perf_counter() - t0
+        return self
+
+    @property
+    def n_components_(self) -> int:
+        """Components summed over groups."""
+        return int(sum(p.n_components_ for _, p in self.parts_))
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "parts_"):
+            raise ValueError("FactoredGFMM is not fitted; call fit or load first")
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One next pose per pose ``(N, B, 3)``, every group from its own conditional."""
+        self._check_fitted()
+        poses = self.manifold_.check_points(poses)
+        out = poses.copy()
+        for g, prior in self.parts_:
+            out[:, g] = prior.sample(poses[:, g], rng)
+        return out
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+        """``log p(v | x)`` (radians per frame), the sum over groups: ``(N,)``."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        return sum(prior.log_prob(poses[:, g], next_poses[:, g]) for g, prior in self.parts_)
+
+    def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
+        return float(np.mean(self.log_prob(poses, next_poses)))
+
+    def save(self, path: str | Path) -> Path:
+        """Write every group's mixture to one ``.npz`` with a JSON metadata record."""
+        from priors.persist import save_arrays
+
+        self._check_fitted()
+        arrays = dict(manifold_state(self.manifold_))
+        parts = []
+        for i, (g, prior) in enumerate(self.parts_):
+            parts.append({**prior._metadata(), "group": g})
+            for name, a in (("weights", prior.weights_), ("means", prior.means_),
+                            ("covariances", prior.covariances_)):
+                arrays[f"g{i}_{name}"] = a
+        meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+                "fps": self.fps, "parts": parts}
+        return save_arrays(path, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "FactoredGFMM":
+        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
+        from priors.persist import load_arrays
+
+        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
+        prior = cls(groups=[p["group"] for p in meta["parts"]], fps=meta.get("fps"))
+        try:
+            m = manifold_from_state(arrays, meta["bones"])
+            prior.parts_ = []
+            for i, p in enumerate(meta["parts"]):
+                part = GFMMPrior(velocity_scale=p["velocity_scale"], covariance=p["covariance"], fps=p.get("fps"))
+                part.manifold_ = m.subset(p["group"])
+                part.n_train_ = p.get("n_train", 0)
+                part._set_components(arrays[f"g{i}_weights"], arrays[f"g{i}_means"], arrays[f"g{i}_covariances"])
+                prior.parts_.append((list(p["group"]), part))
+        except (KeyError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"{path}: corrupt factored GFMM model ({exc})") from exc
+        prior.manifold_ = m
+        prior.n_train_ = prior.parts_[0][1].n_train_
+        return prior

@@ -1,0 +1,55 @@
+"""A product of per-group GFMM priors: grouping, density convention, persistence."""
+import numpy as np
+import pytest
+
+from priors.factored import FactoredGFMM, bone_groups
+from priors.persist import load_prior
+from tracker import body
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    from tracker.dataset import pose_pairs, prepare
+    from tracker.synthetic import generate, make_subject
+
+    subj = make_subject(4)
+    preps = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
+             for i, a in enumerate(["walk", "wave"])]
+    return pose_pairs(preps)
+
+
+def test_bone_groups_keep_ties_and_skip_fixed_bones():
+    m = body.pose_manifold()
+    groups = bone_groups(m)
+    assert [body.BONE_INDEX["lhip"], body.BONE_INDEX["rhip"]] in groups
+    flat = [b for g in groups for b in g]
+    assert body.BONE_INDEX["spine"] not in flat and len(flat) == 13
+
+
+def test_log_prob_is_the_sum_over_groups_and_samples_keep_constraints(pairs):
+    prior = FactoredGFMM(body.fitted_pose_manifold, max_components=3).fit(pairs.poses, pairs.next_poses)
+    x, y = pairs.poses[:200], pairs.next_poses[:200]
+    total = sum(p.log_prob(x[:, g], y[:, g]) for g, p in prior.parts_)
+    np.testing.assert_allclose(prior.log_prob(x, y), total)
+    s = prior.sample(x, np.random.default_rng(0))
+    li, ri, si = (body.BONE_INDEX[b] for b in ("lhip", "rhip", "spine"))
+    np.testing.assert_allclose(s[:, ri], -s[:, li], atol=1e-12)
+    np.testing.assert_allclose(s[:, si], x[:, si])
+    # the product's samples are consistent with its density: they score like data
+    assert prior.score(x, s) > prior.score(x, x[::-1]) + 20
+
+
+def test_save_load_identical(pairs, tmp_path):
+    prior = FactoredGFMM(body.fitted_pose_manifold, max_components=3).fit(pairs.poses, pairs.next_poses)
+    path = prior.save(tmp_path / "f.npz")
+    back = load_prior(path, bones=body.BONES)
+    x, y = pairs.poses[:100], pairs.next_poses[:100]
+    np.testing.assert_array_equal(back.log_prob(x, y), prior.log_prob(x, y))
+    np.testing.assert_array_equal(back.sample(x, np.random.default_rng(1)), prior.sample(x, np.random.default_rng(1)))
+
+
+def test_bad_groups(pairs):
+    with pytest.raises(ValueError, match="more than one group"):
+        FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3], [0, 3]]).fit(pairs.poses, pairs.next_poses)
+    with pytest.raises(ValueError, match="in no group"):
+        FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3]]).fit(pairs.poses, pairs.next_poses)
