@@ -82,14 +82,20 @@ def bench_loglik(args) -> dict:
         tr, te = pairs_of(prepared, [held], include=False), pairs_of(prepared, [held])
         print(f"\n== held out {held}: {len(tr.poses)} train pairs, {len(te.poses)} test pairs", flush=True)
         row = {}
+        from priors.factored import FactoredGFMM
+        from priors.kinematic import GFMMPrior
+
         priors = {
             "global diffusion": lambda: GaussianDiffusion(body.fitted_pose_manifold),
             "local diffusion": lambda: LocalDiffusion(body.fitted_pose_manifold),
-            "gfmm (block)": lambda: __import__("priors.kinematic", fromlist=["GFMMPrior"]).GFMMPrior(
-                body.fitted_pose_manifold, max_components=args.max_components, random_state=0),
+            "gfmm (block)": lambda: GFMMPrior(body.fitted_pose_manifold, max_components=args.max_components,
+                                              random_state=0),
+            "gfmm factored (bone)": lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0),
             "sklearn bone K=20": lambda: TangentGMMPrior(body.fitted_pose_manifold, 20, "bone"),
-            "sklearn full K=50": lambda: TangentGMMPrior(body.fitted_pose_manifold, 50, "full"),
         }
+        if held == folds[0]:
+            # one fold shows what full covariances do on held-out subjects
+            priors["sklearn full K=50"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 50, "full")
         for name, make in priors.items():
             t0 = time.perf_counter()
             p = make().fit(tr.poses, tr.next_poses)
@@ -100,10 +106,11 @@ def bench_loglik(args) -> dict:
             print(f"  {name:<20} train {trn:8.2f}  test {tst:8.2f}  K {k if k else '-':>4}  fit {secs:6.1f} s",
                   flush=True)
         g = row["global diffusion"]["test"]
-        print(f"  GFMM - global diffusion: {row['gfmm (block)']['test'] - g:+.2f} nats/frame; "
-              f"GFMM - local: {row['gfmm (block)']['test'] - row['local diffusion']['test']:+.2f}; "
-              f"GFMM - sklearn bone: {row['gfmm (block)']['test'] - row['sklearn bone K=20']['test']:+.2f}",
-              flush=True)
+        for name in ("gfmm (block)", "gfmm factored (bone)"):
+            t = row[name]["test"]
+            print(f"  {name}: {t - g:+.2f} nats/frame over global diffusion, "
+                  f"{t - row['local diffusion']['test']:+.2f} over local, "
+                  f"{t - row['sklearn bone K=20']['test']:+.2f} over sklearn bone K=20", flush=True)
         out[held] = row
     return out
 
@@ -201,7 +208,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", choices=["loglik", "speed", "fit"], action="append")
     ap.add_argument("--folds", nargs="+", default=None)
-    ap.add_argument("--max-components", type=int, default=None)
+    ap.add_argument("--max-components", type=int, default=40)
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000, 40000])
     ap.add_argument("--json", default=None)
     ap.add_argument("--fast-blas", action="store_true", help="re-run without OPENBLAS_CORETYPE")

@@ -28,7 +28,8 @@ def two_regime_pairs(rng, n=3000):
 def fitted():
     rng = np.random.default_rng(0)
     m, x, y = two_regime_pairs(rng)
-    prior = GFMMPrior(m, max_components=8, covariance="full", random_state=0).fit(x, y)
+    # a floor below the simulated velocity noise (0.004 rad x 30 = 0.12 per coordinate)
+    prior = GFMMPrior(m, max_components=8, covariance="full", reg_covar=1e-6, random_state=0).fit(x, y)
     return prior, x, y
 
 

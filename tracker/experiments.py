@@ -34,7 +34,9 @@ def make_prior(kind: str, fps: float | None = None, subsample: float = 1.0,
     if kind == "local":
         return LocalDiffusion(body.fitted_pose_manifold)
     if kind == "gfmm":
-        return GFMMPrior(body.fitted_pose_manifold, max_components=max_components,
+        if max_components is not None:
+            gfmm_params["max_components"] = max_components
+        return GFMMPrior(body.fitted_pose_manifold,
                          covariance=covariance, subsample=subsample, fps=fps,
                          random_state=seed, verbose=verbose, **gfmm_params)
     raise ValueError(f"unknown prior {kind!r}; choose from {PRIOR_KINDS}")
