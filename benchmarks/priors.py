@@ -73,7 +73,7 @@ def bench_loglik(args) -> dict:
 
     prepared = load(30.0)
     subjects = sorted({p.subject for p in prepared})
-    folds = args.folds or ["cmu_131", "hdm05_bd", "cmu_05", "hdm05_dg"]
+    folds = args.folds or ["cmu_131", "hdm05_bd", "cmu_05"]
     out = {}
     for held in folds:
         if held not in subjects:
@@ -82,7 +82,6 @@ def bench_loglik(args) -> dict:
         tr, te = pairs_of(prepared, [held], include=False), pairs_of(prepared, [held])
         print(f"\n== held out {held}: {len(tr.poses)} train pairs, {len(te.poses)} test pairs", flush=True)
         row = {}
-        from priors.factored import FactoredGFMM
         from priors.kinematic import GFMMPrior
 
         priors = {
@@ -90,7 +89,6 @@ def bench_loglik(args) -> dict:
             "local diffusion": lambda: LocalDiffusion(body.fitted_pose_manifold),
             "gfmm (block)": lambda: GFMMPrior(body.fitted_pose_manifold, max_components=args.max_components,
                                               random_state=0),
-            "gfmm factored (bone)": lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0),
             "sklearn bone K=20": lambda: TangentGMMPrior(body.fitted_pose_manifold, 20, "bone"),
         }
         if held == folds[0]:
@@ -106,7 +104,7 @@ def bench_loglik(args) -> dict:
             print(f"  {name:<20} train {trn:8.2f}  test {tst:8.2f}  K {k if k else '-':>4}  fit {secs:6.1f} s",
                   flush=True)
         g = row["global diffusion"]["test"]
-        for name in ("gfmm (block)", "gfmm factored (bone)"):
+        for name in ("gfmm (block)",):
             t = row[name]["test"]
             print(f"  {name}: {t - g:+.2f} nats/frame over global diffusion, "
                   f"{t - row['local diffusion']['test']:+.2f} over local, "
