@@ -91,7 +91,7 @@ def bench_loglik(args) -> dict:
                                               random_state=0),
             "sklearn bone K=20": lambda: TangentGMMPrior(body.fitted_pose_manifold, 20, "bone"),
         }
-        if held == folds[0]:
+        if held in args.full_folds:
             # one fold shows what full covariances do on held-out subjects
             priors["sklearn full K=50"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 50, "full")
         for name, make in priors.items():
@@ -206,6 +206,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", choices=["loglik", "speed", "fit"], action="append")
     ap.add_argument("--folds", nargs="+", default=None)
+    ap.add_argument("--full-folds", nargs="*", default=["cmu_131"],
+                    help="folds that also fit scikit-learn's full-covariance K=50 mixture (slow)")
     ap.add_argument("--max-components", type=int, default=40)
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000, 40000])
     ap.add_argument("--json", default=None)
