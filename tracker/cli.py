@@ -123,9 +123,7 @@ def cmd_fit(args) -> int:
     pairs = pose_pairs(_prepared(seqs, args.fps))
     _info(f"fitting {args.prior} on {len(pairs.poses)} pose pairs from {len(seqs)} recordings"
           + (f" ({pairs.n_dropped} implausible steps dropped)" if pairs.n_dropped else ""))
-    prior = fit_prior(args.prior, pairs, fps=args.fps, subsample=args.subsample,
-                      max_components=args.max_components, covariance=args.covariance,
-                      seed=args.seed, verbose=1)
+    prior = fit_prior(args.prior, pairs, **_gfmm_options(args), verbose=1)
     prior.save(out)
     k = getattr(prior, "n_components_", None)
     print(f"wrote {out}" + (f" ({k} components)" if k else ""))
@@ -142,9 +140,7 @@ def cmd_loglik(args) -> int:
     seqs = load_recordings(args.data, list(args.train) + list(args.test), args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
     test = _prepared([s for s in seqs if s.subject in set(args.test)], args.fps)
-    rows, _, info = loglik_table(train, test, kinds=args.priors, fps=args.fps, subsample=args.subsample,
-                              max_components=args.max_components, covariance=args.covariance,
-                              seed=args.seed, verbose=1, log=_info)
+    rows, _, info = loglik_table(train, test, kinds=args.priors, verbose=1, log=_info, **_gfmm_options(args))
     print(format_table(rows))
     if info["dropped_train"] or info["dropped_test"]:
         print(f"\nimplausible steps dropped: {info['dropped_train']} train, {info['dropped_test']} test")
@@ -158,6 +154,12 @@ def cmd_loglik(args) -> int:
 
 # -- tracking -----------------------------------------------------------------------
 PRIOR_CHOICES = ("diffusion", "local", "gfmm", "sklearn")
+# A particle filter proposes from the prior, and a sharper conditional serves it better
+# than the one of best held-out density: on the shared corpus (two held-out subjects, 4
+# cameras, 100 particles) the GFMM with a covariance floor of 1e-6 tracked to 92.7 mm,
+# with the density-optimal 1e-2 (see priors.kinematic.GFMMPrior) to 107.2 mm.
+TRACKING_COMMANDS = ("track", "compare", "demo")
+TRACKING_REG_COVAR = 1e-6
 
 
 def _fit_named_prior(kind, pairs, args, log=_info):
@@ -171,9 +173,16 @@ def _fit_named_prior(kind, pairs, args, log=_info):
 
         return TangentGMMPrior(body.fitted_pose_manifold, n_components=20, structure="bone",
                                random_state=args.seed).fit(pairs.poses, pairs.next_poses)
-    return fit_prior(kind, pairs, fps=args.fps, subsample=args.subsample,
-                     max_components=args.max_components, covariance=args.covariance,
-                     seed=args.seed, verbose=1 if kind == "gfmm" else 0)
+    return fit_prior(kind, pairs, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
+
+
+def _gfmm_options(args) -> dict:
+    """GFMM settings from the command line; tracking commands default to the sharper prior."""
+    tracking = args.command in TRACKING_COMMANDS
+    reg = args.reg_covar if args.reg_covar is not None else (TRACKING_REG_COVAR if tracking else None)
+    k0 = args.max_components if args.max_components is not None else (None if tracking else "default")
+    return dict(fps=args.fps, subsample=args.subsample, max_components=k0, covariance=args.covariance,
+                seed=args.seed, reg_covar=reg)
 
 
 def _progress_bar(label: str):
@@ -353,9 +362,7 @@ def cmd_demo(args) -> int:
           f"held out: {test_subject}")
     train = _prepared([s for s in seqs if s.subject != test_subject], args.fps)
     held = _prepared([s for s in seqs if s.subject == test_subject], args.fps)
-    rows, priors, info = loglik_table(train, held, fps=args.fps, subsample=args.subsample,
-                                      max_components=args.max_components, seed=args.seed, verbose=1,
-                                      log=_info)
+    rows, priors, info = loglik_table(train, held, verbose=1, log=_info, **_gfmm_options(args))
     table = format_table(rows)
     print("Held-out log-likelihood per frame (higher is better):\n" + table + "\n")
     (out_dir / "loglik.md").write_text(table + "\n")
@@ -409,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--max-components", type=int, default=None)
         q.add_argument("--covariance", choices=["block", "full", "diag"], default="block")
         q.add_argument("--seed", type=int, default=0)
+        q.add_argument("--reg-covar", type=float, default=None,
+                       help="GFMM covariance floor (default: 1e-2 for fit/loglik, the best held-out "
+                            "density; 1e-6 for track/compare/demo, the best tracking)")
 
     fit = sub.add_parser("fit", help="fit one prior and save it")
     common_fit(fit)

@@ -26,16 +26,22 @@ METHOD_NAMES = {"diffusion": "Global diffusion", "local": "Local diffusion", "gf
 
 
 def make_prior(kind: str, fps: float | None = None, subsample: float = 1.0,
-               max_components: int | None = None, covariance: str = "block",
+               max_components: int | None | str = "default", covariance: str = "block",
                seed: int | None = 0, verbose: int = 0, **gfmm_params):
-    """An unfitted prior of the given kind on the body model's pose manifold."""
+    """An unfitted prior of the given kind on the body model's pose manifold.
+
+    ``max_components="default"`` keeps :class:`GFMMPrior`'s default start; ``None``
+    asks for the mixture's data-size default; ``reg_covar=None`` keeps the default floor.
+    """
     if kind == "diffusion":
         return GaussianDiffusion(body.fitted_pose_manifold)
     if kind == "local":
         return LocalDiffusion(body.fitted_pose_manifold)
     if kind == "gfmm":
-        if max_components is not None:
+        if max_components != "default":
             gfmm_params["max_components"] = max_components
+        if "reg_covar" in gfmm_params and gfmm_params["reg_covar"] is None:
+            del gfmm_params["reg_covar"]
         return GFMMPrior(body.fitted_pose_manifold,
                          covariance=covariance, subsample=subsample, fps=fps,
                          random_state=seed, verbose=verbose, **gfmm_params)
@@ -76,7 +82,7 @@ def loglik_table(
     kinds: Seq[str] = PRIOR_KINDS,
     fps: float | None = None,
     subsample: float = 1.0,
-    max_components: int | None = None,
+    max_components: int | None | str = "default",
     covariance: str = "block",
     seed: int | None = 0,
     verbose: int = 0,
