@@ -35,20 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-
-def data_root() -> Path:
-    env = os.environ.get("KINETRACK_DATA")
-    return Path(env) if env else ROOT.parent / "shared" / "data" / "mocap"
+from _common import corpus_root, reexec_without_coretype
 
 
 def load(fps: float):
     from tracker.dataset import prepare
     from tracker.io import load_corpus
 
-    seqs = load_corpus(data_root())
+    seqs = load_corpus(corpus_root())
     return [prepare(s, fps) for s in seqs]
 
 
@@ -218,12 +212,9 @@ def main() -> None:
     if args.fit_one is not None:
         _fit_one(args.fit_one, args.fit_fps)
         return
-    if args.fast_blas and "OPENBLAS_CORETYPE" in os.environ:
-        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
-        print("re-running with OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset", flush=True)
-        os.execve(sys.executable, [sys.executable, __file__] + [a for a in sys.argv[1:] if a != "--fast-blas"], env)
-    if not data_root().is_dir():
-        sys.exit(f"no corpus at {data_root()} (set KINETRACK_DATA)")
+    if args.fast_blas:
+        reexec_without_coretype(__file__)
+    corpus_root()
     parts = args.only or ["loglik", "speed", "fit"]
     results = {}
     if "speed" in parts:

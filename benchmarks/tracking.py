@@ -25,13 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-
-def data_root() -> Path:
-    env = os.environ.get("KINETRACK_DATA")
-    return Path(env) if env else ROOT.parent / "shared" / "data" / "mocap"
+from _common import corpus_root, reexec_without_coretype
 
 
 def best_ms(fn, repeat=20) -> float:
@@ -52,12 +46,9 @@ def main() -> None:
     ap.add_argument("--test-subject", default="cmu_131")
     ap.add_argument("--fast-blas", action="store_true")
     args = ap.parse_args()
-    if args.fast_blas and "OPENBLAS_CORETYPE" in os.environ:
-        env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
-        print("re-running with OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset", flush=True)
-        os.execve(sys.executable, [sys.executable, __file__] + [a for a in sys.argv[1:] if a != "--fast-blas"], env)
-    if not data_root().is_dir():
-        sys.exit(f"no corpus at {data_root()} (set KINETRACK_DATA)")
+    if args.fast_blas:
+        reexec_without_coretype(__file__)
+    corpus_root()
 
     from priors.diffusion import GaussianDiffusion
     from priors.kinematic import GFMMPrior
@@ -67,7 +58,7 @@ def main() -> None:
     from tracker.tracking import SCENARIOS, capture_rig, centred, detector_noise, track_prepared
     from observations.keypoints import KeypointLikelihood, simulate
 
-    seqs = load_corpus(data_root())
+    seqs = load_corpus(corpus_root())
     prepared = [prepare(s, 30.0) for s in seqs]
     train = [p for p in prepared if p.subject != args.test_subject]
     test = next(p for p in prepared if p.subject == args.test_subject)
