@@ -42,6 +42,16 @@ RIG_FORMAT = "kinetrack-camera-rig"
 RIG_VERSION = 1
 
 
+def read_json(path: Path, what: str):
+    """Parse a JSON file; ``FileNotFoundError`` or ``ValueError`` naming the file and line."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+
+
 def _as_float_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
@@ -628,10 +638,5 @@ class CameraRig:
     def load(cls, path) -> "CameraRig":
         """Read a rig written by :meth:`save`; errors name the file and the field."""
         path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"camera rig file not found: {path}")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+        data = read_json(path, "camera rig")
         return cls.from_dict(data, where=str(path))

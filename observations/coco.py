@@ -46,10 +46,11 @@ NaN scores count as 0.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
+
+from .camera import read_json
 
 __all__ = [
     "COCO17_NAMES",
@@ -229,12 +230,7 @@ def read_coco_json(path, min_confidence: float = 0.0) -> tuple[np.ndarray, np.nd
         Joint confidences in [0, 1], 0 where not seen.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"keypoint file not found: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+    data = read_json(path, "keypoint")
     best: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
     for frame, xy, conf, score in _entries(data, path):
         conf = np.clip(np.nan_to_num(conf, nan=0.0), 0.0, 1.0)
