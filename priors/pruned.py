@@ -13,8 +13,10 @@ particle filter's time.  Two facts make it cheap without approximation:
   ``M_k = sum_b r(c_kb)^2 |y_kb P_kb|^2`` and ``r >= 1``, so the tangent-projection
   distance ``Mt_k = sum_b |y_kb P_kb|^2 <= M_k``.  ``|y_kb P_kb|^2 = x_b^T Q_kb x_b`` is a
   quadratic form in the bone direction, ``Q_kb = E_kb P_kb P_kb^T E_kb^T`` (3 x 3,
-  precomputed), so all of them come from one batched product of the six monomials
-  ``x_i x_j`` of every bone with the six entries of every ``Q_kb``.
+  precomputed).  With ``r^2 >= 1 + 2 (1 - c) / 3`` the bound
+  ``sum_b (5/3 - 2/3 c_kb) x_b^T Q_kb x_b`` is a cubic in each bone's direction, so the
+  bounds of all points and components come from one product of every point's degree-2
+  and degree-3 monomials with every component's coefficients.
 
 So the exact log-weights ``a_k = log alpha_k + log det P_k - M_k / 2`` are bounded above
 by ``at_k`` from ``Mt``.  For each point the ``T`` components of largest ``at`` get their
@@ -130,14 +132,13 @@ class PoseMarginal:
                       for bb, s0, e0 in zip(np.unique(bones), starts, ends)], axis=1)  # (K, nb, 3, 3)
         iu = ([0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2])
         six = q[..., iu[0], iu[1]] * np.array([1.0, 1.0, 1.0, 2.0, 2.0, 2.0])          # (K, nb, 6)
-        self.six = np.ascontiguousarray(np.transpose(six, (1, 2, 0)))                  # (nb, 6, K)
+        self.six = np.ascontiguousarray(six)                                           # (K, nb, 6)
         # the bound sum_b (1 + 2 (1 - c_kb) / 3) Mt_kb = sum_b (5/3 Mt_kb - 2/3 c_kb Mt_kb),
         # a polynomial in each bone's direction: one product of monomials and coefficients
         cub = _cubic_coefficients(q, mu_x[:, np.unique(bones)])                         # (K, nb, 16)
         cub[..., :6] *= 5.0 / 3.0
         cub[..., 6:] *= -2.0 / 3.0
         self.bound_coef = np.ascontiguousarray(cub.reshape(k, -1).T)                   # (nb*16, K)
-        self.mu_t = np.ascontiguousarray(np.transpose(mu_x[:, np.unique(bones)], (1, 2, 0)))  # (nb, 3, K)
         self.mu_x = mu_x
         self.base = np.asarray(log_weights) + np.asarray(logdet_x)   # (K,)
         self.prec_x = prec_x
@@ -146,21 +147,9 @@ class PoseMarginal:
         self.margin = float(np.log(k) + 21.0) if margin is None else float(margin)
 
 
-    def _per_bone(self, x: np.ndarray) -> np.ndarray:
-        """``Mt_kb = |y_kb P_kb|^2`` for every point, component and active bone: (N, K, nb)."""
-        xb = x[:, self.bones]                                          # (N, nb, 3)
-        mono = np.concatenate([xb * xb, xb[..., [0, 0, 1]] * xb[..., [1, 2, 2]]], axis=-1)
-        out = np.matmul(np.swapaxes(mono, 0, 1)[:, :, None, :], self.six[:, None])   # (nb, N, 1, K)
-        return np.moveaxis(out[:, :, 0, :], 0, -1)
-
-    def _cos_all(self, x: np.ndarray) -> np.ndarray:
-        """``c_kb = mu_kb . x_b`` for every point, component and active bone: (N, K, nb)."""
-        xb = np.swapaxes(x[:, self.bones], 0, 1)[:, :, None, :]          # (nb, N, 1, 3)
-        return np.moveaxis(np.matmul(xb, self.mu_t[:, None])[:, :, 0, :], 0, -1)
-
     def _exact(self, cand: np.ndarray, x: np.ndarray, mono: np.ndarray):
         """Exact log-weights ``(n, T)`` and cosines ``(n, T, nb)`` of candidate components."""
-        six = np.transpose(self.six, (2, 0, 1))[cand]                   # (n, T, nb, 6)
+        six = self.six[cand]                                            # (n, T, nb, 6)
         mt = np.einsum("ntbm,nbm->ntb", six, mono[..., :6])
         cc = self._cos(x, cand)
         return self.base[cand] - 0.5 * np.sum(_ratio(cc) ** 2 * mt, axis=-1), cc
@@ -263,7 +252,6 @@ class BoneBlockConditional:
     def __init__(self, marginal: PoseMarginal, cond) -> None:
         self.marg = marginal
         d = marginal.d
-        bones = marginal.m.coordinate_bones
         swap = np.arange(d)
         for s, e in zip(marginal.starts, np.r_[marginal.starts[1:], d]):
             if e - s > 2:
@@ -277,7 +265,6 @@ class BoneBlockConditional:
         self.prec = _pair_form(cond.prec_c, swap, transpose=True)
         self.logdet_c = cond.logdet_c
         self.du = d
-        del bones
 
     def _apply(self, form, k, v):
         diag, off = form
