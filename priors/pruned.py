@@ -22,10 +22,9 @@ So the exact log-weights ``a_k = log alpha_k + log det P_k - M_k / 2`` are bound
 by ``at_k`` from ``Mt``.  For each point the ``T`` components of largest ``at`` get their
 exact ``a``; every other component has ``a_k <= at_k <= at_(T)``.  If ``at_(T)`` lies more
 than ``margin = log K + 21`` nats below the best exact ``a``, the components left out
-weigh less than ``e^-21 < 1e-9`` of it together: log-densities are exact to 1e-9.  Points
-the bound cannot certify get a tighter bound, ``theta / sin(theta) >= 1 + t/3 + 2t^2/15``
-with ``t = 1 - c`` (every term of the series in ``t`` is positive), and failing that the
-exact computation over all components.
+weigh less than ``e^-21 < 1e-9`` of it together: log-densities are exact to 1e-9.
+Points the bound cannot certify are evaluated exactly on four times as many candidates,
+and failing that on every component.
 """
 from __future__ import annotations
 
