@@ -7,7 +7,6 @@ protocol on any recordings.
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from typing import Callable, Sequence as Seq
@@ -130,7 +129,3 @@ def format_table(rows: Seq[TableRow]) -> str:
         lines.append(f"| {r.method} | {r.n_train} | {r.n_test} | {r.train_loglik:.2f} | "
                      f"{r.test_loglik:.2f} | {k} | {r.fit_seconds:.1f} |")
     return "\n".join(lines)
-
-
-def stderr_log(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
