@@ -95,7 +95,7 @@ class ConditionalMixture:
         """Draw ``n`` next poses ``(n, B, 3)``."""
         v = self.sample_velocities(n, rng)
         full = self.manifold.to_full(v)                               # (n, B, 2)
-        u = np.einsum("nbk,bkd->nbd", full, self._tangent)
+        u = full[..., 0, None] * self._tangent[:, 0] + full[..., 1, None] * self._tangent[:, 1]
         return sphere_exp(self.pose, u)
 
     def log_prob_velocities(self, v: np.ndarray) -> np.ndarray:
