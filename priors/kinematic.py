@@ -39,7 +39,7 @@ from scipy.special import logsumexp
 from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.pruned import BoneBlockConditional, PoseMarginal, is_bone_block
-from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp, sphere_log
+from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp
 
 __all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
 
@@ -288,9 +288,7 @@ class GFMMPrior:
     # -- conditioning -------------------------------------------------------------
     def _pose_coords(self, poses: np.ndarray) -> np.ndarray:
         """``l_k(x)`` for poses ``(N, B, 3)``: ``(K, N, D)``."""
-        lg = sphere_log(self._mu_x[:, None], poses[None])             # (K, N, B, 3)
-        full = np.einsum("knbd,kbjd->knbj", lg, self._frames)         # (K, N, B, 2)
-        return self.manifold_.to_reduced(full)
+        return self.manifold_.log(poses[None], self._mu_x[:, None])
 
     def condition(self, pose: np.ndarray) -> ConditionalMixture:
         """The conditional mixture ``p(v | x)`` for one pose ``(B, 3)``."""
