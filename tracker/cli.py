@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.paths import check_writable
+
 __all__ = ["main"]
 
 
@@ -33,21 +35,8 @@ def _info(msg: str) -> None:
 
 
 def _check_writable(path: str | None, what: str) -> Path | None:
-    """Fail before any work if ``path`` cannot be written."""
-    if path is None:
-        return None
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.exists():
-        raise ValueError(f"{what}: directory {parent} does not exist")
-    if p.is_dir():
-        raise ValueError(f"{what}: {p} is a directory")
-    try:
-        with open(p, "ab"):
-            pass
-    except OSError as exc:
-        raise ValueError(f"{what}: cannot write {p} ({exc.strerror})") from None
-    return p
+    """Fail before any work if an optional output ``path`` cannot be written."""
+    return None if path is None else check_writable(path, what)
 
 
 def load_recordings(data: str | None, subjects=None, fps: float = 30.0, seconds: float = 8.0,

@@ -49,6 +49,7 @@ import rerun.blueprint as rrb
 
 from tracker import metrics
 from tracker.body import N_JOINTS, PARENTS
+from tracker.paths import check_writable
 
 #: Bones as (parent, child) joint pairs, from the body model's parent table.
 SKELETON_EDGES: tuple[tuple[int, int], ...] = tuple(
@@ -189,7 +190,7 @@ class RerunLogger:
         self.image_plane_distance = float(image_plane_distance)
         self._cams = [_camera_arrays(c, i) for i, c in enumerate(self.cameras)]
         self._keypoints: tuple[np.ndarray, np.ndarray] | None = None
-        _check_writable(self.path)
+        check_writable(self.path)
 
         self._rec = rr.RecordingStream(application_id)
         self._rec.save(str(self.path), default_blueprint=self.blueprint())
@@ -453,14 +454,3 @@ class RerunLogger:
             self.close()
         except Exception:
             pass
-
-
-def _check_writable(path: Path) -> None:
-    """Fail before any work when ``path`` cannot be written."""
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise FileNotFoundError(f"{path}: directory {parent} does not exist")
-    if path.is_dir():
-        raise ValueError(f"{path} is a directory, not a file name")
-    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ValueError(f"{path}: not writable")

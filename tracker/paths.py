@@ -1,0 +1,31 @@
+"""Checks on output paths, made before any long work starts."""
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["check_writable"]
+
+
+def check_writable(path: str | Path, what: str | None = None) -> Path:
+    """Fail before any work when ``path`` cannot be written; return it as a ``Path``.
+
+    Raises ``FileNotFoundError`` when its directory does not exist and ``ValueError`` when
+    it is a directory or cannot be opened for writing (the probe opens it for appending and
+    removes a file it created).  ``what`` (e.g. ``"--json"``) prefixes the messages.
+    """
+    p = Path(path)
+    name = f"{what}: " if what else ""
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise FileNotFoundError(f"{name}{p}: directory {parent} does not exist")
+    if p.is_dir():
+        raise ValueError(f"{name}{p} is a directory, not a file name")
+    existed = p.exists()
+    try:
+        with open(p, "ab"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"{name}{p}: not writable ({exc.strerror})") from None
+    if not existed:
+        p.unlink()
+    return p
