@@ -39,7 +39,7 @@ from scipy.special import logsumexp
 from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.pruned import BoneBlockConditional, PoseMarginal, is_bone_block
-from priors.manifold import BoneSpheres, Euclidean, ProductManifold, sphere_exp
+from priors.manifold import BoneSpheres, Euclidean, ProductManifold
 
 __all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
 
@@ -75,6 +75,7 @@ class ConditionalMixture:
         self._tangent = manifold.frames(pose)         # (B, 2, 3), fixed for this pose
         self._cdf = np.cumsum(self.weights)
         self._cdf /= self._cdf[-1]
+        self._kernel_args = None
 
     def sample_velocities(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Draw ``n`` velocities ``(n, D)``, i.i.d. and in random order."""
@@ -92,11 +93,25 @@ class ConditionalMixture:
         return out
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """Draw ``n`` next poses ``(n, B, 3)``."""
-        v = self.sample_velocities(n, rng)
-        full = self.manifold.to_full(v)                               # (n, B, 2)
-        u = full[..., 0, None] * self._tangent[:, 0] + full[..., 1, None] * self._tangent[:, 1]
-        return sphere_exp(self.pose, u)
+        """Draw ``n`` next poses ``(n, B, 3)``.
+
+        The same draws as ``exp_x(sample_velocities(n, rng))``, in one compiled loop
+        (:func:`priors.kernels.sample_one_pose`).
+        """
+        from priors.kernels import sample_one_pose
+
+        unif = rng.random(n)
+        z = rng.standard_normal((n, self.means.shape[1]))
+        if self._kernel_args is None:
+            chol = self.covariances_cholesky
+            r, c = np.nonzero(np.any(chol != 0.0, axis=0))            # row-major: CSR order
+            lptr = np.searchsorted(r, np.arange(chol.shape[1] + 1)).astype(np.int64)
+            rows, cols = np.nonzero(self.manifold.coords)
+            self._kernel_args = (lptr, c.astype(np.int64), np.ascontiguousarray(chol[:, r, c]),
+                                 self.pose, np.ascontiguousarray(self._tangent), rows.astype(np.int64),
+                                 cols.astype(np.int64), self.manifold.coords[rows, cols])
+        lptr, lcol, lval, *rest = self._kernel_args
+        return sample_one_pose(self._cdf, unif, z, np.ascontiguousarray(self.means), lptr, lcol, lval, *rest)
 
     def log_prob_velocities(self, v: np.ndarray) -> np.ndarray:
         """Log density of velocities ``(n, D)``: ``(n,)``."""
@@ -280,6 +295,9 @@ class GFMMPrior:
             marg = PoseMarginal(m, self._cond.log_weights, mu_x, self._frames, self._cond.prec_x,
                                 self._cond.logdet_x)
             self._fast = BoneBlockConditional(marg, self._cond)
+            rows, cols = np.nonzero(m.coords)
+            self._exp_args = (np.ascontiguousarray(m.reference), np.ascontiguousarray(m.basis_ref),
+                              rows.astype(np.int64), cols.astype(np.int64), m.coords[rows, cols])
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "_cond"):
@@ -312,9 +330,11 @@ class GFMMPrior:
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
         if self._fast is not None:
-            u = self._fast.sample(poses, rng)
-        else:
-            u = self._cond.sample(self._pose_coords(poses), rng)
+            from priors.kernels import exp_poses
+
+            poses = np.ascontiguousarray(poses)
+            return exp_poses(poses, self._fast.sample(poses, rng), float(self.velocity_scale), *self._exp_args)
+        u = self._cond.sample(self._pose_coords(poses), rng)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:

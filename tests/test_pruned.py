@@ -4,7 +4,7 @@ import pytest
 
 from priors.kinematic import GFMMPrior
 from priors.manifold import Euclidean, ProductManifold
-from priors.pruned import _ratio
+from priors.kernels import _RATIO_S, _ratio
 from tracker import body
 
 
@@ -27,8 +27,11 @@ def random_prior(rng, k=40, spread=0.4):
 
 
 def test_ratio_matches_theta_over_sin():
-    th = np.r_[np.logspace(-9, 0, 300), np.linspace(1.0, 3.1, 300)]
-    np.testing.assert_allclose(_ratio(np.cos(th)), th / np.sin(th), rtol=1e-12)
+    # both branches, and both sides of the switch between them
+    edge = np.arccos(1.0 - 2.0 * _RATIO_S)
+    th = np.r_[np.logspace(-9, 0, 300), np.linspace(1.0, 3.1, 300), edge * (1 + np.linspace(-1e-6, 1e-6, 21))]
+    got = np.array([_ratio(c) for c in np.cos(th)])
+    np.testing.assert_allclose(got, th / np.sin(th), rtol=1e-12)
 
 
 @pytest.mark.parametrize("where", ["near", "far"])
@@ -43,8 +46,13 @@ def test_fast_path_equals_dense_closed_form(where):
         x = m.exp(np.einsum("nij,nj->ni", chol, rng.normal(size=(n, m.dim))), mu_x[k])
     else:
         x = m.exp(0.6 * rng.normal(size=(n, m.dim)), np.broadcast_to(m.reference, (n, 14, 3)))
-    groups = p._fast.marg.log_weights(x)
-    assert sorted(np.concatenate([g[0] for g in groups]).tolist()) == list(range(n))
+    # the pruned weights are the dense responsibilities, to 1e-9, with negligible mass left out
+    lw = p._fast.marg.log_weights(x)
+    dense_lw = p._cond.log_resp(p._pose_coords(x))
+    kept = np.isfinite(lw)
+    assert kept.any(axis=1).all() and (~kept).any()
+    np.testing.assert_allclose(lw[kept], dense_lw[kept], atol=1e-9)
+    assert np.all(np.exp(dense_lw)[~kept] < 1e-9)
     y = p.sample(x, rng)
     fast = p.log_prob(x, y)
     fast_prior = p._fast
@@ -67,13 +75,31 @@ def test_bound_is_an_upper_bound_of_the_exact_log_weights():
     p, m, mu_x, covs = random_prior(rng, k=25)
     x = m.exp(0.5 * rng.normal(size=(200, m.dim)), np.broadcast_to(m.reference, (200, 14, 3)))
     mg = p._fast.marg
-    from priors.pruned import _monomials
+    w = p._pose_coords(x) @ p._cond.prec_x                              # (K, N, D)
+    exact = (mg.base[:, None] - 0.5 * np.sum(w * w, axis=-1)).T
+    assert np.all(exact <= mg.bound(x) + 1e-9)
+    # the bound is informative: within a few nats of the exact value for most pairs
+    assert np.median(mg.bound(x) - exact) < 20
 
-    mono = _monomials(x[:, mg.bones])
-    bound = mg.base - 0.5 * (mono.reshape(len(x), -1) @ mg.bound_coef)
-    exact, _ = mg._exact(np.broadcast_to(np.arange(mg.k), (len(x), mg.k)), x, mono)
-    assert np.all(exact <= bound + 1e-9)
-    # and exact matches the dense responsibilities up to normalisation
-    dense = p._cond.log_resp(p._pose_coords(x))
-    np.testing.assert_allclose(exact - exact.max(1, keepdims=True), dense - dense.max(1, keepdims=True),
-                               atol=1e-9)
+
+def test_one_pose_sampler_is_the_exponential_of_the_sampled_velocities():
+    rng = np.random.default_rng(4)
+    p, m, mu_x, covs = random_prior(rng, k=12)
+    pose = m.exp(0.3 * rng.normal(size=m.dim), m.reference)
+    cm = p.condition(pose)
+    # large velocities too, so both branches of the exponential map run
+    cm.means = cm.means * 20.0
+    fast = cm.sample(5000, np.random.default_rng(9))
+    v = cm.sample_velocities(5000, np.random.default_rng(9))
+    np.testing.assert_allclose(fast, m.exp(v, np.broadcast_to(pose, (5000, 14, 3))), atol=1e-12)
+
+
+def test_compiled_exponential_map_matches_the_manifold():
+    rng = np.random.default_rng(5)
+    p, m, mu_x, covs = random_prior(rng, k=5)
+    x = m.exp(0.8 * rng.normal(size=(300, m.dim)), np.broadcast_to(m.reference, (300, 14, 3)))
+    # small steps (series branch) and large ones
+    v = rng.normal(size=(300, m.dim)) * np.r_[np.full(150, 0.01), np.full(150, 1.0)][:, None]
+    from priors.kernels import exp_poses
+
+    np.testing.assert_allclose(exp_poses(x, 3.0 * v, 3.0, *p._exp_args), m.exp(v, x), atol=1e-13)

@@ -1,0 +1,350 @@
+"""Compiled inner loops of the GFMM prior (numba).
+
+The pose marginal of a geodesic mixture needs, for every point, component and bone, a
+sphere logarithm; a particle filter needs that for every particle at every frame.  As
+numpy array work each step of that computation is a pass over a ``(N, K, B)`` array, so
+the time goes to memory traffic and to gathering component parameters for candidate
+sets.  The loops here run once over points and, per point, only over the components that
+the bound of :class:`priors.pruned.PoseMarginal` leaves in play, keeping everything in
+registers: the same arithmetic as the numpy forms they replace, and the same results to
+rounding (tests compare them).
+
+Conventions shared by the kernels (all arrays C-contiguous ``float64`` / ``int64``):
+
+* ``x (N, B, 3)`` points (unit bone directions).
+* ``ab (nb,)`` the bones with reduced coordinates ("active" bones); ``jb (D,)`` the
+  active-bone index of each reduced coordinate and ``cbone (D,)`` its bone.
+* ``mu (K, nb, 3)`` component pose means at the active bones; ``e (K, D, 3)`` the frame
+  axis of each reduced coordinate at the component mean.
+* Block matrices with blocks of at most 2x2 (per bone) in *pair form*: ``M v`` is
+  ``diag * v + off * v[swap]`` (see :func:`priors.pruned._pair_form`).
+
+Candidate selection (:func:`_candidates`) is the certificate of
+:class:`~priors.pruned.PoseMarginal` applied in one scan instead of fixed widths: the
+component of largest upper bound is evaluated exactly, then every component whose bound
+is within ``margin`` of the best exact log-weight found so far.  A component skipped at
+any point of the scan has ``a_k <= bound_k < best - margin``, and ``best`` only grows,
+so the mass left out is below ``K exp(-margin)`` relative to the largest weight.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose", "exp_poses"]
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def _ratio_series(n_terms: int) -> tuple[float, ...]:
+    """Coefficients of ``theta / sin(theta)`` in powers of ``s = (1 - cos(theta)) / 2``.
+
+    With ``c = cos(theta) = 1 - 2 s``: ``theta / sin(theta) = (asin(sqrt s) / sqrt s)
+    (1 - s)^(-1/2)``, the product of ``sum C(2n, n) s^n / (4^n (2n + 1))`` and
+    ``sum C(2n, n) s^n / 4^n``.  Every coefficient lies in (0, pi/2], so ``N`` terms err
+    by less than ``2 s^N`` for ``s <= 1/2``.
+    """
+    from fractions import Fraction
+    from math import comb
+
+    b = [Fraction(comb(2 * n, n), 4 ** n * (2 * n + 1)) for n in range(n_terms)]
+    c = [Fraction(comb(2 * n, n), 4 ** n) for n in range(n_terms)]
+    return tuple(float(sum(b[i] * c[n - i] for i in range(n + 1))) for n in range(n_terms))
+
+
+_RATIO = _ratio_series(17)          # s < 0.1: truncation below 2 * 0.1^17
+_RATIO_S = 0.1
+
+
+@njit(cache=True, inline="always")
+def _ratio(c: float) -> float:
+    """``theta / sin(theta)`` of ``c = cos(theta)``.
+
+    Below ``theta`` of about 37 degrees (``s < 0.1``, where most evaluations of a fitted
+    mixture fall), the series :data:`_RATIO` in Estrin's scheme (short dependency
+    chains); relative error near 1e-16.  Above, ``acos(c) / sqrt(1 - c^2)``.
+    """
+    if c > 1.0:
+        c = 1.0
+    elif c < -1.0:
+        c = -1.0
+    s = 0.5 * (1.0 - c)
+    if s < _RATIO_S:
+        a = _RATIO
+        s2 = s * s
+        s4 = s2 * s2
+        s8 = s4 * s4
+        q0 = (a[0] + a[1] * s) + (a[2] + a[3] * s) * s2
+        q1 = (a[4] + a[5] * s) + (a[6] + a[7] * s) * s2
+        q2 = (a[8] + a[9] * s) + (a[10] + a[11] * s) * s2
+        q3 = (a[12] + a[13] * s) + (a[14] + a[15] * s) * s2
+        return (q0 + q1 * s4) + (q2 + q3 * s4) * s8 + a[16] * (s8 * s8)
+    return math.acos(c) / math.sqrt(max((1.0 - c) * (1.0 + c), 1e-300))
+
+
+@njit(cache=True, inline="always")
+def _coords_into(k, xn, mu, e, ab, jb, cbone, r, l):
+    """Exact ``log_{mu_k}(x)`` (reduced coordinates) of one point into ``l``."""
+    for i in range(ab.shape[0]):
+        b = ab[i]
+        c = mu[k, i, 0] * xn[b, 0] + mu[k, i, 1] * xn[b, 1] + mu[k, i, 2] * xn[b, 2]
+        r[i] = _ratio(c)
+    for j in range(l.shape[0]):
+        b = cbone[j]
+        l[j] = r[jb[j]] * (e[k, j, 0] * xn[b, 0] + e[k, j, 1] * xn[b, 1] + e[k, j, 2] * xn[b, 2])
+
+
+@njit(cache=True, inline="always")
+def _sq_pair(k, v, diag, off, swap):
+    """``|M_k v|^2`` for a pair-form ``M``."""
+    s = 0.0
+    for j in range(v.shape[0]):
+        w = diag[k, j] * v[j] + off[k, j] * v[swap[j]]
+        s += w * w
+    return s
+
+
+@njit(cache=True, inline="always")
+def _candidates(n, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r):
+    """Exact log-weights of the components a point's bound leaves in play.
+
+    Fills ``cand[:m]``, ``a[:m]`` and ``ls[:m]`` (the log-map coordinates) and returns
+    ``m`` and the largest ``a``.
+    """
+    kk = bound.shape[1]
+    kmax = 0
+    for k in range(1, kk):
+        if bound[n, k] > bound[n, kmax]:
+            kmax = k
+    xn = x[n]
+    _coords_into(kmax, xn, mu, e, ab, jb, cbone, r, ls[0])
+    best = base[kmax] - 0.5 * _sq_pair(kmax, ls[0], pd, po, swap)
+    cand[0] = kmax
+    a[0] = best
+    m = 1
+    for k in range(kk):
+        if k == kmax or bound[n, k] < best - margin:
+            continue
+        _coords_into(k, xn, mu, e, ab, jb, cbone, r, ls[m])
+        ak = base[k] - 0.5 * _sq_pair(k, ls[m], pd, po, swap)
+        cand[m] = k
+        a[m] = ak
+        m += 1
+        if ak > best:
+            best = ak
+    return m, best
+
+
+@njit(cache=True, parallel=True)
+def pose_log_weights(x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
+    """Normalised ``log pi_k(x)`` of every point, ``-inf`` where pruned: ``(N, K)``."""
+    n, kk = bound.shape
+    d = e.shape[1]
+    out = np.full((n, kk), -np.inf)
+    nch = max(1, min(n, 64))
+    for ch in prange(nch):
+        cand = np.empty(kk, np.int64)
+        a = np.empty(kk)
+        ls = np.empty((kk, d))
+        r = np.empty(ab.shape[0])
+        for i in range(ch * n // nch, (ch + 1) * n // nch):
+            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            s = 0.0
+            for t in range(m):
+                s += math.exp(a[t] - best)
+            lse = best + math.log(s)
+            for t in range(m):
+                out[i, cand[t]] = a[t] - lse
+    return out
+
+
+@njit(cache=True, parallel=True)
+def sample_block(x, bound, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+                 mean_u, gd, go, cd, co):
+    """One ``u`` per point from its conditional mixture: ``(N, D)``.
+
+    ``unif (N,)`` picks the component (inverse CDF over the candidates in scan order),
+    ``z (N, D)`` are standard normals; ``u = mean_u[k] + A_k l_k + L_k z`` with the gain
+    ``(gd, go)`` and the conditional Cholesky factor ``(cd, co)`` in pair form.
+    """
+    n, kk = bound.shape
+    d = e.shape[1]
+    out = np.empty((n, d))
+    nch = max(1, min(n, 64))
+    for ch in prange(nch):
+        cand = np.empty(kk, np.int64)
+        a = np.empty(kk)
+        ls = np.empty((kk, d))
+        r = np.empty(ab.shape[0])
+        for i in range(ch * n // nch, (ch + 1) * n // nch):
+            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            s = 0.0
+            for t in range(m):
+                a[t] = math.exp(a[t] - best)
+                s += a[t]
+            target = unif[i] * s
+            t = 0
+            acc = a[0]
+            while acc <= target and t < m - 1:
+                t += 1
+                acc += a[t]
+            k = cand[t]
+            l = ls[t]
+            for j in range(d):
+                sj = swap[j]
+                out[i, j] = (mean_u[k, j] + gd[k, j] * l[j] + go[k, j] * l[sj]
+                             + cd[k, j] * z[i, j] + co[k, j] * z[i, sj])
+    return out
+
+
+@njit(cache=True, parallel=True)
+def log_prob_block(x, u, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+                   mean_u, gd, go, qd, qo, logdet_c):
+    """``log p(u | x)`` per point: ``(N,)``.
+
+    ``(qd, qo)`` is the conditional precision factor in transposed pair form
+    (``w = r P``), ``logdet_c`` its log-determinant.
+    """
+    n, kk = bound.shape
+    d = e.shape[1]
+    out = np.empty(n)
+    nch = max(1, min(n, 64))
+    half = 0.5 * d * _LOG_2PI
+    for ch in prange(nch):
+        cand = np.empty(kk, np.int64)
+        a = np.empty(kk)
+        ls = np.empty((kk, d))
+        r = np.empty(ab.shape[0])
+        res = np.empty(d)
+        for i in range(ch * n // nch, (ch + 1) * n // nch):
+            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            s = 0.0
+            for t in range(m):
+                s += math.exp(a[t] - best)
+            lse_pose = best + math.log(s)
+            top = -np.inf
+            for t in range(m):
+                k = cand[t]
+                l = ls[t]
+                for j in range(d):
+                    sj = swap[j]
+                    res[j] = u[i, j] - mean_u[k, j] - gd[k, j] * l[j] - go[k, j] * l[sj]
+                a[t] = a[t] - lse_pose - 0.5 * _sq_pair(k, res, qd, qo, swap) + logdet_c[k] - half
+                if a[t] > top:
+                    top = a[t]
+            s = 0.0
+            for t in range(m):
+                s += math.exp(a[t] - top)
+            out[i] = top + math.log(s)
+    return out
+
+
+@njit(cache=True)
+def sample_one_pose(cdf, unif, z, means, lptr, lcol, lval, pose, frames, rows, cols, vals):
+    """Next poses ``(n, B, 3)`` from one conditioned pose.
+
+    Parameters
+    ----------
+    cdf : (K,) cumulative component weights (last entry 1)
+    unif : (n,) uniforms picking the components; z : (n, D) standard normals
+    means : (K, D) velocity means
+    lptr, lcol, lval : the components' lower Cholesky factors in compressed rows over
+        their common sparsity pattern: row ``j`` holds ``lval[k, p]`` at columns
+        ``lcol[p]`` for ``p`` in ``lptr[j]:lptr[j + 1]`` (a bone-block factor keeps about
+        a sixth of a dense one's entries)
+    pose : (B, 3) the conditioning pose; frames : (B, 2, 3) its tangent frames
+    rows, cols, vals : the nonzero entries of the manifold's ``coords`` matrix (reduced
+        coordinate, full column ``2 b + axis``, value)
+
+    Serial (one core).  The exponential map per bone uses Taylor series of ``cos`` and
+    ``sin(t)/t`` below ``t = 0.2`` (truncation error below 1e-17).
+    """
+    n, d = z.shape
+    kk = cdf.shape[0]
+    nbones = pose.shape[0]
+    out = np.empty((n, nbones, 3))
+    v = np.empty(d)
+    full = np.empty(2 * nbones)
+    top = 1
+    while top < kk:
+        top <<= 1
+    for i in range(n):
+        # first k with cdf[k] > q: a branch-free binary search over power-of-two steps
+        q = unif[i]
+        k = 0
+        step = top
+        while step > 0:
+            if k + step < kk:
+                k += step * (cdf[k + step - 1] <= q)
+            step >>= 1
+        k = min(k, kk - 1)
+        for j in range(d):
+            acc = means[k, j]
+            for p in range(lptr[j], lptr[j + 1]):
+                acc += lval[k, p] * z[i, lcol[p]]
+            v[j] = acc
+        for c in range(2 * nbones):
+            full[c] = 0.0
+        for t in range(rows.shape[0]):
+            full[cols[t]] += vals[t] * v[rows[t]]
+        for b in range(nbones):
+            f0 = full[2 * b]
+            f1 = full[2 * b + 1]
+            _exp_bone(pose[b], f0 * frames[b, 0, 0] + f1 * frames[b, 1, 0],
+                      f0 * frames[b, 0, 1] + f1 * frames[b, 1, 1],
+                      f0 * frames[b, 0, 2] + f1 * frames[b, 1, 2], out[i, b])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _exp_bone(xb, t0, t1, t2, out):
+    """``exp_x(t)`` on S^2 for one bone, renormalised, into ``out`` (3,)."""
+    th2 = t0 * t0 + t1 * t1 + t2 * t2
+    if th2 < 0.04:
+        # Taylor series to theta^10; below theta = 0.2 the next terms are under 1e-17
+        cs = 1.0 - th2 * (1.0 / 2.0 - th2 * (1.0 / 24.0 - th2 * (1.0 / 720.0 - th2 * (
+            1.0 / 40320.0 - th2 * (1.0 / 3628800.0)))))
+        sc = 1.0 - th2 * (1.0 / 6.0 - th2 * (1.0 / 120.0 - th2 * (1.0 / 5040.0 - th2 * (
+            1.0 / 362880.0 - th2 * (1.0 / 39916800.0)))))
+    else:
+        th = math.sqrt(th2)
+        cs = math.cos(th)
+        sc = math.sin(th) / th
+    y0 = cs * xb[0] + sc * t0
+    y1 = cs * xb[1] + sc * t1
+    y2 = cs * xb[2] + sc * t2
+    nrm = 1.0 / math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    out[0] = y0 * nrm
+    out[1] = y1 * nrm
+    out[2] = y2 * nrm
+
+
+@njit(cache=True, parallel=True)
+def exp_poses(x, v, scale, reference, basis, rows, cols, vals):
+    """``exp_x(v / scale)`` for points ``x (N, B, 3)`` and reduced coordinates ``v (N, D)``.
+
+    The frame at each bone is the reference basis carried to ``x`` by
+    :func:`priors.manifold.parallel_transport`, as in :meth:`BoneSpheres.exp`; ``rows,
+    cols, vals`` are the nonzero entries of the manifold's ``coords`` matrix.
+    """
+    n, nb = x.shape[0], x.shape[1]
+    out = np.empty_like(x)
+    inv = 1.0 / scale
+    for i in prange(n):
+        full = np.zeros(2 * nb)
+        for t in range(rows.shape[0]):
+            full[cols[t]] += vals[t] * v[i, rows[t]]
+        for b in range(nb):
+            xb = x[i, b]
+            f0 = full[2 * b] * inv
+            f1 = full[2 * b + 1] * inv
+            w0 = f0 * basis[b, 0, 0] + f1 * basis[b, 1, 0]
+            w1 = f0 * basis[b, 0, 1] + f1 * basis[b, 1, 1]
+            w2 = f0 * basis[b, 0, 2] + f1 * basis[b, 1, 2]
+            den = max(1.0 + reference[b, 0] * xb[0] + reference[b, 1] * xb[1] + reference[b, 2] * xb[2], 1e-12)
+            q = (xb[0] * w0 + xb[1] * w1 + xb[2] * w2) / den
+            _exp_bone(xb, w0 - q * (reference[b, 0] + xb[0]), w1 - q * (reference[b, 1] + xb[1]),
+                      w2 - q * (reference[b, 2] + xb[2]), out[i, b])
+    return out
