@@ -137,6 +137,7 @@ def bench_speed(args) -> dict:
     n = 1_000_000
     r_sample = _rate(lambda: cm.sample(n, rng), n, 3)
     r_normal = _rate(lambda: rng.standard_normal((n, prior.manifold_.dim)), n, 3)
+    print(f"compiled loops: {_threads()} threads (NUMBA_NUM_THREADS); the one-pose sampler is serial")
     print(f"one conditioned pose: {r_sample:,.0f} next poses/s; standard normals alone "
           f"{r_normal:,.0f} draws of {prior.manifold_.dim}/s (bound); ratio {r_sample / r_normal:.2f}")
     t0 = time.perf_counter()
@@ -148,12 +149,23 @@ def bench_speed(args) -> dict:
     nxt = prior.sample(parts, rng)
     r_prop = _rate(lambda: prior.sample(parts, rng), 1000, 10)
     r_score = _rate(lambda: prior.log_prob(parts, nxt), 1000, 10)
+    many = cm.sample(100_000, rng)
+    r_score1 = _rate(lambda: cm.log_prob(many), len(many), 5)
     print(f"propagation, each of 1,000 particles on its own pose: {1000 / r_prop * 1e3:.2f} ms "
           f"per 1,000 ({r_prop:,.0f} particles/s)")
-    print(f"scoring: {r_score:,.0f} log_prob evaluations/s")
+    print(f"scoring, each pair on its own pose (GFMMPrior.log_prob): {r_score:,.0f} log_prob evaluations/s")
+    print(f"scoring next poses of one conditioned pose (ConditionalMixture.log_prob, all {prior.n_components_} "
+          f"components): {r_score1:,.0f} log_prob evaluations/s")
     out.update(sample_per_s=r_sample, normals_per_s=r_normal, conditioning_ms=cond_ms,
-               propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score)
+               propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score,
+               one_pose_log_prob_per_s=r_score1, threads=_threads())
     return out
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
 
 
 def _fit_one(n: int, fps: float) -> None:

@@ -33,7 +33,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose", "exp_poses"]
+__all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose", "exp_poses", "log_poses",
+           "logsumexp_rows"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -107,25 +108,78 @@ def _sq_pair(k, v, diag, off, swap):
 
 
 @njit(cache=True, inline="always")
-def _candidates(n, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r):
+def _bound_into(xn, ab, coef, base, mono, bnd):
+    """Upper bounds of every component's log-weight at one point into ``bnd (K,)``.
+
+    ``mono`` receives the point's degree-2 and degree-3 monomials per active bone (16
+    each, the order of :func:`priors.pruned._cubic_coefficients`), ``coef (16 nb, K)``
+    are the bound's coefficients.
+    """
+    for i in range(ab.shape[0]):
+        b = ab[i]
+        x0, x1, x2 = xn[b, 0], xn[b, 1], xn[b, 2]
+        m00, m11, m22 = x0 * x0, x1 * x1, x2 * x2
+        m01, m02, m12 = x0 * x1, x0 * x2, x1 * x2
+        o = 16 * i
+        mono[o + 0] = m00
+        mono[o + 1] = m11
+        mono[o + 2] = m22
+        mono[o + 3] = m01
+        mono[o + 4] = m02
+        mono[o + 5] = m12
+        mono[o + 6] = m00 * x0
+        mono[o + 7] = m11 * x1
+        mono[o + 8] = m22 * x2
+        mono[o + 9] = m00 * x1
+        mono[o + 10] = m00 * x2
+        mono[o + 11] = m11 * x0
+        mono[o + 12] = m11 * x2
+        mono[o + 13] = m22 * x0
+        mono[o + 14] = m22 * x1
+        mono[o + 15] = m01 * x2
+    kk = bnd.shape[0]
+    for k in range(kk):
+        bnd[k] = 0.0
+    for m in range(mono.shape[0]):
+        v = mono[m]
+        for k in range(kk):
+            bnd[k] += v * coef[m, k]
+    for k in range(kk):
+        # widened by a hair so that rounding cannot make it smaller than the exact value
+        bnd[k] = base[k] - 0.5 * bnd[k] * (1.0 - 1e-12) - 1e-9
+
+
+@njit(cache=True)
+def pose_bounds(x, coef, base, ab):
+    """:func:`_bound_into` for every point: ``(N, K)``."""
+    n = x.shape[0]
+    out = np.empty((n, base.shape[0]))
+    mono = np.empty(coef.shape[0])
+    for i in range(n):
+        _bound_into(x[i], ab, coef, base, mono, out[i])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _candidates(xn, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r, mono, bnd):
     """Exact log-weights of the components a point's bound leaves in play.
 
     Fills ``cand[:m]``, ``a[:m]`` and ``ls[:m]`` (the log-map coordinates) and returns
-    ``m`` and the largest ``a``.
+    ``m`` and the largest ``a``; ``mono`` and ``bnd`` are scratch space.
     """
-    kk = bound.shape[1]
+    _bound_into(xn, ab, coef, base, mono, bnd)
+    kk = bnd.shape[0]
     kmax = 0
     for k in range(1, kk):
-        if bound[n, k] > bound[n, kmax]:
+        if bnd[k] > bnd[kmax]:
             kmax = k
-    xn = x[n]
     _coords_into(kmax, xn, mu, e, ab, jb, cbone, r, ls[0])
     best = base[kmax] - 0.5 * _sq_pair(kmax, ls[0], pd, po, swap)
     cand[0] = kmax
     a[0] = best
     m = 1
     for k in range(kk):
-        if k == kmax or bound[n, k] < best - margin:
+        if k == kmax or bnd[k] < best - margin:
             continue
         _coords_into(k, xn, mu, e, ab, jb, cbone, r, ls[m])
         ak = base[k] - 0.5 * _sq_pair(k, ls[m], pd, po, swap)
@@ -138,9 +192,9 @@ def _candidates(n, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, c
 
 
 @njit(cache=True, parallel=True)
-def pose_log_weights(x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
+def pose_log_weights(x, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
     """Normalised ``log pi_k(x)`` of every point, ``-inf`` where pruned: ``(N, K)``."""
-    n, kk = bound.shape
+    n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
     out = np.full((n, kk), -np.inf)
     nch = max(1, min(n, 64))
@@ -149,8 +203,11 @@ def pose_log_weights(x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap)
         a = np.empty(kk)
         ls = np.empty((kk, d))
         r = np.empty(ab.shape[0])
+        mono = np.empty(coef.shape[0])
+        bnd = np.empty(kk)
         for i in range(ch * n // nch, (ch + 1) * n // nch):
-            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
+                                  mono, bnd)
             s = 0.0
             for t in range(m):
                 s += math.exp(a[t] - best)
@@ -161,7 +218,7 @@ def pose_log_weights(x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap)
 
 
 @njit(cache=True, parallel=True)
-def sample_block(x, bound, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+def sample_block(x, coef, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
                  mean_u, gd, go, cd, co):
     """One ``u`` per point from its conditional mixture: ``(N, D)``.
 
@@ -169,7 +226,7 @@ def sample_block(x, bound, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, 
     ``z (N, D)`` are standard normals; ``u = mean_u[k] + A_k l_k + L_k z`` with the gain
     ``(gd, go)`` and the conditional Cholesky factor ``(cd, co)`` in pair form.
     """
-    n, kk = bound.shape
+    n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
     out = np.empty((n, d))
     nch = max(1, min(n, 64))
@@ -178,8 +235,11 @@ def sample_block(x, bound, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, 
         a = np.empty(kk)
         ls = np.empty((kk, d))
         r = np.empty(ab.shape[0])
+        mono = np.empty(coef.shape[0])
+        bnd = np.empty(kk)
         for i in range(ch * n // nch, (ch + 1) * n // nch):
-            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
+                                  mono, bnd)
             s = 0.0
             for t in range(m):
                 a[t] = math.exp(a[t] - best)
@@ -200,14 +260,14 @@ def sample_block(x, bound, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, 
 
 
 @njit(cache=True, parallel=True)
-def log_prob_block(x, u, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
                    mean_u, gd, go, qd, qo, logdet_c):
     """``log p(u | x)`` per point: ``(N,)``.
 
     ``(qd, qo)`` is the conditional precision factor in transposed pair form
     (``w = r P``), ``logdet_c`` its log-determinant.
     """
-    n, kk = bound.shape
+    n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
     out = np.empty(n)
     nch = max(1, min(n, 64))
@@ -217,9 +277,12 @@ def log_prob_block(x, u, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap
         a = np.empty(kk)
         ls = np.empty((kk, d))
         r = np.empty(ab.shape[0])
+        mono = np.empty(coef.shape[0])
+        bnd = np.empty(kk)
         res = np.empty(d)
         for i in range(ch * n // nch, (ch + 1) * n // nch):
-            m, best = _candidates(i, x, bound, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r)
+            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
+                                  mono, bnd)
             s = 0.0
             for t in range(m):
                 s += math.exp(a[t] - best)
@@ -347,4 +410,89 @@ def exp_poses(x, v, scale, reference, basis, rows, cols, vals):
             q = (xb[0] * w0 + xb[1] * w1 + xb[2] * w2) / den
             _exp_bone(xb, w0 - q * (reference[b, 0] + xb[0]), w1 - q * (reference[b, 1] + xb[1]),
                       w2 - q * (reference[b, 2] + xb[2]), out[i, b])
+    return out
+
+
+def _asin_series(n_terms: int) -> tuple[float, ...]:
+    """Coefficients of ``asin(s) / s`` in powers of ``s^2``: ``C(2n, n) / (4^n (2n + 1))``."""
+    from math import comb
+
+    return tuple(comb(2 * n, n) / (4 ** n * (2 * n + 1)) for n in range(n_terms))
+
+
+_ASIN = _asin_series(9)             # s < 0.1: the next term is below 1e-19
+
+
+@njit(cache=True, parallel=True)
+def log_poses(x, y, scale, reference, basis, src):
+    """``scale * log_x(y)`` in reduced coordinates: ``(N, D)``.
+
+    ``x`` is ``(N, B, 3)`` or one point ``(1, B, 3)`` for every ``y (N, B, 3)``; the frame
+    at each bone is the reference basis carried to ``x`` (as :meth:`BoneSpheres.log`),
+    ``src (D,)`` the full column ``2 b + axis`` of each reduced coordinate.  With ``t`` the
+    projection of ``y`` on the frame and ``s = |t|``, the coordinates are ``t theta / s``,
+    ``theta = atan2(s, x . y)``; below ``s = 0.1`` (and ``x . y > 0``) ``theta / s =
+    asin(s) / s`` by its series.  A row whose bone points exactly opposite to its base
+    (the log map's cut locus) is NaN; callers redo those rows with
+    :meth:`BoneSpheres.log`, which picks a direction there.
+    """
+    n, nb = y.shape[0], y.shape[1]
+    d = src.shape[0]
+    one = x.shape[0] == 1
+    out = np.empty((n, d))
+    nch = max(1, min(n, 64))
+    for ch in prange(nch):
+        full = np.empty(2 * nb)
+        for i in range(ch * n // nch, (ch + 1) * n // nch):
+            xi = x[0] if one else x[i]
+            for b in range(nb):
+                xb = xi[b]
+                yb = y[i, b]
+                den = max(1.0 + reference[b, 0] * xb[0] + reference[b, 1] * xb[1] + reference[b, 2] * xb[2],
+                          1e-12)
+                c = xb[0] * yb[0] + xb[1] * yb[1] + xb[2] * yb[2]
+                ry = reference[b, 0] * yb[0] + reference[b, 1] * yb[1] + reference[b, 2] * yb[2]
+                g = (ry + c) / den
+                e0 = basis[b, 0]
+                e1 = basis[b, 1]
+                # (e - (x . e) / (1 + r . x) (r + x)) . y
+                t0 = (e0[0] * yb[0] + e0[1] * yb[1] + e0[2] * yb[2]) - (e0[0] * xb[0] + e0[1] * xb[1] + e0[2] * xb[2]) * g
+                t1 = (e1[0] * yb[0] + e1[1] * yb[1] + e1[2] * yb[2]) - (e1[0] * xb[0] + e1[1] * xb[1] + e1[2] * xb[2]) * g
+                s2 = t0 * t0 + t1 * t1
+                if s2 < 0.01 and c > 0.0:
+                    a = _ASIN
+                    f = a[8]
+                    for q in range(7, -1, -1):
+                        f = f * s2 + a[q]
+                elif s2 < 1e-24 and c < 0.0:
+                    f = np.nan
+                else:
+                    sq = math.sqrt(s2)
+                    f = math.atan2(sq, c) / sq
+                full[2 * b] = t0 * f * scale
+                full[2 * b + 1] = t1 * f * scale
+            for j in range(d):
+                out[i, j] = full[src[j]]
+    return out
+
+
+@njit(cache=True, parallel=True)
+def logsumexp_rows(a):
+    """``log sum_k exp(a[i, k])`` per row of ``a (n, K)``: ``(n,)``."""
+    n, kk = a.shape
+    out = np.empty(n)
+    for i in prange(n):
+        top = -np.inf
+        for k in range(kk):
+            if a[i, k] > top:
+                top = a[i, k]
+        if top == -np.inf:
+            out[i] = -np.inf
+            continue
+        s = 0.0
+        for k in range(kk):
+            g = a[i, k] - top
+            if g > -50.0:                    # below, a term is under 2e-22 of the sum
+                s += math.exp(g)
+        out[i] = top + math.log(s)
     return out

@@ -47,6 +47,19 @@ FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
 
 
+def _scaled_log(m: BoneSpheres, x: np.ndarray, y: np.ndarray, scale: float, exp_args) -> np.ndarray:
+    """``scale * log_x(y)`` by the compiled loop, cut-locus rows by :meth:`BoneSpheres.log`."""
+    from priors.kernels import log_poses
+
+    reference, basis = exp_args[:2]
+    u = log_poses(x, y, float(scale), reference, basis, m.source.astype(np.int64))
+    bad = np.flatnonzero(np.isnan(u).any(axis=1))
+    if bad.size:
+        xb = x if x.shape[0] == 1 else x[bad]
+        u[bad] = scale * m.log(y[bad], np.broadcast_to(xb, y[bad].shape))
+    return u
+
+
 class ConditionalMixture:
     """``p(v | x)`` for one pose ``x``: a mixture of Gaussians over the velocity.
 
@@ -76,6 +89,7 @@ class ConditionalMixture:
         self._cdf = np.cumsum(self.weights)
         self._cdf /= self._cdf[-1]
         self._kernel_args = None
+        self._score_args = None
 
     def sample_velocities(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Draw ``n`` velocities ``(n, D)``, i.i.d. and in random order."""
@@ -113,17 +127,42 @@ class ConditionalMixture:
         lptr, lcol, lval, *rest = self._kernel_args
         return sample_one_pose(self._cdf, unif, z, np.ascontiguousarray(self.means), lptr, lcol, lval, *rest)
 
-    def log_prob_velocities(self, v: np.ndarray) -> np.ndarray:
-        """Log density of velocities ``(n, D)``: ``(n,)``."""
-        d = v[:, None, :] - self.means[None]                          # (n, K, D)
-        w = np.einsum("nkd,kde->nke", d, self._prec)
-        logn = -0.5 * np.sum(w * w, axis=-1) + self._logdet - 0.5 * v.shape[1] * _LOG_2PI
-        return logsumexp(logn + self.log_weights, axis=1)
+    def log_prob_velocities(self, v: np.ndarray, chunk: int = 8192) -> np.ndarray:
+        """Log density of velocities ``(n, D)``: ``(n,)``.
+
+        Every component's exponent is a quadratic in ``v``,
+        ``-(v' L v - 2 b' v + m' L m) / 2`` with ``L = P P'`` (``P`` the precision factor,
+        ``b = L m``), so the exponents of all components come from one matrix product of
+        the velocities' monomials (only those on the pattern of ``L``: a bone-block model
+        has 34 of the 276) with per-component coefficients, then a log-sum-exp per row.
+        The expansion loses about ``1e-16 |v' L v|`` to cancellation: below 1e-9 nats
+        for velocities within a few hundred standard deviations of a component.
+        """
+        from priors.kernels import logsumexp_rows
+
+        v = np.asarray(v, dtype=float)
+        if self._score_args is None:
+            lam = self._prec @ np.swapaxes(self._prec, -1, -2)           # (K, D, D)
+            i, j = np.nonzero(np.triu(np.any(lam != 0.0, axis=0)))
+            quad = -0.5 * lam[:, i, j] * np.where(i == j, 1.0, 2.0)       # (K, F)
+            self._score_args = (lam, i, j, quad)
+        lam, i, j, quad = self._score_args
+        b = np.einsum("kij,kj->ki", lam, self.means)                      # (K, D)
+        const = (self.log_weights + self._logdet - 0.5 * v.shape[1] * _LOG_2PI
+                 - 0.5 * np.einsum("ki,ki->k", self.means, b))
+        coef = np.ascontiguousarray(np.concatenate([quad, b], axis=1).T)  # (F + D, K)
+        out = np.empty(v.shape[0])
+        for lo in range(0, v.shape[0], chunk):
+            vc = v[lo:lo + chunk]
+            feats = np.concatenate([vc[:, i] * vc[:, j], vc], axis=1)
+            out[lo:lo + chunk] = logsumexp_rows(feats @ coef + const)
+        return out
 
     def log_prob(self, next_poses: np.ndarray) -> np.ndarray:
         """Log density of ``v = log_x(next)`` for next poses ``(n, B, 3)``: ``(n,)``."""
-        nxt = self.manifold.check_points(next_poses, "next_poses")
-        return self.log_prob_velocities(self.manifold.log(nxt, self.pose))
+        nxt = np.ascontiguousarray(self.manifold.check_points(next_poses, "next_poses"))
+        m = self.manifold
+        return self.log_prob_velocities(_scaled_log(m, self.pose[None], nxt, 1.0, (m.reference, m.basis_ref)))
 
 
 class GFMMPrior:
@@ -346,10 +385,12 @@ class GFMMPrior:
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         s = self.velocity_scale
-        u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
         if self._fast is not None:
+            u = _scaled_log(self.manifold_, np.ascontiguousarray(poses), np.ascontiguousarray(next_poses), s,
+                            self._exp_args)
             lp = self._fast.log_prob(u, poses)
         else:
+            u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
             lp = self._cond.log_prob(u, self._pose_coords(poses))
         return lp + self.manifold_.dim * np.log(s)
 

@@ -512,9 +512,10 @@ class BoneSpheres:
         x = np.asarray(x, dtype=float)
         if x.ndim < 2 or x.shape[-2:] != (self.n_bones, 3):
             raise ValueError(f"{what} must have shape (..., {self.n_bones}, 3), got {x.shape}")
-        if not np.all(np.isfinite(x)):
+        norms = _norm3(x)                      # NaN or inf in any coordinate shows here
+        if not np.all(np.isfinite(norms)):
             raise ValueError(f"{what} contain NaN or infinite values")
-        err = np.abs(np.linalg.norm(x, axis=-1) - 1.0)
+        err = np.abs(norms - 1.0)
         if err.size and err.max() > atol:
             raise ValueError(
                 f"{what} must hold unit bone directions (largest |norm - 1| = {err.max():.3g})"

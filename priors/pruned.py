@@ -40,17 +40,10 @@ _TRIPLES = [(0, 0, 0), (1, 1, 1), (2, 2, 2), (0, 0, 1), (0, 0, 2), (0, 1, 1),
             (1, 1, 2), (0, 2, 2), (1, 2, 2), (0, 1, 2)]
 
 
-def _monomials(xb: np.ndarray) -> np.ndarray:
-    """Degree-2 and degree-3 monomials of unit vectors ``(..., 3) -> (..., 16)``."""
-    x0, x1, x2 = xb[..., 0], xb[..., 1], xb[..., 2]
-    m2 = [x0 * x0, x1 * x1, x2 * x2, x0 * x1, x0 * x2, x1 * x2]
-    m3 = [m2[0] * x0, m2[1] * x1, m2[2] * x2, m2[0] * x1, m2[0] * x2, m2[1] * x0,
-          m2[1] * x2, m2[2] * x0, m2[2] * x1, m2[3] * x2]
-    return np.stack(m2 + m3, axis=-1)
-
-
 def _cubic_coefficients(q: np.ndarray, mu: np.ndarray) -> np.ndarray:
-    """Coefficients of ``x^T Q x`` (6) and ``(x^T Q x)(mu . x)`` (10) in :func:`_monomials`.
+    """Coefficients of ``x^T Q x`` (6) and ``(x^T Q x)(mu . x)`` (10) on the monomials
+    ``x0^2, x1^2, x2^2, x0 x1, x0 x2, x1 x2`` and then those of :data:`_TRIPLES` (the order
+    of :func:`priors.kernels._bound_into`).
 
     ``q (..., 3, 3)`` symmetric, ``mu (..., 3)``; returns ``(..., 16)``.
     """
@@ -130,18 +123,13 @@ class PoseMarginal:
 
     def bound(self, x: np.ndarray) -> np.ndarray:
         """Upper bounds of the unnormalised log-weights ``a_k(x)``: ``(N, K)``."""
-        mono = _monomials(x[:, self.bones])                           # (N, nb, 16)
-        mt = mono.reshape(x.shape[0], -1) @ self.bound_coef
-        return self.base - 0.5 * mt * (1.0 - 1e-12) - 1e-9
+        from priors.kernels import pose_bounds
 
-    def points(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Points ``x (N, B, 3)`` as the compiled loops take them, and their bounds."""
-        x = np.ascontiguousarray(x, dtype=float)
-        return x, self.bound(x)
+        return pose_bounds(np.ascontiguousarray(x, dtype=float), self.bound_coef, self.base, self.bones)
 
     def model_args(self) -> tuple:
         """The model's arguments of the :mod:`priors.kernels` loops, after the points."""
-        return (self.margin, self.base, self.mu_k, self.e_k, self.bones, self.jb, self.cbone,
+        return (self.bound_coef, self.margin, self.base, self.mu_k, self.e_k, self.bones, self.jb, self.cbone,
                 self.prec_pair[0], self.prec_pair[1], self.swap)
 
     def log_weights(self, x: np.ndarray) -> np.ndarray:
@@ -149,7 +137,7 @@ class PoseMarginal:
         components the bound certifies negligible."""
         from priors.kernels import pose_log_weights
 
-        return pose_log_weights(*self.points(x), *self.model_args())
+        return pose_log_weights(np.ascontiguousarray(x, dtype=float), *self.model_args())
 
 
 def _partners(starts: np.ndarray, d: int) -> np.ndarray:
@@ -207,13 +195,14 @@ class BoneBlockConditional:
         n = x.shape[0]
         unif = rng.random(n)
         z = rng.standard_normal((n, self.du))
-        return sample_block(*self.marg.points(x), unif, z, *self.marg.model_args(),
+        coef, *rest = self.marg.model_args()
+        return sample_block(np.ascontiguousarray(x, dtype=float), coef, unif, z, *rest,
                             self.mean_u, *self.gain, *self.chol)
 
     def log_prob(self, u: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``log p(u | x)`` for ``u (N, D)``, ``x (N, B, 3)``: ``(N,)``."""
         from priors.kernels import log_prob_block
 
-        xs, bound = self.marg.points(x)
-        return log_prob_block(xs, np.ascontiguousarray(u, dtype=float), bound, *self.marg.model_args(),
+        return log_prob_block(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
+                              *self.marg.model_args(),
                               self.mean_u, *self.gain, *self.prec, self.logdet_c)

@@ -1,6 +1,7 @@
 """The pruned conditional agrees with the dense closed form, near and far from the data."""
 import numpy as np
 import pytest
+from scipy.special import logsumexp
 
 from priors.kinematic import GFMMPrior
 from priors.manifold import Euclidean, ProductManifold
@@ -103,3 +104,37 @@ def test_compiled_exponential_map_matches_the_manifold():
     from priors.kernels import exp_poses
 
     np.testing.assert_allclose(exp_poses(x, 3.0 * v, 3.0, *p._exp_args), m.exp(v, x), atol=1e-13)
+
+
+def test_compiled_logarithm_matches_the_manifold_including_the_cut_locus():
+    rng = np.random.default_rng(6)
+    p, m, mu_x, covs = random_prior(rng, k=5)
+    n = 400
+    x = m.exp(0.8 * rng.normal(size=(n, m.dim)), np.broadcast_to(m.reference, (n, 14, 3)))
+    y = m.exp(rng.normal(size=(n, m.dim)) * np.r_[np.full(200, 1e-9), np.full(200, 1.0)][:, None], x)
+    y[5] = m.project(-x[5])                 # a bone exactly opposite: the numpy path decides
+    from priors.kinematic import _scaled_log
+
+    got = _scaled_log(m, x, y, 2.0, p._exp_args)
+    np.testing.assert_allclose(got, 2.0 * m.log(y, x), atol=1e-12)
+    one = _scaled_log(m, x[:1], y, 1.0, p._exp_args)
+    np.testing.assert_allclose(one, m.log(y, np.broadcast_to(x[:1], y.shape)), atol=1e-12)
+
+
+def test_one_pose_scores_match_the_velocity_density():
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(7)
+    p, m, mu_x, covs = random_prior(rng, k=15)
+    pose = m.exp(0.3 * rng.normal(size=m.dim), m.reference)
+    cm = p.condition(pose)
+    nxt = cm.sample(500, rng)
+    v = m.log(nxt, np.broadcast_to(pose, nxt.shape))
+    # reference: the mixture density term by term
+    comp = np.stack([multivariate_normal(cm.means[k], cm.covariances_cholesky[k] @ cm.covariances_cholesky[k].T)
+                     .logpdf(v) for k in range(len(cm.weights))], axis=1)
+    ref = logsumexp(comp + np.log(cm.weights), axis=1)
+    np.testing.assert_allclose(cm.log_prob(nxt), ref, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(cm.log_prob_velocities(v, chunk=7), ref, rtol=1e-10, atol=1e-8)
+    # and the batched prior gives the same densities for the same pose
+    np.testing.assert_allclose(p.log_prob(np.broadcast_to(pose, nxt.shape), nxt), ref, atol=1e-8)
