@@ -9,6 +9,11 @@ the bound of :class:`priors.pruned.PoseMarginal` leaves in play, keeping everyth
 registers: the same arithmetic as the numpy forms they replace, and the same results to
 rounding (tests compare them).
 
+Loops marked ``parallel`` split the points over numba's threads (``NUMBA_NUM_THREADS``,
+by default one per core).  Every point is computed on its own from inputs drawn before
+the loop, so results do not depend on the thread count.  Compiled code is cached beside
+the module (``cache=True``); the first call in a fresh checkout compiles (seconds).
+
 Conventions shared by the kernels (all arrays C-contiguous ``float64`` / ``int64``):
 
 * ``x (N, B, 3)`` points (unit bone directions).
@@ -33,8 +38,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose", "exp_poses", "log_poses",
-           "logsumexp_rows"]
+__all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose",
+           "exp_poses", "log_poses", "logsumexp_rows"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 

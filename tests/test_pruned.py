@@ -138,3 +138,23 @@ def test_one_pose_scores_match_the_velocity_density():
     np.testing.assert_allclose(cm.log_prob_velocities(v, chunk=7), ref, rtol=1e-10, atol=1e-8)
     # and the batched prior gives the same densities for the same pose
     np.testing.assert_allclose(p.log_prob(np.broadcast_to(pose, nxt.shape), nxt), ref, atol=1e-8)
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    import numba
+
+    rng = np.random.default_rng(8)
+    p, m, mu_x, covs = random_prior(rng, k=20)
+    x = m.exp(0.4 * rng.normal(size=(257, m.dim)), np.broadcast_to(m.reference, (257, 14, 3)))
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = p.sample(x, np.random.default_rng(3))
+        lp_one = p.log_prob(x, one)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = p.sample(x, np.random.default_rng(3))
+        lp_many = p.log_prob(x, many)
+    finally:
+        numba.set_num_threads(before)
+    np.testing.assert_array_equal(one, many)
+    np.testing.assert_array_equal(lp_one, lp_many)
