@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 
 from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
 from priors.conditional import ConditionalGaussians
@@ -47,12 +46,13 @@ FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
 
 
-def _scaled_log(m: BoneSpheres, x: np.ndarray, y: np.ndarray, scale: float, exp_args) -> np.ndarray:
-    """``scale * log_x(y)`` by the compiled loop, cut-locus rows by :meth:`BoneSpheres.log`."""
+def _scaled_log(m: BoneSpheres, x: np.ndarray, y: np.ndarray, scale: float) -> np.ndarray:
+    """``scale * log_x(y)`` (``x (N | 1, B, 3)``, ``y (N, B, 3)``) by the compiled loop,
+    cut-locus rows by :meth:`BoneSpheres.log`."""
     from priors.kernels import log_poses
 
-    reference, basis = exp_args[:2]
-    u = log_poses(x, y, float(scale), reference, basis, m.source.astype(np.int64))
+    u = log_poses(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(y, dtype=float), float(scale),
+                  np.ascontiguousarray(m.reference), np.ascontiguousarray(m.basis_ref), m.source.astype(np.int64))
     bad = np.flatnonzero(np.isnan(u).any(axis=1))
     if bad.size:
         xb = x if x.shape[0] == 1 else x[bad]
@@ -162,7 +162,7 @@ class ConditionalMixture:
         """Log density of ``v = log_x(next)`` for next poses ``(n, B, 3)``: ``(n,)``."""
         nxt = np.ascontiguousarray(self.manifold.check_points(next_poses, "next_poses"))
         m = self.manifold
-        return self.log_prob_velocities(_scaled_log(m, self.pose[None], nxt, 1.0, (m.reference, m.basis_ref)))
+        return self.log_prob_velocities(_scaled_log(m, self.pose[None], nxt, 1.0))
 
 
 class GFMMPrior:
@@ -386,8 +386,7 @@ class GFMMPrior:
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         s = self.velocity_scale
         if self._fast is not None:
-            u = _scaled_log(self.manifold_, np.ascontiguousarray(poses), np.ascontiguousarray(next_poses), s,
-                            self._exp_args)
+            u = _scaled_log(self.manifold_, poses, next_poses, s)
             lp = self._fast.log_prob(u, poses)
         else:
             u = s * self.manifold_.log(next_poses, poses)                 # (N, D)

@@ -115,9 +115,9 @@ def test_compiled_logarithm_matches_the_manifold_including_the_cut_locus():
     y[5] = m.project(-x[5])                 # a bone exactly opposite: the numpy path decides
     from priors.kinematic import _scaled_log
 
-    got = _scaled_log(m, x, y, 2.0, p._exp_args)
+    got = _scaled_log(m, x, y, 2.0)
     np.testing.assert_allclose(got, 2.0 * m.log(y, x), atol=1e-12)
-    one = _scaled_log(m, x[:1], y, 1.0, p._exp_args)
+    one = _scaled_log(m, x[:1], y, 1.0)
     np.testing.assert_allclose(one, m.log(y, np.broadcast_to(x[:1], y.shape)), atol=1e-12)
 
 
