@@ -149,15 +149,17 @@ def bench_speed(args) -> dict:
     nxt = prior.sample(parts, rng)
     r_prop = _rate(lambda: prior.sample(parts, rng), 1000, 10)
     r_score = _rate(lambda: prior.log_prob(parts, nxt), 1000, 10)
+    r_pruned = _rate(lambda: prior.log_prob(parts, nxt, prune=True), 1000, 10)
     many = cm.sample(100_000, rng)
     r_score1 = _rate(lambda: cm.log_prob(many), len(many), 5)
     print(f"propagation, each of 1,000 particles on its own pose: {1000 / r_prop * 1e3:.2f} ms "
           f"per 1,000 ({r_prop:,.0f} particles/s)")
-    print(f"scoring, each pair on its own pose (GFMMPrior.log_prob): {r_score:,.0f} log_prob evaluations/s")
+    print(f"scoring, each pair on its own pose (GFMMPrior.log_prob): {r_score:,.0f} log_prob evaluations/s "
+          f"(every component), {r_pruned:,.0f}/s (prune=True)")
     print(f"scoring next poses of one conditioned pose (ConditionalMixture.log_prob, all {prior.n_components_} "
           f"components): {r_score1:,.0f} log_prob evaluations/s")
     out.update(sample_per_s=r_sample, normals_per_s=r_normal, conditioning_ms=cond_ms,
-               propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score,
+               propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score, log_prob_pruned_per_s=r_pruned,
                one_pose_log_prob_per_s=r_score1, threads=_threads())
     return out
 

@@ -21,8 +21,8 @@ import numpy as np
 
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
-__all__ = ["MotionPrior", "check_pairs", "default_manifold", "resolve_manifold", "manifold_state",
-           "manifold_from_state"]
+__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
+           "manifold_state", "manifold_from_state"]
 
 
 @runtime_checkable
@@ -37,6 +37,23 @@ class MotionPrior(Protocol):
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
+
+
+def checked_inflation(value) -> float:
+    """A prior's ``inflation`` (variance multiplier of its velocity distribution) as a
+    float; ``ValueError`` unless it is a positive finite number.
+
+    Every prior takes one: ``1`` is the fitted density, ``f > 1`` widens the velocity
+    distribution by ``sqrt(f)`` in every direction (a diffusion's sigma, the conditional
+    covariances of a mixture), in both ``sample`` and ``log_prob``.
+    """
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        f = float("nan")
+    if not (np.isfinite(f) and f > 0):
+        raise ValueError(f"inflation must be a positive number, got {value!r}")
+    return f
 
 
 def default_manifold(poses: np.ndarray) -> BoneSpheres:

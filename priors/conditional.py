@@ -82,8 +82,11 @@ class ConditionalGaussians:
         """Conditional means ``mu_u + A_k l_k``: ``(K, N, Du)``."""
         return self.mean_u[:, None] + l @ np.swapaxes(self.gain, -1, -2)
 
-    def sample(self, l: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One ``u`` per point, from its own conditional mixture: ``(N, Du)``."""
+    def sample(self, l: np.ndarray, rng: np.random.Generator, inflation: float = 1.0) -> np.ndarray:
+        """One ``u`` per point, from its own conditional mixture: ``(N, Du)``.
+
+        ``inflation`` multiplies every conditional covariance ``C_k``.
+        """
         n = l.shape[1]
         cdf = np.cumsum(np.exp(self.log_resp(l)), axis=1)
         k = (rng.random(n)[:, None] * cdf[:, -1:] > cdf).sum(axis=1)
@@ -91,19 +94,22 @@ class ConditionalGaussians:
         ln = l[k, np.arange(n)]
         z = rng.standard_normal((n, self.du))
         return (self.mean_u[k] + np.einsum("nij,nj->ni", self.gain[k], ln)
-                + np.einsum("nij,nj->ni", self.chol[k], z))
+                + np.sqrt(inflation) * np.einsum("nij,nj->ni", self.chol[k], z))
 
-    def log_prob(self, u: np.ndarray, l: np.ndarray) -> np.ndarray:
-        """``log p(u | l)`` for ``u (N, Du)`` and ``l (K, N, Dx)``: ``(N,)``."""
+    def log_prob(self, u: np.ndarray, l: np.ndarray, inflation: float = 1.0) -> np.ndarray:
+        """``log p(u | l)`` for ``u (N, Du)`` and ``l (K, N, Dx)``: ``(N,)``, with every
+        ``C_k`` multiplied by ``inflation``."""
         r = u[None] - self.means(l)
-        w = r @ self.prec_c
-        logn = -0.5 * np.sum(w * w, axis=-1) + self.logdet_c[:, None] - 0.5 * self.du * _LOG_2PI
+        w = r @ self.prec_c / np.sqrt(inflation)
+        logdet = self.logdet_c - 0.5 * self.du * np.log(inflation)
+        logn = -0.5 * np.sum(w * w, axis=-1) + logdet[:, None] - 0.5 * self.du * _LOG_2PI
         return logsumexp(logn.T + self.log_resp(l), axis=1)
 
-    def for_point(self, l: np.ndarray, scale: float = 1.0):
+    def for_point(self, l: np.ndarray, scale: float = 1.0, inflation: float = 1.0):
         """Weights, means, Cholesky and precision factors of ``p(u / scale | l)`` for one
-        point ``l (K, Dx)``: the velocity ``v = u / scale``."""
+        point ``l (K, Dx)``: the velocity ``v = u / scale``, every ``C_k`` multiplied by
+        ``inflation``."""
         logpi = self.log_resp(l[:, None])[0]
         means = (self.mean_u + np.einsum("kij,kj->ki", self.gain, l)) / scale
-        return (logpi, means, self.chol / scale, self.prec_c * scale,
-                self.logdet_c + self.du * np.log(scale))
+        f = scale / np.sqrt(inflation)
+        return (logpi, means, self.chol / f, self.prec_c * f, self.logdet_c + self.du * np.log(f))

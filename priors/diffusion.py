@@ -19,7 +19,7 @@ import numpy as np
 from pathlib import Path
 from typing import Sequence
 
-from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
 from priors.manifold import BoneSpheres
 
 __all__ = ["GaussianDiffusion", "LocalDiffusion"]
@@ -34,9 +34,15 @@ class _Diffusion:
     per_bone = False
     kind = "diffusion"
 
-    def __init__(self, manifold: BoneSpheres | None = None, min_sigma: float = 1e-6) -> None:
+    def __init__(self, manifold: BoneSpheres | None = None, min_sigma: float = 1e-6,
+                 inflation: float = 1.0) -> None:
         self.manifold = manifold
         self.min_sigma = min_sigma
+        self.inflation = inflation
+
+    def _sigma(self) -> np.ndarray:
+        """The sigmas in use: the fitted ones times ``sqrt(inflation)``."""
+        return self.sigma_ * np.sqrt(checked_inflation(self.inflation))
 
     def _groups(self, m: BoneSpheres) -> np.ndarray:
         if self.per_bone:
@@ -66,7 +72,7 @@ class _Diffusion:
         """Next poses ``exp_x(v)``, ``v ~ N(0, diag(sigma^2))``: ``(N, B, 3) -> (N, B, 3)``."""
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
-        v = rng.standard_normal(poses.shape[:-2] + (self.manifold_.dim,)) * self.sigma_
+        v = rng.standard_normal(poses.shape[:-2] + (self.manifold_.dim,)) * self._sigma()
         return self.manifold_.exp(v, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -74,8 +80,9 @@ class _Diffusion:
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         v = self.manifold_.log(next_poses, poses)
-        z = v / self.sigma_
-        return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(self.sigma_)) - 0.5 * v.shape[-1] * _LOG_2PI
+        sigma = self._sigma()
+        z = v / sigma
+        return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * v.shape[-1] * _LOG_2PI
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""
@@ -87,7 +94,8 @@ class _Diffusion:
 
         self._check_fitted()
         meta = {"kind": self.kind, "format_version": FORMAT_VERSION,
-                "bones": list(self.manifold_.names), "n_train": int(self.n_samples_)}
+                "bones": list(self.manifold_.names), "n_train": int(self.n_samples_),
+                "inflation": checked_inflation(self.inflation)}
         return save_arrays(path, meta, {"sigma": self.sigma_, **manifold_state(self.manifold_)})
 
     @classmethod
@@ -96,7 +104,7 @@ class _Diffusion:
         from priors.persist import load_arrays
 
         meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
-        prior = cls()
+        prior = cls(inflation=meta.get("inflation", 1.0))
         try:
             prior.manifold_ = manifold_from_state(arrays, meta["bones"])
             sigma = np.asarray(arrays["sigma"], float)
@@ -121,11 +129,15 @@ class GaussianDiffusion(_Diffusion):
         (e.g. ``tracker.body.fitted_pose_manifold``); ``None``: every bone on S^2.
     min_sigma : float
         Lower bound on the fitted sigma.
+    inflation : float
+        Variance multiplier used by ``sample`` and ``log_prob`` (sigma times
+        ``sqrt(inflation)``); 1 is the maximum-likelihood fit.  See
+        :func:`priors.base.checked_inflation`.
 
     Attributes
     ----------
     sigma_ : ndarray, shape (D,)
-        Standard deviation of every velocity coordinate (all equal).
+        Fitted standard deviation of every velocity coordinate (all equal).
     group_sigma_ : ndarray, shape (1,)
     manifold_ : BoneSpheres
     """

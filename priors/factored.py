@@ -24,7 +24,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
 
@@ -55,7 +55,7 @@ class FactoredGFMM:
         be in exactly one group, together with the bones tied to it.
     max_components : int or None
         Components at the start of each group's MML search.
-    subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance
+    subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance, inflation
         As :class:`priors.kinematic.GFMMPrior`, for every group.
     """
 
@@ -64,7 +64,7 @@ class FactoredGFMM:
     def __init__(self, manifold: BoneSpheres | Callable | None = None, groups="bone",
                  max_components: int | None = 20, velocity_scale: float = 30.0,
                  covariance: str = "full", reg_covar: float = 1e-4, subsample: float = 1.0,
-                 fps: float | None = None, random_state=0, verbose: int = 0) -> None:
+                 fps: float | None = None, random_state=0, verbose: int = 0, inflation: float = 1.0) -> None:
         self.manifold = manifold
         self.groups = groups
         self.max_components = max_components
@@ -75,6 +75,7 @@ class FactoredGFMM:
         self.fps = fps
         self.random_state = random_state
         self.verbose = verbose
+        self.inflation = inflation
 
     def _groups(self, m: BoneSpheres) -> list[list[int]]:
         groups = bone_groups(m) if isinstance(self.groups, str) else [sorted(map(int, g)) for g in self.groups]
@@ -122,6 +123,7 @@ class FactoredGFMM:
         poses = self.manifold_.check_points(poses)
         out = poses.copy()
         for g, prior in self.parts_:
+            prior.inflation = checked_inflation(self.inflation)
             out[:, g] = prior.sample(poses[:, g], rng)
         return out
 
@@ -129,6 +131,8 @@ class FactoredGFMM:
         """``log p(v | x)`` (radians per frame), the sum over groups: ``(N,)``."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        for _, prior in self.parts_:
+            prior.inflation = checked_inflation(self.inflation)
         return sum(prior.log_prob(poses[:, g], next_poses[:, g]) for g, prior in self.parts_)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
@@ -147,7 +151,7 @@ class FactoredGFMM:
                             ("covariances", prior.covariances_)):
                 arrays[f"g{i}_{name}"] = a
         meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
-                "fps": self.fps, "parts": parts}
+                "fps": self.fps, "parts": parts, "inflation": checked_inflation(self.inflation)}
         return save_arrays(path, meta, arrays)
 
     @classmethod
@@ -156,7 +160,8 @@ class FactoredGFMM:
         from priors.persist import load_arrays
 
         meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
-        prior = cls(groups=[p["group"] for p in meta["parts"]], fps=meta.get("fps"))
+        prior = cls(groups=[p["group"] for p in meta["parts"]], fps=meta.get("fps"),
+                    inflation=meta.get("inflation", 1.0))
         try:
             m = manifold_from_state(arrays, meta["bones"])
             prior.parts_ = []

@@ -264,13 +264,39 @@ def sample_block(x, coef, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, s
     return out
 
 
+@njit(cache=True, inline="always")
+def _mixture_term(k, ui, l, mean_u, gd, go, qd, qo, swap, res):
+    """``-|(u - mean_u - A_k l) P_k|^2 / 2`` for one component."""
+    for j in range(ui.shape[0]):
+        sj = swap[j]
+        res[j] = ui[j] - mean_u[k, j] - gd[k, j] * l[j] - go[k, j] * l[sj]
+    return -0.5 * _sq_pair(k, res, qd, qo, swap)
+
+
+@njit(cache=True, inline="always")
+def _lse(a, m):
+    top = -np.inf
+    for t in range(m):
+        if a[t] > top:
+            top = a[t]
+    s = 0.0
+    for t in range(m):
+        s += math.exp(a[t] - top)
+    return top + math.log(s)
+
+
 @njit(cache=True, parallel=True)
 def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
                    mean_u, gd, go, qd, qo, logdet_c):
-    """``log p(u | x)`` per point: ``(N,)``.
+    """``log p(u | x)`` per point over the components the pose bound keeps: ``(N,)``.
 
     ``(qd, qo)`` is the conditional precision factor in transposed pair form
-    (``w = r P``), ``logdet_c`` its log-determinant.
+    (``w = r P``), ``logdet_c`` its log-determinant.  The left-out components weigh
+    less than ``e^-21`` of the kept ones, so this is the full mixture's density to
+    1e-9 relative wherever the kept components' densities are not themselves
+    negligible against a left-out one's: everywhere but the far tails (log-densities
+    hundreds of nats below the mode), where
+    :meth:`priors.kinematic.ConditionalMixture.log_prob` evaluates every component.
     """
     n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
@@ -286,26 +312,15 @@ def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
         bnd = np.empty(kk)
         res = np.empty(d)
         for i in range(ch * n // nch, (ch + 1) * n // nch):
+            ui = u[i]
             m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
                                   mono, bnd)
-            s = 0.0
-            for t in range(m):
-                s += math.exp(a[t] - best)
-            lse_pose = best + math.log(s)
-            top = -np.inf
+            lse_pose = _lse(a, m)
             for t in range(m):
                 k = cand[t]
-                l = ls[t]
-                for j in range(d):
-                    sj = swap[j]
-                    res[j] = u[i, j] - mean_u[k, j] - gd[k, j] * l[j] - go[k, j] * l[sj]
-                a[t] = a[t] - lse_pose - 0.5 * _sq_pair(k, res, qd, qo, swap) + logdet_c[k] - half
-                if a[t] > top:
-                    top = a[t]
-            s = 0.0
-            for t in range(m):
-                s += math.exp(a[t] - top)
-            out[i] = top + math.log(s)
+                a[t] = a[t] - lse_pose + _mixture_term(k, ui, ls[t], mean_u, gd, go, qd, qo, swap, res) \
+                    + logdet_c[k] - half
+            out[i] = _lse(a, m)
     return out
 
 

@@ -35,7 +35,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import check_pairs, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.pruned import BoneBlockConditional, PoseMarginal, is_bone_block
 from priors.manifold import BoneSpheres, Euclidean, ProductManifold
@@ -201,6 +201,14 @@ class GFMMPrior:
         Frame rate of the training data; stored with the model.
     random_state : int, Generator or None
     verbose : int
+    inflation : float
+        Variance multiplier of the conditional velocity distribution: every ``C_k``
+        becomes ``inflation * C_k`` in :meth:`sample`, :meth:`log_prob` and
+        :meth:`condition` (weights and means unchanged).  1 is the fitted model, the
+        best density of held-out motion.  A bootstrap particle filter, whose particles
+        are off the true pose and whose likelihood keeps few of them, tracks better
+        with a wider proposal (see :mod:`tracker.tracking`).  Can be changed after
+        fitting; it is saved with the model.
     mixture_params : dict, optional
         Further keyword arguments for :class:`~priors.gfmm.GeodesicMixture`.  By default
         each M-step takes one Karcher step from the previous mean
@@ -232,6 +240,7 @@ class GFMMPrior:
         fps: float | None = None,
         random_state=None,
         verbose: int = 0,
+        inflation: float = 1.0,
         mixture_params: dict | None = None,
     ) -> None:
         self.manifold = manifold
@@ -245,6 +254,7 @@ class GFMMPrior:
         self.fps = fps
         self.random_state = random_state
         self.verbose = verbose
+        self.inflation = inflation
         self.mixture_params = mixture_params
 
     # -- fitting ------------------------------------------------------------------
@@ -342,6 +352,9 @@ class GFMMPrior:
         if not hasattr(self, "_cond"):
             raise ValueError("GFMMPrior is not fitted; call fit or load first")
 
+    def _inflation(self) -> float:
+        return checked_inflation(self.inflation)
+
     # -- conditioning -------------------------------------------------------------
     def _pose_coords(self, poses: np.ndarray) -> np.ndarray:
         """``l_k(x)`` for poses ``(N, B, 3)``: ``(K, N, D)``."""
@@ -352,7 +365,8 @@ class GFMMPrior:
         self._check_fitted()
         pose = self.manifold_.check_points(np.asarray(pose, float)[None], "pose")[0]
         l = self._pose_coords(pose[None])[:, 0]                       # (K, D)
-        return ConditionalMixture(self.manifold_, pose, *self._cond.for_point(l, self.velocity_scale))
+        return ConditionalMixture(self.manifold_, pose,
+                                  *self._cond.for_point(l, self.velocity_scale, self._inflation()))
 
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One next pose per current pose, each drawn from ``p(. | x_n)``.
@@ -368,29 +382,38 @@ class GFMMPrior:
         """
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
+        infl = self._inflation()
         if self._fast is not None:
             from priors.kernels import exp_poses
 
             poses = np.ascontiguousarray(poses)
-            return exp_poses(poses, self._fast.sample(poses, rng), float(self.velocity_scale), *self._exp_args)
-        u = self._cond.sample(self._pose_coords(poses), rng)
+            u = self._fast.sample(poses, rng, infl)
+            return exp_poses(poses, u, float(self.velocity_scale), *self._exp_args)
+        u = self._cond.sample(self._pose_coords(poses), rng, infl)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
-    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, prune: bool = False) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` (radians per frame), ``(N,)``.
 
         Includes the Jacobian ``D log s`` of the velocity scaling, so values compare
         directly with the diffusion priors'.
+
+        ``prune=True`` (per-bone block models) leaves out the components whose pose
+        weight :class:`priors.pruned.PoseMarginal` certifies below 1e-9 of the total,
+        several times faster.  That is the full density to 1e-9 except at velocities
+        that every kept component finds far less likely than a left-out one does
+        (log-densities some 50 nats or more below the mode), where it is lower.  The
+        default evaluates every component.
         """
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         s = self.velocity_scale
         if self._fast is not None:
             u = _scaled_log(self.manifold_, poses, next_poses, s)
-            lp = self._fast.log_prob(u, poses)
+            lp = self._fast.log_prob(u, poses, self._inflation(), prune=prune)
         else:
             u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
-            lp = self._cond.log_prob(u, self._pose_coords(poses))
+            lp = self._cond.log_prob(u, self._pose_coords(poses), self._inflation())
         return lp + self.manifold_.dim * np.log(s)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
@@ -408,6 +431,7 @@ class GFMMPrior:
             "covariance": self.covariance,
             "groups": self.groups if isinstance(self.groups, str) else [list(map(int, g)) for g in self.groups],
             "n_components": int(self.n_components_),
+            "inflation": float(self._inflation()),
             "n_train": int(getattr(self, "n_train_", 0)),
         }
 
@@ -433,7 +457,7 @@ class GFMMPrior:
         meta, arrays = load_arrays(path, "gfmm", FORMAT_VERSION, bones)
         groups = meta.get("groups", "bone")
         prior = cls(velocity_scale=meta["velocity_scale"], covariance=meta["covariance"],
-                    groups=groups, fps=meta.get("fps"))
+                    groups=groups, fps=meta.get("fps"), inflation=meta.get("inflation", 1.0))
         prior.manifold_ = manifold_from_state(arrays, meta["bones"])
         prior.n_train_ = meta.get("n_train", 0)
         try:

@@ -188,21 +188,31 @@ class BoneBlockConditional:
         self.logdet_c = np.ascontiguousarray(cond.logdet_c)
         self.du = marginal.d
 
-    def sample(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One ``u`` per pose ``x (N, B, 3)``: ``(N, D)``."""
+    def sample(self, x: np.ndarray, rng: np.random.Generator, inflation: float = 1.0) -> np.ndarray:
+        """One ``u`` per pose ``x (N, B, 3)``: ``(N, D)``; ``inflation`` multiplies every
+        conditional covariance."""
         from priors.kernels import sample_block
 
         n = x.shape[0]
         unif = rng.random(n)
         z = rng.standard_normal((n, self.du))
         coef, *rest = self.marg.model_args()
+        r = np.sqrt(inflation)
+        chol = self.chol if inflation == 1.0 else (self.chol[0] * r, self.chol[1] * r)
         return sample_block(np.ascontiguousarray(x, dtype=float), coef, unif, z, *rest,
-                            self.mean_u, *self.gain, *self.chol)
+                            self.mean_u, *self.gain, *chol)
 
-    def log_prob(self, u: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """``log p(u | x)`` for ``u (N, D)``, ``x (N, B, 3)``: ``(N,)``."""
+    def log_prob(self, u: np.ndarray, x: np.ndarray, inflation: float = 1.0, prune: bool = True) -> np.ndarray:
+        """``log p(u | x)`` for ``u (N, D)``, ``x (N, B, 3)``: ``(N,)``.
+
+        With ``prune`` only the components of non-negligible pose weight (see
+        :func:`priors.kernels.log_prob_block`), else every component.
+        """
         from priors.kernels import log_prob_block
 
+        r = np.sqrt(inflation)
+        prec = self.prec if inflation == 1.0 else (self.prec[0] / r, self.prec[1] / r)
+        coef, margin, *rest = self.marg.model_args()
         return log_prob_block(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
-                              *self.marg.model_args(),
-                              self.mean_u, *self.gain, *self.prec, self.logdet_c)
+                              coef, margin if prune else np.inf, *rest,
+                              self.mean_u, *self.gain, *prec, self.logdet_c - self.du * np.log(r))

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from priors.base import check_pairs, resolve_manifold
+from priors.base import check_pairs, checked_inflation, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
 
@@ -37,16 +37,21 @@ class TangentGMMPrior:
     reg_covar : float
         scikit-learn's covariance regulariser (added to the diagonal).
     random_state : int or None
+    inflation : float
+        Variance multiplier of the conditional velocity distributions (see
+        :func:`priors.base.checked_inflation`).
     """
 
     def __init__(self, manifold=None, n_components: int = 20, structure: str = "bone",
-                 velocity_scale: float = 30.0, reg_covar: float = 1e-4, random_state=0) -> None:
+                 velocity_scale: float = 30.0, reg_covar: float = 1e-4, random_state=0,
+                 inflation: float = 1.0) -> None:
         self.manifold = manifold
         self.n_components = n_components
         self.structure = structure
         self.velocity_scale = velocity_scale
         self.reg_covar = reg_covar
         self.random_state = random_state
+        self.inflation = inflation
 
     def _groups(self, m: BoneSpheres) -> list[np.ndarray]:
         if self.structure == "full":
@@ -89,7 +94,7 @@ class TangentGMMPrior:
         poses = self.manifold_.check_points(poses)
         u = np.empty((poses.shape[0], self.manifold_.dim))
         for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
-            u[:, g] = cond.sample(l, rng)
+            u[:, g] = cond.sample(l, rng, checked_inflation(self.inflation))
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -97,7 +102,7 @@ class TangentGMMPrior:
         u = self.velocity_scale * self.manifold_.log(next_poses, poses)
         out = np.full(poses.shape[0], self.manifold_.dim * np.log(self.velocity_scale))
         for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
-            out += cond.log_prob(u[:, g], l)
+            out += cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
         return out
 
     @property

@@ -73,16 +73,30 @@ def test_log_prob_is_joint_over_marginal(fitted):
     np.testing.assert_allclose(prior.log_prob(x[:50], y[:50]), expect, rtol=1e-8, atol=1e-8)
 
 
-def test_density_integrates_to_one_over_the_velocity_plane(fitted):
+@pytest.mark.parametrize("inflation", [1.0, 2.5])
+def test_density_integrates_to_one_over_the_velocity_plane(fitted, inflation):
     prior, x, _ = fitted
-    for pose in x[:3]:
-        h = 0.002
-        g = np.arange(-0.25, 0.25, h) + h / 2
-        vv = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
-        base = np.broadcast_to(pose, (len(vv), 1, 3))
-        nxt = prior.manifold_.exp(vv, base)
-        total = np.exp(prior.log_prob(base, nxt)).sum() * h * h
-        assert abs(total - 1.0) < 2e-3
+    prior.inflation = inflation
+    try:
+        for pose in x[:3]:
+            h = 0.002
+            g = np.arange(-0.25, 0.25, h) + h / 2
+            vv = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+            base = np.broadcast_to(pose, (len(vv), 1, 3))
+            nxt = prior.manifold_.exp(vv, base)
+            total = np.exp(prior.log_prob(base, nxt)).sum() * h * h
+            assert abs(total - 1.0) < 2e-3
+            # the one-pose form agrees with the batched one at any inflation, tails included;
+            # pruning by pose weight agrees near the mode and is never above
+            one = prior.condition(pose).log_prob(nxt[::7])
+            np.testing.assert_allclose(prior.log_prob(base[::7], nxt[::7]), one, rtol=1e-9, atol=1e-9)
+            pruned = prior.log_prob(base[::7], nxt[::7], prune=True)
+            near = one > one.max() - 20.0
+            assert near.sum() > 50
+            np.testing.assert_allclose(pruned[near], one[near], rtol=1e-9, atol=1e-9)
+            assert np.all(pruned <= one + 1e-9)
+    finally:
+        prior.inflation = 1.0
 
 
 def test_condition_agrees_with_batched_forms(fitted):

@@ -56,6 +56,7 @@ def test_fast_path_equals_dense_closed_form(where):
     assert np.all(np.exp(dense_lw)[~kept] < 1e-9)
     y = p.sample(x, rng)
     fast = p.log_prob(x, y)
+    pruned = p.log_prob(x, y, prune=True)
     fast_prior = p._fast
     p._fast = None
     try:
@@ -66,6 +67,8 @@ def test_fast_path_equals_dense_closed_form(where):
     finally:
         p._fast = fast_prior
     np.testing.assert_allclose(fast, dense, rtol=1e-9, atol=1e-9)
+    # velocities drawn from the prior: pruning by pose weight changes nothing
+    np.testing.assert_allclose(pruned, dense, rtol=1e-9, atol=1e-9)
     uf = p._fast.sample(xs, np.random.default_rng(2))
     se = np.sqrt(uf.var(0) / len(uf) + ud.var(0) / len(ud))
     assert np.all(np.abs(uf.mean(0) - ud.mean(0)) < 5 * se + 1e-12)
