@@ -49,6 +49,7 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--particles", "0"], "particles"),
     (["--json", "/nonexistent-dir/x.json"], "does not exist"),
     (["--prior", "magic"], "--prior"),
+    (["--inflation", "0"], "inflation"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
@@ -90,3 +91,14 @@ def test_data_info_on_a_real_file(capsys):
     assert main(["data", "info", str(DATA / "cmu_131" / "131_01.amc")]) == 0
     out = capsys.readouterr().out
     assert "frames 994" in out and "fps 120" in out and "dimension 23" in out
+
+
+def test_track_inflation_widens_the_prior(tmp_path, sequence):
+    # the same seed: an inflated prior draws other particles, so the estimates differ
+    runs = {}
+    for f in ("1", "9"):
+        out = tmp_path / f"t{f}.json"
+        assert main(["track", str(sequence), "--prior", "local", "--particles", "30", "--frames", "8",
+                     "--inflation", f, "--json", str(out)]) == 0
+        runs[f] = json.loads(out.read_text())["mpjpe_mm"]
+    assert runs["1"] != runs["9"]

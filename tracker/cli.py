@@ -165,6 +165,17 @@ def _fit_named_prior(kind, pairs, args, log=_info):
     return fit_prior(kind, pairs, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
 
 
+def _inflate(priors, args) -> None:
+    """Set ``--inflation`` (when given) on every prior."""
+    from priors.base import checked_inflation
+
+    if getattr(args, "inflation", None) is None:
+        return
+    f = checked_inflation(args.inflation)
+    for p in priors:
+        p.inflation = f
+
+
 def _gfmm_options(args) -> dict:
     """GFMM settings from the command line; tracking commands default to the sharper prior."""
     tracking = args.command in TRACKING_COMMANDS
@@ -243,6 +254,7 @@ def cmd_track(args) -> int:
         prior = load_prior(args.prior, bones=body.BONES)
     else:
         prior = _fit_named_prior(args.prior, pose_pairs(train), args)
+    _inflate([prior], args)
     root_model = fit_root_model(train) if args.root == "model" else None
     res, summary = track_prepared(
         prep, prior, _scenario_from_args(args), args.particles, seed=args.seed, root=args.root,
@@ -315,9 +327,11 @@ def cmd_compare(args) -> int:
         tests = kept
     pairs = pose_pairs(train)
     priors = {k: _fit_named_prior(k, pairs, args) for k in args.priors}
+    _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
               "root": args.root, "seeds": args.seeds, "anneal": args.anneal,
+              "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(p, "n_components_", None) for k, p in priors.items()}}
     if args.root == "model":
@@ -354,6 +368,7 @@ def cmd_demo(args) -> int:
     rows, priors, info = loglik_table(train, held, verbose=1, log=_info, **_gfmm_options(args))
     table = format_table(rows)
     print("Held-out log-likelihood per frame (higher is better):\n" + table + "\n")
+    _inflate(priors.values(), args)
     (out_dir / "loglik.md").write_text(table + "\n")
     order = {"walk": 0, "run": 1, "turn": 2}
     test = sorted(held, key=lambda p: order.get(p.action, 9))[0]
@@ -426,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common_track(q):
         q.add_argument("--anneal", type=int, default=0, help="annealing layers per frame")
+        q.add_argument("--inflation", type=float, default=None,
+                       help="variance multiplier of every prior's velocity distribution (default: 1, "
+                            "the fitted priors; a saved model keeps its own)")
         q.add_argument("--root", choices=["known", "model"], default="known",
                        help="known: the true root each frame (isolates the pose prior); "
                             "model: a constant-velocity root model fitted on the training data")
@@ -475,6 +493,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--particles", type=_csv(int), default=[50, 200, 500])
     demo.add_argument("--frames", type=int, default=150)
     demo.add_argument("--anneal", type=int, default=0)
+    demo.add_argument("--inflation", type=float, default=None,
+                      help="variance multiplier of every prior's velocity distribution (default 1)")
     demo.set_defaults(func=cmd_demo)
 
     return p
@@ -484,6 +504,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        if getattr(args, "inflation", None) is not None:
+            from priors.base import checked_inflation
+
+            checked_inflation(args.inflation)          # before any work
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         _err(str(exc))
