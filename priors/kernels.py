@@ -196,6 +196,27 @@ def _candidates(xn, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand
     return m, best
 
 
+@njit(cache=True, inline="always")
+def _scratch(kk, d, nb, nm):
+    """Per-thread work space of :func:`_candidates`: candidate indices, log-weights,
+    log-map coordinates, ratios, monomials and bounds."""
+    return (np.empty(kk, np.int64), np.empty(kk), np.empty((kk, d)), np.empty(nb), np.empty(nm),
+            np.empty(kk))
+
+
+@njit(cache=True, inline="always")
+def _lse(a, m):
+    """``log sum exp`` of ``a[:m]``."""
+    top = -np.inf
+    for t in range(m):
+        if a[t] > top:
+            top = a[t]
+    s = 0.0
+    for t in range(m):
+        s += math.exp(a[t] - top)
+    return top + math.log(s)
+
+
 @njit(cache=True, parallel=True)
 def pose_log_weights(x, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
     """Normalised ``log pi_k(x)`` of every point, ``-inf`` where pruned: ``(N, K)``."""
@@ -204,19 +225,11 @@ def pose_log_weights(x, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
     out = np.full((n, kk), -np.inf)
     nch = max(1, min(n, 64))
     for ch in prange(nch):
-        cand = np.empty(kk, np.int64)
-        a = np.empty(kk)
-        ls = np.empty((kk, d))
-        r = np.empty(ab.shape[0])
-        mono = np.empty(coef.shape[0])
-        bnd = np.empty(kk)
+        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
         for i in range(ch * n // nch, (ch + 1) * n // nch):
             m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
                                   mono, bnd)
-            s = 0.0
-            for t in range(m):
-                s += math.exp(a[t] - best)
-            lse = best + math.log(s)
+            lse = _lse(a, m)
             for t in range(m):
                 out[i, cand[t]] = a[t] - lse
     return out
@@ -236,12 +249,7 @@ def sample_block(x, coef, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, s
     out = np.empty((n, d))
     nch = max(1, min(n, 64))
     for ch in prange(nch):
-        cand = np.empty(kk, np.int64)
-        a = np.empty(kk)
-        ls = np.empty((kk, d))
-        r = np.empty(ab.shape[0])
-        mono = np.empty(coef.shape[0])
-        bnd = np.empty(kk)
+        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
         for i in range(ch * n // nch, (ch + 1) * n // nch):
             m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
                                   mono, bnd)
@@ -273,18 +281,6 @@ def _mixture_term(k, ui, l, mean_u, gd, go, qd, qo, swap, res):
     return -0.5 * _sq_pair(k, res, qd, qo, swap)
 
 
-@njit(cache=True, inline="always")
-def _lse(a, m):
-    top = -np.inf
-    for t in range(m):
-        if a[t] > top:
-            top = a[t]
-    s = 0.0
-    for t in range(m):
-        s += math.exp(a[t] - top)
-    return top + math.log(s)
-
-
 @njit(cache=True, parallel=True)
 def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
                    mean_u, gd, go, qd, qo, logdet_c):
@@ -293,10 +289,9 @@ def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
     ``(qd, qo)`` is the conditional precision factor in transposed pair form
     (``w = r P``), ``logdet_c`` its log-determinant.  The left-out components weigh
     less than ``e^-21`` of the kept ones, so this is the full mixture's density to
-    1e-9 relative wherever the kept components' densities are not themselves
-    negligible against a left-out one's: everywhere but the far tails (log-densities
-    hundreds of nats below the mode), where
-    :meth:`priors.kinematic.ConditionalMixture.log_prob` evaluates every component.
+    1e-9 relative except at velocities that every kept component finds far less
+    likely than a left-out one does (see :meth:`priors.kinematic.GFMMPrior.log_prob`).
+    ``margin = inf`` keeps every component: the exact density.
     """
     n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
@@ -304,12 +299,7 @@ def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
     nch = max(1, min(n, 64))
     half = 0.5 * d * _LOG_2PI
     for ch in prange(nch):
-        cand = np.empty(kk, np.int64)
-        a = np.empty(kk)
-        ls = np.empty((kk, d))
-        r = np.empty(ab.shape[0])
-        mono = np.empty(coef.shape[0])
-        bnd = np.empty(kk)
+        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
         res = np.empty(d)
         for i in range(ch * n // nch, (ch + 1) * n // nch):
             ui = u[i]
