@@ -145,8 +145,9 @@ def cmd_loglik(args) -> int:
 PRIOR_CHOICES = ("diffusion", "local", "gfmm", "sklearn")
 # A particle filter proposes from the prior, and a sharper conditional serves it better
 # than the one of best held-out density: on the shared corpus (two held-out subjects, 4
-# cameras, 100 particles) the GFMM with a covariance floor of 1e-6 tracked to 92.7 mm,
-# with the density-optimal 1e-2 (see priors.kinematic.GFMMPrior) to 107.2 mm.
+# cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
+# tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
+# priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
 TRACKING_REG_COVAR = 1e-6
 
@@ -181,8 +182,11 @@ def _gfmm_options(args) -> dict:
     tracking = args.command in TRACKING_COMMANDS
     reg = args.reg_covar if args.reg_covar is not None else (TRACKING_REG_COVAR if tracking else None)
     k0 = args.max_components if args.max_components is not None else (None if tracking else "default")
-    return dict(fps=args.fps, subsample=args.subsample, max_components=k0, covariance=args.covariance,
+    opts = dict(fps=args.fps, subsample=args.subsample, max_components=k0, covariance=args.covariance,
                 seed=args.seed, reg_covar=reg)
+    if tracking:
+        opts["shrinkage"] = None      # the sharper prior: no shrinkage either
+    return opts
 
 
 def _progress_bar(label: str):
