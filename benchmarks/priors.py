@@ -14,7 +14,9 @@ Reads the shared corpus (``../shared/data/mocap`` or ``$KINETRACK_DATA``) at 30 
   and one full-covariance mixture with K = 50).  Needs the ``bench`` extra.
 * **speed** — next poses per second from one conditioned pose (with the rate of drawing
   the standard normals alone, the bound), particle propagation with every particle
-  conditioned on its own pose (K >= 100), and ``log_prob`` evaluations per second.
+  conditioned on its own pose (K >= 100), and ``log_prob`` evaluations per second; for
+  a model with the density defaults and one with the tracking commands' settings, both
+  forced to 100 components.
 * **fit** — fit time and peak resident memory of the GFMM on 5k, 10k, 20k and 40k pairs
   (each in a fresh process, so the memory figure is the fit's own); 40k pairs need the
   60 Hz corpus.
@@ -117,8 +119,6 @@ def _rate(fn, n_items: int, repeat: int = 5) -> float:
 
 
 def bench_speed(args) -> dict:
-    from priors.kinematic import GFMMPrior
-
     prepared = load(30.0)
     pairs = pairs_of(prepared, [], include=False)
     rng = np.random.default_rng(0)
@@ -126,18 +126,26 @@ def bench_speed(args) -> dict:
     from tracker.dataset import PairSet
 
     ps = PairSet(pairs.poses[sub], pairs.next_poses[sub], pairs.sequence[sub], 0)
-    t0 = time.perf_counter()
-    prior = fit_gfmm(ps, max_components=120,
-                     mixture_params={"min_components": 100, "max_iter": 30, "n_stall": 1})
-    print(f"speed model: K = {prior.n_components_} components, fitted on {len(sub)} pairs "
-          f"in {time.perf_counter() - t0:.0f} s", flush=True)
-    out = {"n_components": prior.n_components_}
+    print(f"compiled loops: {_threads()} threads (NUMBA_NUM_THREADS); the one-pose sampler is serial")
+    out = {"threads": _threads()}
+    # the density default, and the sharper model the tracking commands fit
+    for name, kw in (("density default (Ledoit-Wolf, floor 1e-2)", {}),
+                     ("tracking default (no shrinkage, floor 1e-6)", {"shrinkage": None, "reg_covar": 1e-6})):
+        t0 = time.perf_counter()
+        prior = fit_gfmm(ps, max_components=120,
+                         mixture_params={"min_components": 100, "max_iter": 30, "n_stall": 1}, **kw)
+        print(f"\n-- {name}: K = {prior.n_components_} components, fitted on {len(sub)} pairs "
+              f"in {time.perf_counter() - t0:.0f} s", flush=True)
+        out[name] = _speed_of(prior, pairs, rng)
+    return out
+
+
+def _speed_of(prior, pairs, rng) -> dict:
     pose = pairs.poses[123]
     cm = prior.condition(pose)
     n = 1_000_000
     r_sample = _rate(lambda: cm.sample(n, rng), n, 3)
     r_normal = _rate(lambda: rng.standard_normal((n, prior.manifold_.dim)), n, 3)
-    print(f"compiled loops: {_threads()} threads (NUMBA_NUM_THREADS); the one-pose sampler is serial")
     print(f"one conditioned pose: {r_sample:,.0f} next poses/s; standard normals alone "
           f"{r_normal:,.0f} draws of {prior.manifold_.dim}/s (bound); ratio {r_sample / r_normal:.2f}")
     t0 = time.perf_counter()
@@ -158,10 +166,9 @@ def bench_speed(args) -> dict:
           f"(every component), {r_pruned:,.0f}/s (prune=True)")
     print(f"scoring next poses of one conditioned pose (ConditionalMixture.log_prob, all {prior.n_components_} "
           f"components): {r_score1:,.0f} log_prob evaluations/s")
-    out.update(sample_per_s=r_sample, normals_per_s=r_normal, conditioning_ms=cond_ms,
-               propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score, log_prob_pruned_per_s=r_pruned,
-               one_pose_log_prob_per_s=r_score1, threads=_threads())
-    return out
+    return dict(n_components=prior.n_components_, sample_per_s=r_sample, normals_per_s=r_normal,
+                conditioning_ms=cond_ms, propagate_ms_per_1000=1000 / r_prop * 1e3, log_prob_per_s=r_score,
+                log_prob_pruned_per_s=r_pruned, one_pose_log_prob_per_s=r_score1)
 
 
 def _threads() -> int:

@@ -3,7 +3,8 @@
     python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100]
 
 Fits a GFMM prior with at least ``--components`` components on the shared corpus (all
-subjects but ``--test-subject``, 30 Hz), then tracks the first ``--frames`` frames of
+subjects but ``--test-subject``, 30 Hz; the tracking commands' settings: no shrinkage,
+covariance floor 1e-6), then tracks the first ``--frames`` frames of
 one held-out recording with 4 cameras (5 px noise, the ``multiview`` scenario), the true
 root given:
 
@@ -67,7 +68,9 @@ def main() -> None:
     idx = rng.choice(len(pairs.poses), min(args.train_pairs, len(pairs.poses)), replace=False)
     sub = PairSet(pairs.poses[idx], pairs.next_poses[idx], pairs.sequence[idx], 0)
     t0 = time.perf_counter()
+    # the settings the tracking commands fit with (no shrinkage, floor 1e-6), forced to K components
     gfmm = GFMMPrior(body.fitted_pose_manifold, max_components=args.components + 20, random_state=0,
+                     shrinkage=None, reg_covar=1e-6,
                      mixture_params={"min_components": args.components, "n_stall": 1}).fit(sub.poses, sub.next_poses)
     print(f"GFMM: K = {gfmm.n_components_} components on {len(idx)} pairs, fitted in "
           f"{time.perf_counter() - t0:.0f} s", flush=True)

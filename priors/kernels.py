@@ -17,8 +17,8 @@ the module (``cache=True``); the first call in a fresh checkout compiles (second
 Conventions shared by the kernels (all arrays C-contiguous ``float64`` / ``int64``):
 
 * ``x (N, B, 3)`` points (unit bone directions).
-* ``ab (nb,)`` the bones with reduced coordinates ("active" bones); ``jb (D,)`` the
-  active-bone index of each reduced coordinate and ``cbone (D,)`` its bone.
+* ``ab (nb,)`` the bones with reduced coordinates ("active" bones), in order;
+  ``bstart (nb + 1,)`` the first reduced coordinate of each (a bone has one or two).
 * ``mu (K, nb, 3)`` component pose means at the active bones; ``e (K, D, 3)`` the frame
   axis of each reduced coordinate at the component mean.
 * Block matrices with blocks of at most 2x2 (per bone) in *pair form*: ``M v`` is
@@ -60,46 +60,69 @@ def _ratio_series(n_terms: int) -> tuple[float, ...]:
     return tuple(float(sum(b[i] * c[n - i] for i in range(n + 1))) for n in range(n_terms))
 
 
-_RATIO = _ratio_series(17)          # s < 0.1: truncation below 2 * 0.1^17
+_RATIO = _ratio_series(21)          # s < 0.15: truncation below 2 * 0.15^21 = 1e-17
 _RATIO_S = 0.1
+_HALF_S = 0.5
 
 
 @njit(cache=True, inline="always")
 def _ratio(c: float) -> float:
     """``theta / sin(theta)`` of ``c = cos(theta)``.
 
-    Below ``theta`` of about 37 degrees (``s < 0.1``, where most evaluations of a fitted
-    mixture fall), the series :data:`_RATIO` in Estrin's scheme (short dependency
-    chains); relative error near 1e-16.  Above, ``acos(c) / sqrt(1 - c^2)``.
+    With ``s = (1 - c) / 2``: below ``s = 0.1`` (``theta`` under 37 degrees) the series
+    :data:`_RATIO`; up to ``s = 0.5`` (90 degrees) the half angle, ``theta / sin(theta)
+    = r(theta / 2) / cos(theta / 2)`` with ``cos(theta / 2) = sqrt(1 - s)``, which brings
+    the series' argument below 0.15; both in Estrin's scheme (short dependency chains),
+    relative error near 1e-16.  Above, ``acos(c) / sqrt(1 - c^2)``.
     """
     if c > 1.0:
         c = 1.0
     elif c < -1.0:
         c = -1.0
     s = 0.5 * (1.0 - c)
-    if s < _RATIO_S:
-        a = _RATIO
-        s2 = s * s
-        s4 = s2 * s2
-        s8 = s4 * s4
-        q0 = (a[0] + a[1] * s) + (a[2] + a[3] * s) * s2
-        q1 = (a[4] + a[5] * s) + (a[6] + a[7] * s) * s2
-        q2 = (a[8] + a[9] * s) + (a[10] + a[11] * s) * s2
-        q3 = (a[12] + a[13] * s) + (a[14] + a[15] * s) * s2
-        return (q0 + q1 * s4) + (q2 + q3 * s4) * s8 + a[16] * (s8 * s8)
-    return math.acos(c) / math.sqrt(max((1.0 - c) * (1.0 + c), 1e-300))
+    if s >= _HALF_S:
+        return math.acos(c) / math.sqrt(max((1.0 - c) * (1.0 + c), 1e-300))
+    scale = 1.0
+    if s >= _RATIO_S:
+        h = math.sqrt(1.0 - s)
+        s = 0.5 * (1.0 - h)
+        scale = 1.0 / h
+    a = _RATIO
+    s2 = s * s
+    s4 = s2 * s2
+    s8 = s4 * s4
+    q0 = (a[0] + a[1] * s) + (a[2] + a[3] * s) * s2
+    q1 = (a[4] + a[5] * s) + (a[6] + a[7] * s) * s2
+    q2 = (a[8] + a[9] * s) + (a[10] + a[11] * s) * s2
+    q3 = (a[12] + a[13] * s) + (a[14] + a[15] * s) * s2
+    q4 = (a[16] + a[17] * s) + (a[18] + a[19] * s) * s2
+    return scale * ((q0 + q1 * s4) + (q2 + q3 * s4) * s8 + (q4 + a[20] * s4) * (s8 * s8))
 
 
 @njit(cache=True, inline="always")
-def _coords_into(k, xn, mu, e, ab, jb, cbone, r, l):
-    """Exact ``log_{mu_k}(x)`` (reduced coordinates) of one point into ``l``."""
+def _exact_into(k, xn, mu, e, ab, bstart, pd, po, l):
+    """Exact ``log_{mu_k}(x)`` of one point into ``l`` (reduced coordinates), and its
+    Mahalanobis distance ``|l P_k|^2`` (precision factor in transposed pair form), bone
+    by bone: a bone's one or two coordinates and its block of ``P_k`` together."""
+    q = 0.0
     for i in range(ab.shape[0]):
         b = ab[i]
-        c = mu[k, i, 0] * xn[b, 0] + mu[k, i, 1] * xn[b, 1] + mu[k, i, 2] * xn[b, 2]
-        r[i] = _ratio(c)
-    for j in range(l.shape[0]):
-        b = cbone[j]
-        l[j] = r[jb[j]] * (e[k, j, 0] * xn[b, 0] + e[k, j, 1] * xn[b, 1] + e[k, j, 2] * xn[b, 2])
+        x0, x1, x2 = xn[b, 0], xn[b, 1], xn[b, 2]
+        rr = _ratio(mu[k, i, 0] * x0 + mu[k, i, 1] * x1 + mu[k, i, 2] * x2)
+        j0 = bstart[i]
+        l0 = rr * (e[k, j0, 0] * x0 + e[k, j0, 1] * x1 + e[k, j0, 2] * x2)
+        l[j0] = l0
+        if bstart[i + 1] - j0 == 2:
+            j1 = j0 + 1
+            l1 = rr * (e[k, j1, 0] * x0 + e[k, j1, 1] * x1 + e[k, j1, 2] * x2)
+            l[j1] = l1
+            w0 = pd[k, j0] * l0 + po[k, j0] * l1
+            w1 = pd[k, j1] * l1 + po[k, j1] * l0
+            q += w0 * w0 + w1 * w1
+        else:
+            w0 = pd[k, j0] * l0
+            q += w0 * w0
+    return q
 
 
 @njit(cache=True, inline="always")
@@ -113,13 +136,9 @@ def _sq_pair(k, v, diag, off, swap):
 
 
 @njit(cache=True, inline="always")
-def _bound_into(xn, ab, coef, base, mono, bnd):
-    """Upper bounds of every component's log-weight at one point into ``bnd (K,)``.
-
-    ``mono`` receives the point's degree-2 and degree-3 monomials per active bone (16
-    each, the order of :func:`priors.pruned._cubic_coefficients`), ``coef (16 nb, K)``
-    are the bound's coefficients.
-    """
+def _monomials_into(xn, ab, mono):
+    """A point's degree-2 and degree-3 monomials per active bone into ``mono (16 nb,)``
+    (the order of :func:`priors.pruned._cubic_coefficients`)."""
     for i in range(ab.shape[0]):
         b = ab[i]
         x0, x1, x2 = xn[b, 0], xn[b, 1], xn[b, 2]
@@ -142,52 +161,84 @@ def _bound_into(xn, ab, coef, base, mono, bnd):
         mono[o + 13] = m22 * x0
         mono[o + 14] = m22 * x1
         mono[o + 15] = m01 * x2
-    kk = bnd.shape[0]
-    for k in range(kk):
-        bnd[k] = 0.0
-    for m in range(mono.shape[0]):
-        v = mono[m]
+
+
+_GROUP = 4          # points whose bounds are computed together (one pass over the coefficients)
+
+
+@njit(cache=True, inline="always")
+def _bounds_into(x, i0, p, ab, coef, base, mono, bnd):
+    """Upper bounds of every component's log-weight at points ``x[i0:i0 + p]`` (``p <=
+    4``) into ``bnd[:p]`` (``bnd (4, K)``, ``mono (4, 16 nb)`` scratch).
+
+    ``coef (16 nb, K)`` are the bound's coefficients; four points share each pass over
+    them, so a row is read once for four products.
+    """
+    kk = bnd.shape[1]
+    nm = coef.shape[0]
+    for q in range(p):
+        _monomials_into(x[i0 + q], ab, mono[q])
         for k in range(kk):
-            bnd[k] += v * coef[m, k]
-    for k in range(kk):
-        # widened by a hair so that rounding cannot make it smaller than the exact value
-        bnd[k] = base[k] - 0.5 * bnd[k] * (1.0 - 1e-12) - 1e-9
+            bnd[q, k] = 0.0
+    if p == 4:
+        a0, a1, a2, a3 = bnd[0], bnd[1], bnd[2], bnd[3]
+        for m in range(nm):
+            v0, v1, v2, v3 = mono[0, m], mono[1, m], mono[2, m], mono[3, m]
+            row = coef[m]
+            for k in range(kk):
+                c = row[k]
+                a0[k] += v0 * c
+                a1[k] += v1 * c
+                a2[k] += v2 * c
+                a3[k] += v3 * c
+    else:
+        for q in range(p):
+            aq = bnd[q]
+            for m in range(nm):
+                v = mono[q, m]
+                row = coef[m]
+                for k in range(kk):
+                    aq[k] += v * row[k]
+    for q in range(p):
+        for k in range(kk):
+            # widened by a hair so that rounding cannot make it smaller than the exact value
+            bnd[q, k] = base[k] - 0.5 * bnd[q, k] * (1.0 - 1e-12) - 1e-9
 
 
 @njit(cache=True)
 def pose_bounds(x, coef, base, ab):
-    """:func:`_bound_into` for every point: ``(N, K)``."""
-    n = x.shape[0]
-    out = np.empty((n, base.shape[0]))
-    mono = np.empty(coef.shape[0])
-    for i in range(n):
-        _bound_into(x[i], ab, coef, base, mono, out[i])
+    """:func:`_bounds_into` for every point: ``(N, K)``."""
+    n, kk = x.shape[0], base.shape[0]
+    out = np.empty((n, kk))
+    mono = np.empty((_GROUP, coef.shape[0]))
+    bnd = np.empty((_GROUP, kk))
+    for i0 in range(0, n, _GROUP):
+        p = min(_GROUP, n - i0)
+        _bounds_into(x, i0, p, ab, coef, base, mono, bnd)
+        out[i0:i0 + p] = bnd[:p]
     return out
 
 
 @njit(cache=True, inline="always")
-def _candidates(xn, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r, mono, bnd):
+def _candidates(xn, bnd, margin, base, mu, e, ab, bstart, pd, po, cand, a, ls):
     """Exact log-weights of the components a point's bound leaves in play.
 
     Fills ``cand[:m]``, ``a[:m]`` and ``ls[:m]`` (the log-map coordinates) and returns
-    ``m`` and the largest ``a``; ``mono`` and ``bnd`` are scratch space.
+    ``m`` and the largest ``a``; ``bnd (K,)`` are the point's bounds.
     """
-    _bound_into(xn, ab, coef, base, mono, bnd)
     kk = bnd.shape[0]
     kmax = 0
     for k in range(1, kk):
         if bnd[k] > bnd[kmax]:
             kmax = k
-    _coords_into(kmax, xn, mu, e, ab, jb, cbone, r, ls[0])
-    best = base[kmax] - 0.5 * _sq_pair(kmax, ls[0], pd, po, swap)
+    best = base[kmax] - 0.5 * _exact_into(kmax, xn, mu, e, ab, bstart, pd, po, ls[0])
     cand[0] = kmax
     a[0] = best
     m = 1
     for k in range(kk):
         if k == kmax or bnd[k] < best - margin:
             continue
-        _coords_into(k, xn, mu, e, ab, jb, cbone, r, ls[m])
-        ak = base[k] - 0.5 * _sq_pair(k, ls[m], pd, po, swap)
+        ak = base[k] - 0.5 * _exact_into(k, xn, mu, e, ab, bstart, pd, po, ls[m])
         cand[m] = k
         a[m] = ak
         m += 1
@@ -197,11 +248,11 @@ def _candidates(xn, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand
 
 
 @njit(cache=True, inline="always")
-def _scratch(kk, d, nb, nm):
-    """Per-thread work space of :func:`_candidates`: candidate indices, log-weights,
-    log-map coordinates, ratios, monomials and bounds."""
-    return (np.empty(kk, np.int64), np.empty(kk), np.empty((kk, d)), np.empty(nb), np.empty(nm),
-            np.empty(kk))
+def _scratch(kk, d, nm):
+    """Per-thread work space of :func:`_candidates` and :func:`_bounds_into`: candidate
+    indices, log-weights, log-map coordinates, monomials and bounds."""
+    return (np.empty(kk, np.int64), np.empty(kk), np.empty((kk, d)), np.empty((_GROUP, nm)),
+            np.empty((_GROUP, kk)))
 
 
 @njit(cache=True, inline="always")
@@ -218,25 +269,29 @@ def _lse(a, m):
 
 
 @njit(cache=True, parallel=True)
-def pose_log_weights(x, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap):
+def pose_log_weights(x, coef, margin, base, mu, e, ab, bstart, pd, po, swap):
     """Normalised ``log pi_k(x)`` of every point, ``-inf`` where pruned: ``(N, K)``."""
     n, kk = x.shape[0], base.shape[0]
     d = e.shape[1]
     out = np.full((n, kk), -np.inf)
     nch = max(1, min(n, 64))
     for ch in prange(nch):
-        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
-        for i in range(ch * n // nch, (ch + 1) * n // nch):
-            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
-                                  mono, bnd)
-            lse = _lse(a, m)
-            for t in range(m):
-                out[i, cand[t]] = a[t] - lse
+        cand, a, ls, mono, bnd = _scratch(kk, d, coef.shape[0])
+        lo, hi = ch * n // nch, (ch + 1) * n // nch
+        for i0 in range(lo, hi, _GROUP):
+            p = min(_GROUP, hi - i0)
+            _bounds_into(x, i0, p, ab, coef, base, mono, bnd)
+            for q in range(p):
+                i = i0 + q
+                m, best = _candidates(x[i], bnd[q], margin, base, mu, e, ab, bstart, pd, po, cand, a, ls)
+                lse = _lse(a, m)
+                for t in range(m):
+                    out[i, cand[t]] = a[t] - lse
     return out
 
 
 @njit(cache=True, parallel=True)
-def sample_block(x, coef, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+def sample_block(x, coef, unif, z, margin, base, mu, e, ab, bstart, pd, po, swap,
                  mean_u, gd, go, cd, co):
     """One ``u`` per point from its conditional mixture: ``(N, D)``.
 
@@ -249,26 +304,30 @@ def sample_block(x, coef, unif, z, margin, base, mu, e, ab, jb, cbone, pd, po, s
     out = np.empty((n, d))
     nch = max(1, min(n, 64))
     for ch in prange(nch):
-        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
-        for i in range(ch * n // nch, (ch + 1) * n // nch):
-            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
-                                  mono, bnd)
-            s = 0.0
-            for t in range(m):
-                a[t] = math.exp(a[t] - best)
-                s += a[t]
-            target = unif[i] * s
-            t = 0
-            acc = a[0]
-            while acc <= target and t < m - 1:
-                t += 1
-                acc += a[t]
-            k = cand[t]
-            l = ls[t]
-            for j in range(d):
-                sj = swap[j]
-                out[i, j] = (mean_u[k, j] + gd[k, j] * l[j] + go[k, j] * l[sj]
-                             + cd[k, j] * z[i, j] + co[k, j] * z[i, sj])
+        cand, a, ls, mono, bnd = _scratch(kk, d, coef.shape[0])
+        lo, hi = ch * n // nch, (ch + 1) * n // nch
+        for i0 in range(lo, hi, _GROUP):
+            p = min(_GROUP, hi - i0)
+            _bounds_into(x, i0, p, ab, coef, base, mono, bnd)
+            for q in range(p):
+                i = i0 + q
+                m, best = _candidates(x[i], bnd[q], margin, base, mu, e, ab, bstart, pd, po, cand, a, ls)
+                s = 0.0
+                for t in range(m):
+                    a[t] = math.exp(a[t] - best)
+                    s += a[t]
+                target = unif[i] * s
+                t = 0
+                acc = a[0]
+                while acc <= target and t < m - 1:
+                    t += 1
+                    acc += a[t]
+                k = cand[t]
+                l = ls[t]
+                for j in range(d):
+                    sj = swap[j]
+                    out[i, j] = (mean_u[k, j] + gd[k, j] * l[j] + go[k, j] * l[sj]
+                                 + cd[k, j] * z[i, j] + co[k, j] * z[i, sj])
     return out
 
 
@@ -282,7 +341,7 @@ def _mixture_term(k, ui, l, mean_u, gd, go, qd, qo, swap, res):
 
 
 @njit(cache=True, parallel=True)
-def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
+def log_prob_block(x, u, coef, margin, base, mu, e, ab, bstart, pd, po, swap,
                    mean_u, gd, go, qd, qo, logdet_c):
     """``log p(u | x)`` per point over the components the pose bound keeps: ``(N,)``.
 
@@ -299,18 +358,22 @@ def log_prob_block(x, u, coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap,
     nch = max(1, min(n, 64))
     half = 0.5 * d * _LOG_2PI
     for ch in prange(nch):
-        cand, a, ls, r, mono, bnd = _scratch(kk, d, ab.shape[0], coef.shape[0])
+        cand, a, ls, mono, bnd = _scratch(kk, d, coef.shape[0])
         res = np.empty(d)
-        for i in range(ch * n // nch, (ch + 1) * n // nch):
-            ui = u[i]
-            m, best = _candidates(x[i], coef, margin, base, mu, e, ab, jb, cbone, pd, po, swap, cand, a, ls, r,
-                                  mono, bnd)
-            lse_pose = _lse(a, m)
-            for t in range(m):
-                k = cand[t]
-                a[t] = a[t] - lse_pose + _mixture_term(k, ui, ls[t], mean_u, gd, go, qd, qo, swap, res) \
-                    + logdet_c[k] - half
-            out[i] = _lse(a, m)
+        lo, hi = ch * n // nch, (ch + 1) * n // nch
+        for i0 in range(lo, hi, _GROUP):
+            p = min(_GROUP, hi - i0)
+            _bounds_into(x, i0, p, ab, coef, base, mono, bnd)
+            for q in range(p):
+                i = i0 + q
+                ui = u[i]
+                m, best = _candidates(x[i], bnd[q], margin, base, mu, e, ab, bstart, pd, po, cand, a, ls)
+                lse_pose = _lse(a, m)
+                for t in range(m):
+                    k = cand[t]
+                    a[t] = a[t] - lse_pose + _mixture_term(k, ui, ls[t], mean_u, gd, go, qd, qo, swap, res) \
+                        + logdet_c[k] - half
+                out[i] = _lse(a, m)
     return out
 
 

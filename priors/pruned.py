@@ -116,8 +116,7 @@ class PoseMarginal:
         self.swap = _partners(self.starts, d)
         self.mu_k = np.ascontiguousarray(mu_x[:, self.bones])                  # (K, nb, 3)
         self.e_k = np.ascontiguousarray(frames[:, bones, axes, :])             # (K, D, 3)
-        self.jb = np.searchsorted(self.bones, bones).astype(np.int64)
-        self.cbone = bones.astype(np.int64)
+        self.bstart = np.r_[self.starts, d].astype(np.int64)
         self.bones = self.bones.astype(np.int64)
         self.prec_pair = _pair_form(prec_x, self.swap, transpose=True)
 
@@ -129,7 +128,7 @@ class PoseMarginal:
 
     def model_args(self) -> tuple:
         """The model's arguments of the :mod:`priors.kernels` loops, after the points."""
-        return (self.bound_coef, self.margin, self.base, self.mu_k, self.e_k, self.bones, self.jb, self.cbone,
+        return (self.bound_coef, self.margin, self.base, self.mu_k, self.e_k, self.bones, self.bstart,
                 self.prec_pair[0], self.prec_pair[1], self.swap)
 
     def log_weights(self, x: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from scipy.special import logsumexp
 
 from priors.kinematic import GFMMPrior
 from priors.manifold import Euclidean, ProductManifold
-from priors.kernels import _RATIO_S, _ratio
+from priors.kernels import _HALF_S, _RATIO_S, _ratio
 from tracker import body
 
 
@@ -29,8 +29,8 @@ def random_prior(rng, k=40, spread=0.4):
 
 def test_ratio_matches_theta_over_sin():
     # both branches, and both sides of the switch between them
-    edge = np.arccos(1.0 - 2.0 * _RATIO_S)
-    th = np.r_[np.logspace(-9, 0, 300), np.linspace(1.0, 3.1, 300), edge * (1 + np.linspace(-1e-6, 1e-6, 21))]
+    edges = [np.arccos(1.0 - 2.0 * e) * (1 + np.linspace(-1e-6, 1e-6, 21)) for e in (_RATIO_S, _HALF_S)]
+    th = np.r_[np.logspace(-9, 0, 300), np.linspace(1.0, 3.1, 300), *edges]
     got = np.array([_ratio(c) for c in np.cos(th)])
     np.testing.assert_allclose(got, th / np.sin(th), rtol=1e-12)
 
