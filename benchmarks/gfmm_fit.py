@@ -10,7 +10,8 @@ without replacement; ``--synthetic`` draws them instead from a known block mixtu
 same manifold.  Every N runs in a fresh subprocess, so the peak resident memory
 (``ru_maxrss``) is that of one fit.
 
-    python benchmarks/gfmm_fit.py [--n 5000 10000 20000] [--k0 50] [--synthetic]
+    python benchmarks/gfmm_fit.py [--n 5000 10000 20000] [--k0 50] [--fps 30] [--synthetic]
+    python benchmarks/gfmm_fit.py --n 40000 --fps 60      # 40k pairs need the 60 Hz corpus
 
 ``OPENBLAS_CORETYPE`` is removed from the environment of the fits (it slows numpy here).
 """
@@ -45,8 +46,8 @@ def joint_manifold(pm):
     return ProductManifold([pm, Euclidean(pm.dim)]), groups
 
 
-def real_pairs(data: Path, out: Path) -> int:
-    """Pose pairs of the whole corpus at 30 Hz, saved to ``out``; returns their number."""
+def real_pairs(data: Path, out: Path, fps: float = 30.0) -> int:
+    """Pose pairs of the whole corpus at ``fps``, saved to ``out``; returns their number."""
     import warnings
 
     from tracker.dataset import pose_pairs, prepare
@@ -55,7 +56,7 @@ def real_pairs(data: Path, out: Path) -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # truncated last frames are reported by the loader
         seqs = load_corpus(data)
-    pairs = pose_pairs([prepare(s, 30.0) for s in seqs])
+    pairs = pose_pairs([prepare(s, fps) for s in seqs])
     np.savez(out, poses=pairs.poses, next_poses=pairs.next_poses)
     return len(pairs.poses)
 
@@ -114,6 +115,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="+", default=[5000, 10000, 20000])
     ap.add_argument("--k0", type=int, default=50)
     ap.add_argument("--data", type=Path, default=None)
+    ap.add_argument("--fps", type=float, default=30.0,
+                    help="working rate of the corpus (30 Hz gives about 23,700 pairs; 60 Hz about twice that)")
     ap.add_argument("--synthetic", action="store_true")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--pairs", help=argparse.SUPPRESS)
@@ -130,8 +133,8 @@ def main() -> None:
             if not data.is_dir():
                 raise SystemExit(f"{data}: no motion capture folder (pass --data or --synthetic)")
             path = Path(tmp) / "pairs.npz"
-            total = real_pairs(data, path)
-            print(f"{total} pose pairs at 30 Hz from {data.resolve()}")
+            total = real_pairs(data, path, a.fps)
+            print(f"{total} pose pairs at {a.fps:g} Hz from {data.resolve()}")
             if any(n > total for n in ns):
                 print(f"(N above {total} skipped)")
             ns = [n for n in ns if n <= total]

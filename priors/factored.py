@@ -55,7 +55,7 @@ class FactoredGFMM:
         be in exactly one group, together with the bones tied to it.
     max_components : int or None
         Components at the start of each group's MML search.
-    subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance, inflation
+    subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance, shrinkage, inflation
         As :class:`priors.kinematic.GFMMPrior`, for every group.
     """
 
@@ -63,7 +63,8 @@ class FactoredGFMM:
 
     def __init__(self, manifold: BoneSpheres | Callable | None = None, groups="bone",
                  max_components: int | None = 20, velocity_scale: float = 30.0,
-                 covariance: str = "full", reg_covar: float = 1e-4, subsample: float = 1.0,
+                 covariance: str = "full", reg_covar: float = 1e-4, shrinkage: str | None = "ledoit_wolf",
+                 subsample: float = 1.0,
                  fps: float | None = None, random_state=0, verbose: int = 0, inflation: float = 1.0) -> None:
         self.manifold = manifold
         self.groups = groups
@@ -71,6 +72,7 @@ class FactoredGFMM:
         self.velocity_scale = velocity_scale
         self.covariance = covariance
         self.reg_covar = reg_covar
+        self.shrinkage = shrinkage
         self.subsample = subsample
         self.fps = fps
         self.random_state = random_state
@@ -100,8 +102,9 @@ class FactoredGFMM:
         for g, seed in zip(self._groups(m), ss.spawn(len(self._groups(m)))):
             sub = m.subset(g)
             prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
-                              covariance=self.covariance, reg_covar=self.reg_covar, subsample=self.subsample,
-                              fps=self.fps, random_state=np.random.default_rng(seed), verbose=self.verbose)
+                              covariance=self.covariance, reg_covar=self.reg_covar, shrinkage=self.shrinkage,
+                              subsample=self.subsample, fps=self.fps, random_state=np.random.default_rng(seed),
+                              verbose=self.verbose)
             self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))
         self.manifold_ = m
         self.n_train_ = self.parts_[0][1].n_train_

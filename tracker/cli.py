@@ -142,21 +142,31 @@ def cmd_loglik(args) -> int:
 
 
 # -- tracking -----------------------------------------------------------------------
-PRIOR_CHOICES = ("diffusion", "local", "gfmm", "sklearn")
+PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "sklearn")
 # A particle filter proposes from the prior, and a sharper conditional serves it better
 # than the one of best held-out density: on the shared corpus (two held-out subjects, 4
 # cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
 # tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
 # priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
+# The per-bone product of geodesic mixtures as measured in the README: 20 components at
+# the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
+FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
 TRACKING_REG_COVAR = 1e-6
 
 
 def _fit_named_prior(kind, pairs, args, log=_info):
-    """Fit a prior by name on pose pairs (``sklearn``: the tangent-plane baseline)."""
+    """Fit a prior by name on pose pairs (``sklearn``: the tangent-plane baseline;
+    ``factored``: one geodesic mixture per bone, see :data:`FACTORED_PARAMS`)."""
     from tracker.experiments import fit_prior
 
     log(f"fitting {kind} on {len(pairs.poses)} pose pairs")
+    if kind == "factored":
+        from priors.factored import FactoredGFMM
+        from tracker import body
+
+        return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps,
+                            **FACTORED_PARAMS).fit(pairs.poses, pairs.next_poses)
     if kind == "sklearn":
         from priors.tangent_gmm import TangentGMMPrior
         from tracker import body
@@ -456,7 +466,8 @@ def build_parser() -> argparse.ArgumentParser:
     common_fit(tr)
     common_track(tr)
     tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
-    tr.add_argument("--prior", required=True, help="MODEL.npz, or diffusion|local|gfmm|sklearn to fit now")
+    tr.add_argument("--prior", required=True,
+                    help="MODEL.npz, or diffusion|local|gfmm|factored|sklearn to fit now")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
