@@ -102,3 +102,11 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
                      "--inflation", f, "--json", str(out)]) == 0
         runs[f] = json.loads(out.read_text())["mpjpe_mm"]
     assert runs["1"] != runs["9"]
+
+
+def test_track_with_the_factored_prior(tmp_path, sequence):
+    out = tmp_path / "f.json"
+    assert main(["track", str(sequence), "--prior", "factored", "--train", "synth_00", "--particles", "20",
+                 "--max-components", "2", "--frames", "6", "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])

@@ -165,8 +165,11 @@ def _fit_named_prior(kind, pairs, args, log=_info):
         from priors.factored import FactoredGFMM
         from tracker import body
 
+        params = dict(FACTORED_PARAMS)
+        if args.max_components is not None:
+            params["max_components"] = args.max_components        # per bone
         return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps,
-                            **FACTORED_PARAMS).fit(pairs.poses, pairs.next_poses)
+                            **params).fit(pairs.poses, pairs.next_poses)
     if kind == "sklearn":
         from priors.tangent_gmm import TangentGMMPrior
         from tracker import body
