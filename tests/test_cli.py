@@ -104,6 +104,7 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
     assert runs["1"] != runs["9"]
 
 
+@pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
 def test_track_with_the_factored_prior(tmp_path, sequence):
     out = tmp_path / "f.json"
     assert main(["track", str(sequence), "--prior", "factored", "--train", "synth_00", "--particles", "20",
