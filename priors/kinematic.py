@@ -120,10 +120,8 @@ class ConditionalMixture:
             chol = self.covariances_cholesky
             r, c = np.nonzero(np.any(chol != 0.0, axis=0))            # row-major: CSR order
             lptr = np.searchsorted(r, np.arange(chol.shape[1] + 1)).astype(np.int64)
-            rows, cols = np.nonzero(self.manifold.coords)
             self._kernel_args = (lptr, c.astype(np.int64), np.ascontiguousarray(chol[:, r, c]),
-                                 self.pose, np.ascontiguousarray(self._tangent), rows.astype(np.int64),
-                                 cols.astype(np.int64), self.manifold.coords[rows, cols])
+                                 self.pose, np.ascontiguousarray(self._tangent), *self.manifold.coords_entries())
         lptr, lcol, lval, *rest = self._kernel_args
         return sample_one_pose(self._cdf, unif, z, np.ascontiguousarray(self.means), lptr, lcol, lval, *rest)
 
@@ -350,9 +348,8 @@ class GFMMPrior:
             marg = PoseMarginal(m, self._cond.log_weights, mu_x, self._frames, self._cond.prec_x,
                                 self._cond.logdet_x)
             self._fast = BoneBlockConditional(marg, self._cond)
-            rows, cols = np.nonzero(m.coords)
             self._exp_args = (np.ascontiguousarray(m.reference), np.ascontiguousarray(m.basis_ref),
-                              rows.astype(np.int64), cols.astype(np.int64), m.coords[rows, cols])
+                              *m.coords_entries())
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "_cond"):

@@ -423,6 +423,13 @@ class BoneSpheres:
             )
 
     # -- coordinates ------------------------------------------------------------
+    def coords_entries(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The nonzero entries of :attr:`coords` as ``(rows, cols, vals)`` (reduced
+        coordinate, full column ``2 b + axis``, value): the sparse form the compiled
+        exponential maps of :mod:`priors.kernels` take."""
+        rows, cols = np.nonzero(self.coords)
+        return rows.astype(np.int64), cols.astype(np.int64), self.coords[rows, cols]
+
     def to_full(self, v: np.ndarray) -> np.ndarray:
         """Reduced coordinates (..., D) -> full layout (..., B, 2)."""
         return (v @ self.coords).reshape(*v.shape[:-1], self.n_bones, 2)

@@ -84,40 +84,38 @@ class PoseMarginal:
     def __init__(self, manifold: BoneSpheres, log_weights, mu_x, frames, prec_x, logdet_x,
                  margin: float | None = None) -> None:
         m = manifold
-        self.m = m
         k, b = mu_x.shape[:2]
         d = m.dim
         bones = m.coordinate_bones
         axes = m.source % 2
-        self.bones = np.unique(bones)                          # active bones
-        self.starts = np.flatnonzero(np.r_[True, bones[1:] != bones[:-1]])
         if not np.all(np.diff(bones) >= 0):
             raise ValueError("reduced coordinates must be grouped by bone")
+        active = np.unique(bones)                              # bones with coordinates
+        starts = np.flatnonzero(np.r_[True, bones[1:] != bones[:-1]])
+        ends = np.r_[starts[1:], d]
         # G_k: (D, 3B) rows E_k[bone_j, axis_j] at columns of bone_j
         g = np.zeros((k, d, b, 3))
         g[:, np.arange(d), bones, :] = frames[:, bones, axes, :]
         g = g.reshape(k, d, 3 * b)
         h = np.einsum("kjc,kje->kce", g, prec_x).reshape(k, b, 3, d)   # (K, B, 3, D)
         # per active bone: Q_kb = H_kb H_kb^T over the bone's own columns of P
-        starts = np.flatnonzero(np.r_[True, bones[1:] != bones[:-1]])
-        ends = np.r_[starts[1:], d]
         q = np.stack([np.einsum("kie,kje->kij", h[:, bb, :, s0:e0], h[:, bb, :, s0:e0])
-                      for bb, s0, e0 in zip(np.unique(bones), starts, ends)], axis=1)  # (K, nb, 3, 3)
+                      for bb, s0, e0 in zip(active, starts, ends)], axis=1)    # (K, nb, 3, 3)
         # the bound sum_b (1 + 2 (1 - c_kb) / 3) Mt_kb = sum_b (5/3 Mt_kb - 2/3 c_kb Mt_kb),
         # a polynomial in each bone's direction: one product of monomials and coefficients
-        cub = _cubic_coefficients(q, mu_x[:, np.unique(bones)])                         # (K, nb, 16)
+        cub = _cubic_coefficients(q, mu_x[:, active])                                   # (K, nb, 16)
         cub[..., :6] *= 5.0 / 3.0
         cub[..., 6:] *= -2.0 / 3.0
         self.bound_coef = np.ascontiguousarray(cub.reshape(k, -1).T)                   # (nb*16, K)
         self.base = np.asarray(log_weights, float) + np.asarray(logdet_x, float)   # (K,)
-        self.k, self.d, self.nb = k, d, b
+        self.d = d
         self.margin = float(np.log(k) + 21.0) if margin is None else float(margin)
         # the compiled loops' layout (see priors.kernels)
-        self.swap = _partners(self.starts, d)
-        self.mu_k = np.ascontiguousarray(mu_x[:, self.bones])                  # (K, nb, 3)
+        self.swap = _partners(starts, d)
+        self.bones = active.astype(np.int64)
+        self.mu_k = np.ascontiguousarray(mu_x[:, active])                      # (K, nb, 3)
         self.e_k = np.ascontiguousarray(frames[:, bones, axes, :])             # (K, D, 3)
-        self.bstart = np.r_[self.starts, d].astype(np.int64)
-        self.bones = self.bones.astype(np.int64)
+        self.bstart = np.r_[starts, d].astype(np.int64)
         self.prec_pair = _pair_form(prec_x, self.swap, transpose=True)
 
     def bound(self, x: np.ndarray) -> np.ndarray:
