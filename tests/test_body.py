@@ -114,3 +114,30 @@ def test_zero_length_bone_is_refused():
     pos[4, body.JOINT_INDEX["lwrist"]] = pos[4, body.JOINT_INDEX["lelbow"]]
     with pytest.raises(ValueError, match="frame 4.*lforearm"):
         body.decompose(pos)
+
+
+def test_partition_stages_score_every_joint_once_and_move_whole_subtrees():
+    stages = body.partition_stages()
+    scored = np.concatenate([js for st in stages for _, _, js in st])
+    assert sorted(scored.tolist()) == list(range(body.N_JOINTS))
+    np.testing.assert_array_equal(stages[0][0][1], np.arange(body.N_BONES))
+    depth_of = {}
+    for k, st in enumerate(stages[1:], start=1):
+        for name, moved, js in st:
+            b = body.BONE_INDEX[name]
+            np.testing.assert_array_equal(js, [body.BONE_CHILDREN[b]])
+            # a group's parent joint is placed by an earlier stage
+            parent = body.BONE_PARENTS[b]
+            assert parent in {0, 1, 4, 7} or depth_of[parent] < k
+            depth_of[int(body.BONE_CHILDREN[b])] = k
+            # the moved bones are the bone and everything hanging from it
+            below = set(moved.tolist()) - {b}
+            for c in below:
+                chain, j = [], body.BONE_PARENTS[c]
+                while j != 0 and j != body.BONE_PARENTS[b]:
+                    chain.append(j)
+                    j = body.PARENTS[j]
+                assert body.BONE_CHILDREN[b] in chain
+    np.testing.assert_array_equal(body.descendants(body.BONE_INDEX["lclavicle"]),
+                                  [body.BONE_INDEX[x] for x in ("lclavicle", "lupperarm", "lforearm")])
+    np.testing.assert_array_equal(body.descendants(body.BONE_INDEX["rforearm"]), [body.BONE_INDEX["rforearm"]])

@@ -50,6 +50,8 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--json", "/nonexistent-dir/x.json"], "does not exist"),
     (["--prior", "magic"], "--prior"),
     (["--inflation", "0"], "inflation"),
+    (["--proposal", "partitioned", "--anneal", "2"], "does not combine"),
+    (["--anneal", "-1"], "--anneal"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
@@ -111,3 +113,14 @@ def test_track_with_the_factored_prior(tmp_path, sequence):
                  "--max-components", "2", "--frames", "6", "--json", str(out)]) == 0
     rec = json.loads(out.read_text())
     assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])
+
+
+def test_track_with_the_partitioned_proposal(tmp_path, sequence):
+    runs = {}
+    for proposal in ("bootstrap", "partitioned"):
+        out = tmp_path / f"{proposal}.json"
+        assert main(["track", str(sequence), "--prior", "local", "--particles", "40", "--frames", "20",
+                     "--proposal", proposal, "--json", str(out)]) == 0
+        runs[proposal] = json.loads(out.read_text())
+    assert runs["partitioned"]["n_resamples"] == 20
+    assert runs["partitioned"]["ess_mean"] > runs["bootstrap"]["ess_mean"]

@@ -145,3 +145,80 @@ def test_bad_input(setup):
         pf.run(short, init, np.random.default_rng(0))
     with pytest.raises(ValueError, match="keypoints"):
         pf.run(type("K", (), {"uv": kp.uv[..., :1], "visible": kp.visible})(), init, np.random.default_rng(0))
+
+
+# -- partitioned sampling ----------------------------------------------------------------
+def test_partitioned_tracks_and_beats_the_bootstrap_filter_with_a_blind_prior(setup):
+    truth = setup[1].positions
+    guided = _run(setup, n=100, proposal="partitioned")
+    assert mpjpe(guided.estimates, truth) < 20.0
+    assert guided.n_resamples == len(truth)          # every frame ends resampled
+    boot = [mpjpe(_run(setup, guided=False, n=100, seed=s).estimates, truth) for s in range(2)]
+    part = [mpjpe(_run(setup, guided=False, n=100, seed=s, proposal="partitioned").estimates, truth)
+            for s in range(2)]
+    assert np.mean(part) < 0.7 * np.mean(boot), (part, boot)
+
+
+def test_partitioned_ess_is_per_group_and_larger(setup):
+    boot = _run(setup, n=200, guided=False)
+    part = _run(setup, n=200, guided=False, proposal="partitioned")
+    assert np.all((part.ess >= 1.0) & (part.ess <= 200.0))
+    assert np.median(part.ess) > 3 * np.median(boot.ess)
+
+
+def test_partitioned_estimate_agrees_with_a_large_bootstrap_filter(setup):
+    """One frame from a spread-out start under a broad likelihood: both filters estimate
+    the same posterior mean, the bootstrap one with 10x the particles."""
+    prior, test, kp, lik, root = setup
+    broad = KeypointLikelihood(lik.rig, sigma_px=40.0, outlier_rate=0.01)
+    short = type(kp)(kp.uv[:, :2], kp.visible[:, :2])
+
+    def first_frame(n, proposal, seed, likelihood=broad):
+        pf = ParticleFilter(prior, likelihood, body.BodyModel(test.lengths), n, proposal=proposal)
+        init = InitialState.from_decomposition(test.rotation, test.translation, test.directions)
+        res = pf.run(short, init, np.random.default_rng(seed), init_noise=0.4,
+                     root_truth=(test.rotation, test.translation))
+        return res.estimates[0]
+
+    ref = first_frame(40000, "bootstrap", 1)
+    est = first_frame(4000, "partitioned", 2)
+    flat = KeypointLikelihood(lik.rig, sigma_px=1e5, outlier_rate=0.01)
+    prior_mean = first_frame(40000, "bootstrap", 3, flat)
+    moved = np.linalg.norm(ref - prior_mean, axis=1)
+    err = np.linalg.norm(est - ref, axis=1)
+    assert moved.mean() > 0.02          # the likelihood moves the estimate by centimetres
+    assert err.max() < 0.5 * moved.max() and err.mean() < 0.5 * moved.mean(), (err, moved)
+
+
+def test_partitioned_survives_missing_detections(setup):
+    prior, test, kp, lik, root = setup
+    hole = kp.visible.copy()
+    hole[:, 10:20] = False
+    kp2 = type(kp)(np.where(hole[..., None], kp.uv, np.nan), hole)
+    res = _run(setup, kp=kp2, proposal="partitioned")
+    assert res.degenerate[10:20].all() and not res.degenerate[:10].any()
+    assert np.all(np.isfinite(res.estimates)) and np.all(res.log_evidence[10:20] == 0.0)
+    assert per_frame_error(res.estimates, test.positions)[35:].mean() < 40.0
+
+
+def test_partitioned_same_seed_same_estimates(setup):
+    a, b = (_run(setup, seed=3, n=50, guided=False, proposal="partitioned") for _ in range(2))
+    c = _run(setup, seed=4, n=50, guided=False, proposal="partitioned")
+    np.testing.assert_array_equal(a.estimates, b.estimates)
+    assert np.abs(a.estimates - c.estimates).max() > 1e-6
+
+
+def test_partitioned_bad_input(setup):
+    prior, test, kp, lik, root = setup
+    bm = body.BodyModel(test.lengths)
+    with pytest.raises(ValueError, match="proposal"):
+        ParticleFilter(prior, lik, bm, 10, proposal="magic")
+    with pytest.raises(ValueError, match="annealing"):
+        ParticleFilter(prior, lik, bm, 10, proposal="partitioned", anneal_layers=2)
+
+    class WholeBodyOnly:
+        def log_likelihood(self, joints, uv, visible, confidence=None, temperature=1.0):
+            return np.zeros(len(joints))
+
+    with pytest.raises(ValueError, match="per_keypoint"):
+        ParticleFilter(prior, WholeBodyOnly(), bm, 10, proposal="partitioned")

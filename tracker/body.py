@@ -72,6 +72,44 @@ BONE_PARENTS = np.asarray(PARENTS[1:])
 
 LEFT_RIGHT_JOINTS: tuple[tuple[int, int], ...] = ((1, 4), (2, 5), (3, 6), (9, 12), (10, 13), (11, 14))
 
+#: Stages of partitioned sampling, outward from the root.  The first holds the bones that
+#: fix the joints the limbs hang from (hips and spine: with the root they place the
+#: pelvis, hips and neck); each later stage holds the bones one step further out.  Given
+#: the earlier stages, every bone of a stage moves a joint no other bone of the stage
+#: moves (its child), so each is scored by its own keypoints and resampled on its own.
+PARTITION_STAGES: tuple[tuple[str, ...], ...] = (
+    ("lhip", "rhip", "spine"),
+    ("head", "lclavicle", "rclavicle", "lthigh", "rthigh"),
+    ("lupperarm", "rupperarm", "lshin", "rshin"),
+    ("lforearm", "rforearm"),
+)
+
+
+def descendants(bone: int) -> np.ndarray:
+    """The bone and every bone below it in the skeleton tree (indices, sorted)."""
+    out, frontier = {bone}, [bone]
+    while frontier:
+        child = BONE_CHILDREN[frontier.pop()]
+        below = [int(b) for b in np.flatnonzero(BONE_PARENTS == child)]
+        out.update(below)
+        frontier.extend(below)
+    return np.array(sorted(out))
+
+
+def partition_stages() -> list[list[tuple[str, np.ndarray, np.ndarray]]]:
+    """:data:`PARTITION_STAGES` as ``(name, moved bones, scored joints)`` per group.
+
+    The first stage is one group that moves whole particles and is scored on the pelvis
+    (which the root places) and the children of its bones.  Every later group is one
+    bone, scored on its child joint, and moves the bone with everything below it.
+    """
+    first = [BONE_INDEX[b] for b in PARTITION_STAGES[0]]
+    stages = [[("torso", np.arange(N_BONES), np.concatenate([[0], BONE_CHILDREN[first]]))]]
+    for names in PARTITION_STAGES[1:]:
+        stages.append([(b, descendants(BONE_INDEX[b]), BONE_CHILDREN[[BONE_INDEX[b]]]) for b in names])
+    return stages
+
+
 #: Kind of every bone in the body frame: "s2" free, "s1" on a great circle, "fixed", "tied".
 BONE_KINDS: tuple[str, ...] = tuple(
     {"lhip": "s1", "rhip": "tied", "spine": "fixed"}.get(b, "s2") for b in BONES

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
 
 __all__ = ["main"]
@@ -276,7 +277,7 @@ def cmd_track(args) -> int:
     res, summary = track_prepared(
         prep, prior, _scenario_from_args(args), args.particles, seed=args.seed, root=args.root,
         root_model=root_model, anneal_layers=args.anneal, max_frames=n_frames, rig=rig,
-        keypoints=keypoints, rrd=rrd, log_particles=args.log_particles,
+        keypoints=keypoints, rrd=rrd, log_particles=args.log_particles, proposal=args.proposal,
         progress=_progress_bar(f"tracking {prep.name}"))
     print(f"{prep.name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}")
     print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
@@ -306,7 +307,7 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict) -> dict:
 
     run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
-             jobs=args.jobs, on_result=on_result)
+             proposal=args.proposal, jobs=args.jobs, on_result=on_result)
     config.pop("_root_model", None)
     return write_outputs(rows, out_dir, config)
 
@@ -347,7 +348,7 @@ def cmd_compare(args) -> int:
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
-              "root": args.root, "seeds": args.seeds, "anneal": args.anneal,
+              "root": args.root, "seeds": args.seeds, "anneal": args.anneal, "proposal": args.proposal,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(p, "n_components_", None) for k, p in priors.items()}}
@@ -392,13 +393,14 @@ def cmd_demo(args) -> int:
     args.scenarios, args.seeds, args.root, args.jobs = ["multiview"], 1, "known", 1
     summary = _run_comparison(priors, [test], args, out_dir,
                               {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
+                               "proposal": args.proposal,
                                "scenario": SCENARIOS["multiview"].__dict__})
     print(f"Tracking {test.name} ({args.frames} frames, 4 cameras, known root), MPJPE in mm:\n"
           + markdown_table(summary) + "\n")
     rrd = out_dir / "gfmm_tracking.rrd"
     n_rrd = max(args.particles)
     _, s = track_prepared(test, priors["gfmm"], SCENARIOS["multiview"], n_rrd, seed=args.seed,
-                          max_frames=args.frames, rrd=rrd, log_particles=100)
+                          max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal)
     print(f"GFMM with {n_rrd} particles: MPJPE {s['mpjpe_mm']:.1f} mm, {s['fps']:.0f} frames/s")
     print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}")
     print(f"open the recording with: rerun {rrd}")
@@ -458,6 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common_track(q):
         q.add_argument("--anneal", type=int, default=0, help="annealing layers per frame")
+        q.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap",
+                       help="bootstrap: weight whole bodies; partitioned: weight and resample each "
+                            "bone by its own keypoints, outward from the torso")
         q.add_argument("--inflation", type=float, default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
@@ -511,6 +516,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--particles", type=_csv(int), default=[50, 200, 500])
     demo.add_argument("--frames", type=int, default=150)
     demo.add_argument("--anneal", type=int, default=0)
+    demo.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap")
     demo.add_argument("--inflation", type=float, default=None,
                       help="variance multiplier of every prior's velocity distribution (default 1)")
     demo.set_defaults(func=cmd_demo)
@@ -526,6 +532,10 @@ def main(argv=None) -> int:
             from priors.base import checked_inflation
 
             checked_inflation(args.inflation)          # before any work
+        if getattr(args, "anneal", 0) < 0:
+            raise ValueError(f"--anneal must be >= 0, got {args.anneal}")
+        if getattr(args, "proposal", None) == "partitioned" and getattr(args, "anneal", 0) > 0:
+            raise ValueError("--proposal partitioned does not combine with --anneal")
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         _err(str(exc))

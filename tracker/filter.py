@@ -21,6 +21,24 @@ prior matter.  With ``anneal_layers > 0`` each frame is refined by annealing lay
 ``anneal_decay`` per layer; the last weighting uses ``beta = 1``.  Annealing trades the
 filter's probabilistic meaning (its log-evidence is then only a score) for accuracy.
 
+**Partitioned sampling** (``proposal="partitioned"``; MacCormick and Isard, ECCV 2000).
+A bootstrap filter weights whole bodies, so a particle with a good left arm and a bad
+right leg is lost with its bad leg: with 4 cameras about 2 of 1,000 particles keep real
+weight.  The likelihood is a sum of per-keypoint terms, and each keypoint depends only on
+the bones on its path from the root, so the body splits into groups
+(:data:`tracker.body.PARTITION_STAGES`): a torso stage (hips and spine, the joints the
+limbs hang from) and five limbs.  Each frame the prior proposes whole poses as before;
+then the torso stage weights the particles by the pelvis, hip and neck keypoints
+(times the previous weights) and resamples whole particles, and every limb is weighted by
+its own keypoints and resampled on its own, its bones moving between particles.  A prior
+that is a product over bones (diffusion, per-bone mixtures) proposes each limb
+independently, so recombining limbs keeps its samples exact; a whole-body mixture loses
+the coupling between limbs within one frame, not across frames, where it still
+conditions on the whole recombined pose.  The estimate of each joint is the weighted mean
+under its group's weights, the best particle the combination of each group's best; the
+reported ESS is the mean of the groups' (each over its own weights), the log-evidence increment the sum of the
+groups' (exact under that factorisation).  Every frame ends resampled.
+
 **Degenerate frames.**  If every new log-weight is zero, NaN or -inf (every detection
 missing or absurd), the frame keeps the previous weights, the estimate carries the
 particles forward, and the frame is marked degenerate; no NaN ever reaches an estimate.
@@ -34,11 +52,13 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.special import logsumexp
 
-from tracker.body import BodyModel
+from tracker.body import BodyModel, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState
 from tracker import resampling
 
-__all__ = ["ParticleFilter", "TrackResult", "InitialState"]
+__all__ = ["ParticleFilter", "TrackResult", "InitialState", "PROPOSALS"]
+
+PROPOSALS = ("bootstrap", "partitioned")
 
 
 class Likelihood(Protocol):
@@ -126,6 +146,10 @@ class ParticleFilter:
         Re-diffusion noise of the bone directions at the first layer (radians).
     root_model : ConstantVelocityRoot or None
         Root dynamics; required unless the true root is given to :meth:`run`.
+    proposal : {"bootstrap", "partitioned"}
+        Weight whole particles, or each group of bones by its own keypoints (module
+        docstring).  ``"partitioned"`` needs a likelihood with ``per_keypoint`` and does
+        not combine with annealing.
     """
 
     def __init__(
@@ -141,6 +165,7 @@ class ParticleFilter:
         anneal_decay: float = 0.5,
         anneal_sigma: float = 0.02,
         root_model: ConstantVelocityRoot | None = None,
+        proposal: str = "bootstrap",
     ) -> None:
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be at least 1, got {n_particles}")
@@ -151,6 +176,14 @@ class ParticleFilter:
             raise ValueError(f"ess_threshold must be in [0, 1], got {ess_threshold}")
         if int(anneal_layers) < 0:
             raise ValueError(f"anneal_layers must be >= 0, got {anneal_layers}")
+        if proposal not in PROPOSALS:
+            raise ValueError(f"unknown proposal {proposal!r}; choose from {list(PROPOSALS)}")
+        if proposal == "partitioned":
+            if int(anneal_layers) > 0:
+                raise ValueError("the partitioned proposal does not combine with annealing layers")
+            if not callable(getattr(likelihood, "per_keypoint", None)):
+                raise ValueError("the partitioned proposal needs a likelihood with per_keypoint "
+                                 "(joints, uv, visible, confidence) -> (N, C, J)")
         self.prior = prior
         self.likelihood = likelihood
         self.body = body
@@ -162,6 +195,7 @@ class ParticleFilter:
         self.anneal_decay = anneal_decay
         self.anneal_sigma = anneal_sigma
         self.root_model = root_model
+        self.proposal = proposal
 
     # -- pieces -------------------------------------------------------------------
     def _score(self, root: RootState, dirs, uv, vis, conf, temperature=1.0):
@@ -197,6 +231,56 @@ class ParticleFilter:
             else:
                 hi = mid
         return max(lo, 1e-12)
+
+    def _partitioned(self, root: RootState, dirs, logw, uv, vis, conf, rng):
+        """One frame of partitioned weighting and resampling (module docstring).
+
+        Returns the resampled ``root`` and ``dirs``, and a dict with ``estimate``,
+        ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the proposals ``joints``
+        with their whole-body ``weights`` (for logging).
+        """
+        n = len(dirs)
+        uniform = np.full(n, -np.log(n))
+        est = np.empty((self.body.lengths.size + 1, 3))
+        best_dirs = np.empty(dirs.shape[1:])
+        group_ess, log_ev, seen = [], 0.0, False
+        for k, stage in enumerate(partition_stages()):
+            if k < 2:   # the first stage moves whole particles: its scores stay valid
+                if k == 0:
+                    joints = self.body.joints(root.rotation, root.translation, dirs)
+                    terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
+                    proposals = joints, resampling.normalise_log_weights(logw + terms.sum(axis=1))[0]
+            else:
+                joints = self.body.joints(root.rotation, root.translation, dirs)
+                terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
+            prev = logw if k == 0 else uniform
+            moved = dirs.copy() if k else dirs
+            for _, bones, js in stage:
+                part = terms[:, js].sum(axis=1)
+                new = prev + part
+                usable = not resampling.is_degenerate(new)
+                seen |= usable and bool(np.any(part != 0))
+                if usable:
+                    log_ev += float(logsumexp(new) - logsumexp(prev))
+                    w, _ = resampling.normalise_log_weights(new)
+                    group_ess.append(1.0 / float(np.sum(w * w)))
+                else:                         # a NaN or -inf everywhere: keep the weights
+                    w, _ = resampling.normalise_log_weights(prev)
+                est[js] = np.einsum("n,njd->jd", w, joints[:, js])
+                best = int(np.argmax(w))
+                best_dirs[bones] = dirs[best, bones]
+                # equal scores (nothing seen, or identical particles) select nothing
+                idx = resampling.resample(w, rng, self.resampling) if np.ptp(w) > 0 else np.arange(n)
+                if k == 0:
+                    best_root = root.take([best])
+                    root, dirs, joints, terms = root.take(idx), dirs[idx], joints[idx], terms[idx]
+                else:
+                    moved[:, bones] = dirs[idx][:, bones]
+            dirs = moved if k else dirs
+        best = self.body.joints(best_root.rotation, best_root.translation, best_dirs[None])[0]
+        return root, dirs, dict(estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
+                                log_evidence=log_ev if seen else 0.0, degenerate=not seen,
+                                joints=proposals[0], weights=proposals[1])
 
     # -- the run ------------------------------------------------------------------
     def run(
@@ -268,6 +352,19 @@ class ParticleFilter:
             if root_truth is not None:
                 root = RootState.repeat(rt_rot[k], rt_trans[k], n)
             c = None if conf is None else conf[:, k]
+            if self.proposal == "partitioned":
+                root, dirs, f = self._partitioned(root, dirs, logw, uv[:, k], vis[:, k], c, rng)
+                logw = np.full(n, -np.log(n))
+                n_resamples += 1
+                for key in ("estimate", "best", "ess", "log_evidence", "degenerate"):
+                    out["estimates" if key == "estimate" else key][k] = f[key]
+                if log is not None:
+                    log(k, estimate=f["estimate"], particles=f["joints"], weights=f["weights"], ess=f["ess"],
+                        log_evidence=f["log_evidence"], truth=None if truth is None else truth[k])
+                out["seconds"][k] = time.perf_counter() - t0
+                if progress is not None:
+                    progress(k + 1, n_frames)
+                continue
             joints, ll = self._score(root, dirs, uv[:, k], vis[:, k], c)
             for layer in range(self.anneal_layers):
                 if not np.any(np.isfinite(ll)):

@@ -117,6 +117,7 @@ def track_prepared(
     log_particles: int = 100,
     init_noise: float = 0.0,
     progress: Callable[[int, int], None] | None = None,
+    proposal: str = "bootstrap",
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -154,7 +155,8 @@ def track_prepared(
                                         None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
-                        anneal_layers=anneal_layers, root_model=root_model if root == "model" else None)
+                        anneal_layers=anneal_layers, root_model=root_model if root == "model" else None,
+                        proposal=proposal)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
     logger = None
     if rrd is not None:
@@ -185,8 +187,9 @@ def track_prepared(
 
 # -- the comparison grid ----------------------------------------------------------------
 def _job(args):
-    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal = args
-    _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames)
+    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal = args
+    _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames,
+                          proposal=proposal)
     return {"prior": kind, "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
             "particles": n, "seed": seed, **s}
 
@@ -201,6 +204,7 @@ def run_grid(
     root_model: ConstantVelocityRoot | None = None,
     max_frames: int | None = 150,
     anneal_layers: int = 0,
+    proposal: str = "bootstrap",
     jobs: int = 1,
     on_result: Callable[[dict, int, int], None] | None = None,
 ) -> list[dict]:
@@ -214,7 +218,8 @@ def run_grid(
             raise ValueError(f"unknown scenario {name!r}; choose from {sorted(SCENARIOS)}")
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
-    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers)
+    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers,
+             proposal)
             for sc in scenarios for kind, prior in priors.items() for n in particles
             for seed in range(seeds) for p in tests]
     rows: list[dict] = []
