@@ -564,7 +564,8 @@ class CameraRig:
             work = _Work(len(self), X.shape, dtype)
         else:
             if key not in self._work:
-                while len(self._work) >= 2:  # a tracker needs a chunk shape and a remainder
+                # a tracker needs a chunk shape and a remainder, a partitioned one a few joint subsets
+                while len(self._work) >= 4:
                     self._work.pop(next(iter(self._work)))
                 self._work[key] = _Work(len(self), X.shape, dtype)
             work = self._work[key]

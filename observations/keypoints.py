@@ -481,7 +481,7 @@ class KeypointLikelihood:
         uv = np.where(finite[..., None], uv, 0.0)
         return joints, uv, weight
 
-    def _softplus_terms(self, joints: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    def _softplus_terms(self, joints: np.ndarray, uv: np.ndarray, select=None) -> np.ndarray:
         """``log(1 + (1 - eps) N A / eps)`` of every camera, joint and pose, ``(C, J, N)``.
 
         Adding ``log(eps / A_c)`` gives the keypoint's term.  The exponent is at most
@@ -500,18 +500,30 @@ class KeypointLikelihood:
         u *= u
         v *= v
         u += v  # squared residual, pixels^2
-        u *= self._neg_half_prec
-        u += self._gap
+        if select is None or self.sigma_px.size == 1:
+            u *= self._neg_half_prec
+            u += self._gap
+        else:                       # joints and uv hold only the selected joints
+            u *= self._neg_half_prec[:, select]
+            u += self._gap[:, select]
         np.exp(u, out=u)
         u *= valid  # no image: only the uniform term
         u += 1.0
         np.log(u, out=u)
         return u
 
-    def per_keypoint(self, joints, uv, visible, confidence=None) -> np.ndarray:
-        """The weighted terms ``w_cj log(...)`` of every pose, ``(N, C, J)`` (0 where unseen)."""
+    def per_keypoint(self, joints, uv, visible, confidence=None, select=None) -> np.ndarray:
+        """The weighted terms ``w_cj log(...)`` of every pose, ``(N, C, J)`` (0 where unseen).
+
+        ``select`` (joint indices) computes only those joints' terms: ``(N, C, len(select))``,
+        equal to the full result's columns (a partitioned filter scores a few joints at a
+        time).
+        """
         joints, uv, weight = self._check(joints, uv, visible, confidence)
-        terms = self._softplus_terms(joints, uv).astype(float) + self._log_floor[:, None, None]
+        if select is not None:
+            select = np.asarray(select, dtype=int)
+            joints, uv, weight = joints[:, select], uv[:, select], weight[:, select]
+        terms = self._softplus_terms(joints, uv, select).astype(float) + self._log_floor[:, None, None]
         return (terms * weight[:, :, None]).transpose(2, 0, 1)
 
     def log_likelihood(self, joints, uv, visible, confidence=None, temperature: float = 1.0) -> np.ndarray:

@@ -360,6 +360,10 @@ def test_invisible_keypoints_do_not_change_the_loglik(rig):
     np.testing.assert_array_equal(lik.log_likelihood(joints, uv, np.ones((4, 15), bool), vis.astype(float)), base)
     half = lik.per_keypoint(joints, uv, vis, np.full((4, 15), 0.5))
     np.testing.assert_allclose(half, 0.5 * lik.per_keypoint(joints, uv, vis), rtol=1e-12)
+    # A subset of joints gives exactly the full result's columns.
+    full = lik.per_keypoint(joints, uv, vis)
+    for sel in ([8], [2, 3, 5], [14, 0]):
+        np.testing.assert_array_equal(lik.per_keypoint(joints, uv, vis, select=sel), full[:, :, sel])
 
 
 def test_one_wild_outlier_changes_the_loglik_by_a_bounded_amount(rig):

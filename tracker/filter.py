@@ -245,14 +245,15 @@ class ParticleFilter:
         best_dirs = np.empty(dirs.shape[1:])
         group_ess, log_ev, seen = [], 0.0, False
         for k, stage in enumerate(partition_stages()):
-            if k < 2:   # the first stage moves whole particles: its scores stay valid
-                if k == 0:
-                    joints = self.body.joints(root.rotation, root.translation, dirs)
-                    terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
-                    proposals = joints, resampling.normalise_log_weights(logw + terms.sum(axis=1))[0]
-            else:
+            if k == 0:
                 joints = self.body.joints(root.rotation, root.translation, dirs)
                 terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
+                proposals = joints, resampling.normalise_log_weights(logw + terms.sum(axis=1))[0]
+            elif k > 1:  # the first stage moved whole particles: the second's scores stay valid
+                joints = self.body.joints(root.rotation, root.translation, dirs)
+                js = np.concatenate([j for _, _, j in stage])
+                terms[:, js] = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf,
+                                                            select=js).sum(axis=1)
             prev = logw if k == 0 else uniform
             moved = dirs.copy() if k else dirs
             for _, bones, js in stage:
