@@ -10,8 +10,9 @@ root given:
 
 * **speed** — frames per second of the whole filter, and milliseconds per frame of each
   stage (prior sampling, forward kinematics, likelihood, resampling) measured on their own;
-* **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter and of
-  the annealed filter with 1, 2 and 3 layers, for global diffusion and the GFMM.
+* **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter, of
+  the annealed filter with 1, 2 and 3 layers, and of partitioned sampling (ESS per group
+  of bones, see :mod:`tracker.filter`), for global diffusion and the GFMM.
 
 ``--fast-blas`` re-runs the script with ``OPENBLAS_CORETYPE`` unset (it says so); the
 default leaves the environment as it is.
@@ -78,9 +79,10 @@ def main() -> None:
 
     sc = SCENARIOS["multiview"]
     n = args.particles
-    _, s = track_prepared(test, gfmm, sc, n, seed=0, max_frames=args.frames)
-    print(f"\n== speed: {test.name}, {s['frames']} frames, {n} particles, 4 cameras, GFMM K = {gfmm.n_components_}")
-    print(f"  whole filter: {s['fps']:.1f} frames/s (MPJPE {s['mpjpe_mm']:.1f} mm)")
+    print(f"\n== speed: {test.name}, {args.frames} frames, {n} particles, 4 cameras, GFMM K = {gfmm.n_components_}")
+    for proposal in ("bootstrap", "partitioned"):
+        _, s = track_prepared(test, gfmm, sc, n, seed=0, max_frames=args.frames, proposal=proposal)
+        print(f"  whole filter, {proposal:<11}: {s['fps']:.1f} frames/s (MPJPE {s['mpjpe_mm']:.1f} mm)")
     prep = centred(test, args.frames)
     rig = capture_rig(4)
     noise = detector_noise(sc)
@@ -105,9 +107,11 @@ def main() -> None:
 
     print(f"\n== particle efficiency: ESS/N after weighting and MPJPE, {n} particles, 4 cameras, 5 px")
     for name, prior in (("global diffusion", diffusion), ("gfmm", gfmm)):
-        for layers in (0, 1, 2, 3):
-            _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, anneal_layers=layers)
-            print(f"  {name:<17} anneal {layers}: ESS/N mean {s['ess_mean'] / n:.4f} "
+        for layers in (0, 1, 2, 3, "partitioned"):
+            kw = {"proposal": "partitioned"} if layers == "partitioned" else {"anneal_layers": layers}
+            _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, **kw)
+            what = "partitioned" if layers == "partitioned" else f"anneal {layers}"
+            print(f"  {name:<17} {what:<11}: ESS/N mean {s['ess_mean'] / n:.4f} "
                   f"(ESS {s['ess_mean']:.1f}), MPJPE {s['mpjpe_mm']:6.1f} mm, {s['fps']:6.1f} frames/s",
                   flush=True)
 

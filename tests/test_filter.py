@@ -15,6 +15,10 @@ from tracker.synthetic import generate, make_subject
 
 @pytest.fixture(scope="module")
 def setup():
+    return _setup()
+
+
+def _setup():
     subj = make_subject(1)
     train = [prepare(generate(subj, a, 6.0, 30.0, np.random.default_rng(i)), None)
              for i, a in enumerate(["walk", "run", "wave"])]
@@ -222,3 +226,13 @@ def test_partitioned_bad_input(setup):
 
     with pytest.raises(ValueError, match="per_keypoint"):
         ParticleFilter(prior, WholeBodyOnly(), bm, 10, proposal="partitioned")
+
+
+def test_partitioned_tracks_with_the_root_model(setup):
+    # the torso stage weights the root by the pelvis, hip and neck keypoints
+    lik = KeypointLikelihood(setup[3].rig, sigma_px=10.0, outlier_rate=0.01)
+    truth = setup[1].positions
+    err = {p: [mpjpe(_run(setup, known_root=False, n=300, lik=lik, seed=s, proposal=p).estimates, truth)
+               for s in range(3)] for p in ("bootstrap", "partitioned")}
+    assert np.mean(err["partitioned"]) < 25.0, err
+    assert np.mean(err["partitioned"]) < np.mean(err["bootstrap"]), err
