@@ -24,20 +24,27 @@ filter's probabilistic meaning (its log-evidence is then only a score) for accur
 **Partitioned sampling** (``proposal="partitioned"``; MacCormick and Isard, ECCV 2000).
 A bootstrap filter weights whole bodies, so a particle with a good left arm and a bad
 right leg is lost with its bad leg: with 4 cameras about 2 of 1,000 particles keep real
-weight.  The likelihood is a sum of per-keypoint terms, and each keypoint depends only on
-the bones on its path from the root, so the body splits into groups
-(:data:`tracker.body.PARTITION_STAGES`): a torso stage (hips and spine, the joints the
-limbs hang from) and five limbs.  Each frame the prior proposes whole poses as before;
-then the torso stage weights the particles by the pelvis, hip and neck keypoints
-(times the previous weights) and resamples whole particles, and every limb is weighted by
-its own keypoints and resampled on its own, its bones moving between particles.  A prior
-that is a product over bones (diffusion, per-bone mixtures) proposes each limb
-independently, so recombining limbs keeps its samples exact; a whole-body mixture loses
-the coupling between limbs within one frame, not across frames, where it still
-conditions on the whole recombined pose.  The estimate of each joint is the weighted mean
-under its group's weights, the best particle the combination of each group's best; the
-reported ESS is the mean of the groups' (each over its own weights), the log-evidence increment the sum of the
-groups' (exact under that factorisation).  Every frame ends resampled.
+weight.  The likelihood is a sum of per-keypoint terms, and a keypoint depends only on
+the bones on its path from the root, so the body is searched outward in stages
+(:data:`tracker.body.PARTITION_STAGES`).  Each frame the prior proposes whole poses as
+before; then
+
+1. the torso stage (hips and spine, with the root) weights the particles by the pelvis,
+   hip and neck keypoints, times the previous weights, and resamples whole particles;
+2. every later stage holds bones one step further out (clavicles, thighs and head; then
+   upper arms and shins; then forearms).  Each bone of a stage is weighted by the keypoint
+   of its child joint alone and resampled on its own: the bone, with the bones below it,
+   is copied from the selected particle, hanging from the receiving particle's joint.
+
+A prior that is a product over bones (diffusion, per-bone mixtures) proposes each bone
+independently given its own direction, so recombining bones keeps its proposals exact
+and the stages are sequential importance resampling over the skeleton tree; a
+whole-body mixture loses the coupling between bones within one frame (not across
+frames: it conditions on the whole recombined pose).  The estimate of each joint is the
+weighted mean under its stage's weights, the best particle the combination of each
+group's best; the reported ESS is the mean over the groups of each group's ESS, the
+log-evidence increment the sum of the groups' (exact under that factorisation).  Every
+frame ends resampled.
 
 **Degenerate frames.**  If every new log-weight is zero, NaN or -inf (every detection
 missing or absurd), the frame keeps the previous weights, the estimate carries the
@@ -95,7 +102,8 @@ class TrackResult:
     ----------
     estimates : (T, 15, 3) weighted-mean joints, metres
     best : (T, 15, 3) joints of the highest-weight particle
-    ess : (T,) effective sample size after weighting (before any resampling)
+    ess : (T,) effective sample size after weighting (before any resampling); with the
+        partitioned proposal, the mean over the groups of bones of each group's
     log_evidence : (T,) per-frame log-evidence increments
     degenerate : (T,) bool, frames whose weights were unusable
     seconds : (T,) wall time per frame
