@@ -120,7 +120,8 @@ def test_track_with_the_partitioned_proposal(tmp_path, sequence):
     for proposal in ("bootstrap", "partitioned"):
         out = tmp_path / f"{proposal}.json"
         assert main(["track", str(sequence), "--prior", "local", "--particles", "40", "--frames", "20",
-                     "--proposal", proposal, "--json", str(out)]) == 0
+                     "--proposal", proposal, "--json", str(out), "--rrd", str(tmp_path / f"{proposal}.rrd")]) == 0
         runs[proposal] = json.loads(out.read_text())
+        assert (tmp_path / f"{proposal}.rrd").stat().st_size > 1000
     assert runs["partitioned"]["n_resamples"] == 20
     assert runs["partitioned"]["ess_mean"] > runs["bootstrap"]["ess_mean"]
