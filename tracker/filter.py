@@ -204,6 +204,7 @@ class ParticleFilter:
         self.anneal_sigma = anneal_sigma
         self.root_model = root_model
         self.proposal = proposal
+        self._stages = partition_stages()
 
     # -- pieces -------------------------------------------------------------------
     def _score(self, root: RootState, dirs, uv, vis, conf, temperature=1.0):
@@ -252,11 +253,13 @@ class ParticleFilter:
         est = np.empty((self.body.lengths.size + 1, 3))
         best_dirs = np.empty(dirs.shape[1:])
         group_ess, log_ev, seen = [], 0.0, False
-        for k, stage in enumerate(partition_stages()):
+        for k, stage in enumerate(self._stages):
             if k == 0:
                 joints = self.body.joints(root.rotation, root.translation, dirs)
                 terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
-                proposals = joints, resampling.normalise_log_weights(logw + terms.sum(axis=1))[0]
+                whole = logw + terms.sum(axis=1)
+                whole = logw if resampling.is_degenerate(whole) else whole
+                proposals = joints, resampling.normalise_log_weights(whole)[0]
             elif k > 1:  # the first stage moved whole particles: the second's scores stay valid
                 joints = self.body.joints(root.rotation, root.translation, dirs)
                 js = np.concatenate([j for _, _, j in stage])
@@ -284,7 +287,7 @@ class ParticleFilter:
                     best_root = root.take([best])
                     root, dirs, joints, terms = root.take(idx), dirs[idx], joints[idx], terms[idx]
                 else:
-                    moved[:, bones] = dirs[idx][:, bones]
+                    moved[:, bones] = dirs[idx[:, None], bones]
             dirs = moved if k else dirs
         best = self.body.joints(best_root.rotation, best_root.translation, best_dirs[None])[0]
         return root, dirs, dict(estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
