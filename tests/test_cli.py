@@ -125,3 +125,34 @@ def test_track_with_the_partitioned_proposal(tmp_path, sequence):
         assert (tmp_path / f"{proposal}.rrd").stat().st_size > 1000
     assert runs["partitioned"]["n_resamples"] == 20
     assert runs["partitioned"]["ess_mean"] > runs["bootstrap"]["ess_mean"]
+
+
+def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
+    out = tmp_path / "tuned"
+    rc = main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--validate", "synth_03",
+               "--tune-inflation", "1,6", "--tune-particles", "20", "--priors", "diffusion,local",
+               "--particles", "20", "--scenarios", "multiview", "--seeds", "1", "--frames", "10",
+               "--max-test", "1", "--proposal", "partitioned", "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "results.json").read_text())
+    chosen = res["config"]["inflation"]
+    val = res["config"]["validation"]
+    assert val["recordings"] and val["recordings"][0].startswith("synth_03")
+    for kind in ("diffusion", "local"):
+        errs = val["mpjpe_mm"][kind]["multiview"]
+        assert set(errs) == {"1.0", "6.0"}
+        # the chosen value is the one of lower validation error, and the test runs use it
+        assert chosen[kind]["multiview"] == float(min(errs, key=errs.get))
+        assert {r["inflation"] for r in res["runs"] if r["prior"] == kind} == {chosen[kind]["multiview"]}
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--validate", "synth_02", "--tune-inflation", "1,2"], "also in --train or --test"),
+    (["--tune-inflation", "1,2"], "go together"),
+    (["--validate", "synth_03", "--tune-inflation", "1,0"], "inflation"),
+    (["--validate", "synth_03", "--tune-inflation", "1,2", "--inflation", "2"], "exclude"),
+])
+def test_compare_refuses_bad_tuning_before_work(tmp_path, extra, message, capsys):
+    base = ["compare", "--train", "synth_00", "--test", "synth_02", "--out", str(tmp_path)]
+    assert main(base + extra) == 2
+    assert message in capsys.readouterr().err

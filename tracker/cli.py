@@ -294,7 +294,7 @@ def cmd_track(args) -> int:
     return 0
 
 
-def _run_comparison(priors, tests, args, out_dir: Path, config: dict) -> dict:
+def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation: dict | None = None) -> dict:
     from tracker.tracking import run_grid, write_outputs
 
     rows: list[dict] = []
@@ -307,9 +307,53 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict) -> dict:
 
     run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
-             proposal=args.proposal, jobs=args.jobs, on_result=on_result)
+             proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation)
     config.pop("_root_model", None)
     return write_outputs(rows, out_dir, config)
+
+
+def _first_per_subject(prepared, limit):
+    """At most ``limit`` recordings per subject (all when ``limit`` is None), in order."""
+    if limit is None:
+        return list(prepared)
+    per: dict[str, int] = {}
+    kept = []
+    for p in prepared:
+        per[p.subject] = per.get(p.subject, 0) + 1
+        if per[p.subject] <= limit:
+            kept.append(p)
+    return kept
+
+
+def _tune(priors, validation, grid, args, config) -> dict:
+    """Choose each prior's inflation per scenario on the validation recordings; record the
+    choice and the validation errors in ``config``."""
+    from tracker.tracking import tune_inflation
+
+    _info(f"choosing each prior's inflation from {grid} on {len(validation)} validation recordings "
+          f"({args.tune_particles} particles, 1 seed)")
+    bar = _progress_bar("validation")
+    total = len(grid) * len(priors) * len(args.scenarios) * len(validation)
+    done = [0]
+
+    def tick(row, _done, _total):
+        done[0] += 1
+        bar(done[0], total)
+
+    chosen, rows = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
+                                  root=args.root, root_model=config.get("_root_model"),
+                                  max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
+                                  jobs=args.jobs, on_result=tick)
+    config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
+    config["validation"] = {
+        "recordings": [v.name for v in validation], "particles": args.tune_particles, "grid": grid,
+        "mpjpe_mm": {k: {sc: {str(f): float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == k
+                                                        and r["scenario"] == sc and r["inflation"] == f]))
+                              for f in grid} for sc in args.scenarios} for k in priors},
+    }
+    for k in priors:
+        _info(f"  {k}: inflation " + ", ".join(f"{sc} {chosen[(k, sc)]:g}" for sc in args.scenarios))
+    return chosen
 
 
 def cmd_compare(args) -> int:
@@ -329,20 +373,32 @@ def cmd_compare(args) -> int:
     overlap = set(args.train) & set(args.test)
     if overlap:
         raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")
+    validate = list(args.validate or [])
+    grid = args.tune_inflation
+    if (grid is None) != (not validate):
+        raise ValueError("--tune-inflation and --validate go together")
+    if grid is not None:
+        from priors.base import checked_inflation
+
+        if args.inflation is not None:
+            raise ValueError("--inflation and --tune-inflation exclude each other")
+        if not grid:
+            raise ValueError("--tune-inflation: give at least one value")
+        grid = [checked_inflation(f) for f in grid]
+        if args.tune_particles < 1:
+            raise ValueError(f"--tune-particles must be at least 1, got {args.tune_particles}")
+        clash = set(validate) & (set(args.train) | set(args.test))
+        if clash:
+            raise ValueError(f"--validate subjects {sorted(clash)} are also in --train or --test")
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_writable(str(out_dir / "results.json"), "--out")
-    seqs = load_recordings(args.data, list(args.train) + list(args.test), args.fps)
+    seqs = load_recordings(args.data, list(args.train) + list(args.test) + validate, args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
-    tests = _prepared([s for s in seqs if s.subject in set(args.test)], args.fps)
-    if args.max_test is not None:
-        per: dict[str, int] = {}
-        kept = []
-        for t in tests:
-            per[t.subject] = per.get(t.subject, 0) + 1
-            if per[t.subject] <= args.max_test:
-                kept.append(t)
-        tests = kept
+    tests = _first_per_subject(_prepared([s for s in seqs if s.subject in set(args.test)], args.fps),
+                               args.max_test)
+    validation = _first_per_subject(_prepared([s for s in seqs if s.subject in set(validate)], args.fps),
+                                    args.max_test) if validate else []
     pairs = pose_pairs(train)
     priors = {k: _fit_named_prior(k, pairs, args) for k in args.priors}
     _inflate(priors.values(), args)
@@ -354,7 +410,10 @@ def cmd_compare(args) -> int:
               "n_components": {k: getattr(p, "n_components_", None) for k, p in priors.items()}}
     if args.root == "model":
         config["_root_model"] = fit_root_model(train)
-    summary = _run_comparison(priors, tests, args, out_dir, config)
+    chosen = None
+    if grid is not None:
+        chosen = _tune(priors, validation, grid, args, config)
+    summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen)
     print(markdown_table(summary))
     print(f"wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}, {out_dir / 'mpjpe_vs_particles.png'}")
     return 0
@@ -504,8 +563,14 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--seeds", type=int, default=3)
     cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
     cmp_.add_argument("--max-test", type=int, default=None,
-                      help="at most this many recordings of each test subject")
+                      help="at most this many recordings of each test (and validation) subject")
     cmp_.add_argument("--jobs", type=int, default=1)
+    cmp_.add_argument("--validate", nargs="+", default=None,
+                      help="subjects (in neither --train nor --test) to choose each prior's inflation on")
+    cmp_.add_argument("--tune-inflation", type=_csv(float), default=None,
+                      help="inflation values to choose from per prior and scenario, e.g. 1,2,4,8")
+    cmp_.add_argument("--tune-particles", type=int, default=200,
+                      help="particles of the validation runs (default 200)")
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
 

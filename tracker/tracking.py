@@ -30,6 +30,7 @@ change with the prior or the particle count.
 """
 from __future__ import annotations
 
+import copy
 import json
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -47,7 +48,7 @@ from tracker.metrics import mpjpe
 from tracker.root import ConstantVelocityRoot
 
 __all__ = ["Scenario", "SCENARIOS", "detector_noise", "track_prepared", "fit_root_model", "run_grid",
-           "summarise", "write_outputs"]
+           "tune_inflation", "summarise", "write_outputs"]
 
 
 @dataclass(frozen=True)
@@ -187,11 +188,14 @@ def track_prepared(
 
 # -- the comparison grid ----------------------------------------------------------------
 def _job(args):
-    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal = args
+    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal, inflation = args
+    if inflation is not None:       # a shallow copy: the fitted state is shared, not copied
+        prior = copy.copy(prior)
+        prior.inflation = inflation
     _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames,
                           proposal=proposal)
     return {"prior": kind, "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
-            "particles": n, "seed": seed, **s}
+            "particles": n, "seed": seed, "inflation": float(getattr(prior, "inflation", 1.0)), **s}
 
 
 def run_grid(
@@ -207,11 +211,14 @@ def run_grid(
     proposal: str = "bootstrap",
     jobs: int = 1,
     on_result: Callable[[dict, int, int], None] | None = None,
+    inflation: dict | None = None,
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed.
 
-    ``on_result(row, done, total)`` is called as each run finishes (to save progress);
-    on ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
+    ``inflation`` maps ``(prior name, scenario)`` to the inflation that prior runs with
+    in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
+    its own.  ``on_result(row, done, total)`` is called as each run finishes (to save
+    progress); on ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
     """
     for name in scenarios:
         if name not in SCENARIOS:
@@ -219,7 +226,7 @@ def run_grid(
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
     work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers,
-             proposal)
+             proposal, (inflation or {}).get((kind, sc)))
             for sc in scenarios for kind, prior in priors.items() for n in particles
             for seed in range(seeds) for p in tests]
     rows: list[dict] = []
@@ -245,6 +252,47 @@ def run_grid(
     except KeyboardInterrupt:
         pass
     return rows
+
+
+def tune_inflation(
+    priors: dict,
+    validation: Seq[Prepared],
+    scenarios: Seq[str],
+    grid: Seq[float],
+    n_particles: int,
+    **grid_params,
+) -> tuple[dict, list[dict]]:
+    """Each prior's inflation per scenario, chosen on validation recordings.
+
+    Every prior tracks every validation recording with every value of ``grid`` (one
+    seed, ``n_particles`` particles, the other settings of :func:`run_grid` from
+    ``grid_params``); the value of lowest mean MPJPE wins, the smaller on a tie.
+
+    Returns
+    -------
+    chosen : dict
+        ``{(prior name, scenario): inflation}``, for ``run_grid(..., inflation=chosen)``.
+    rows : list of dict
+        The validation runs (with their ``inflation``).
+    """
+    from priors.base import checked_inflation
+
+    grid = sorted({checked_inflation(f) for f in grid})
+    if not grid:
+        raise ValueError("the inflation grid is empty")
+    if not validation:
+        raise ValueError("no validation recordings to choose the inflation on")
+    rows = []
+    for f in grid:
+        rows += run_grid(priors, validation, scenarios, [n_particles], 1,
+                         inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
+    chosen = {}
+    for kind in priors:
+        for sc in scenarios:
+            err = {f: np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind and r["scenario"] == sc
+                               and r["inflation"] == f]) for f in grid}
+            chosen[(kind, sc)] = min(grid, key=lambda f: (err[f], f))
+    return chosen, rows
 
 
 def summarise(rows: Seq[dict]) -> dict:
