@@ -156,3 +156,14 @@ def test_compare_refuses_bad_tuning_before_work(tmp_path, extra, message, capsys
     base = ["compare", "--train", "synth_00", "--test", "synth_02", "--out", str(tmp_path)]
     assert main(base + extra) == 2
     assert message in capsys.readouterr().err
+
+
+def test_tuning_interrupted_makes_no_choice(monkeypatch):
+    from tracker import tracking
+
+    def stops_early(priors, tests, scenarios, particles, seeds, **kw):
+        return []                     # what run_grid returns after Ctrl-C before any run ends
+
+    monkeypatch.setattr(tracking, "run_grid", stops_early)
+    with pytest.raises(KeyboardInterrupt):
+        tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20)

@@ -268,6 +268,9 @@ def tune_inflation(
     seed, ``n_particles`` particles, the other settings of :func:`run_grid` from
     ``grid_params``); the value of lowest mean MPJPE wins, the smaller on a tie.
 
+    Raises ``KeyboardInterrupt`` when interrupted: a choice from part of the runs would be
+    silently wrong.
+
     Returns
     -------
     chosen : dict
@@ -284,8 +287,11 @@ def tune_inflation(
         raise ValueError("no validation recordings to choose the inflation on")
     rows = []
     for f in grid:
-        rows += run_grid(priors, validation, scenarios, [n_particles], 1,
-                         inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
+        got = run_grid(priors, validation, scenarios, [n_particles], 1,
+                       inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
+        if len(got) < len(priors) * len(scenarios) * len(validation):
+            raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
+        rows += got
     chosen = {}
     for kind in priors:
         for sc in scenarios:
