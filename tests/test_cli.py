@@ -115,7 +115,7 @@ def test_track_with_the_factored_prior(tmp_path, sequence):
     assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])
 
 
-def test_track_with_the_partitioned_proposal(tmp_path, sequence):
+def test_track_with_the_partitioned_proposal(tmp_path, sequence, capsys):
     runs = {}
     for proposal in ("bootstrap", "partitioned"):
         out = tmp_path / f"{proposal}.json"
@@ -123,6 +123,7 @@ def test_track_with_the_partitioned_proposal(tmp_path, sequence):
                      "--proposal", proposal, "--json", str(out), "--rrd", str(tmp_path / f"{proposal}.rrd")]) == 0
         runs[proposal] = json.loads(out.read_text())
         assert (tmp_path / f"{proposal}.rrd").stat().st_size > 1000
+    assert "ESS per group of bones" in capsys.readouterr().out
     assert runs["partitioned"]["n_resamples"] == 20
     assert runs["partitioned"]["ess_mean"] > runs["bootstrap"]["ess_mean"]
 

@@ -281,7 +281,8 @@ def cmd_track(args) -> int:
         progress=_progress_bar(f"tracking {prep.name}"))
     print(f"{prep.name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}")
     print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
-    print(f"  ESS mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
+    per = " per group of bones" if args.proposal == "partitioned" else ""
+    print(f"  ESS{per} mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
           f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
     print(f"  speed {summary['fps']:.1f} frames/s")
     if rrd:
@@ -581,7 +582,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--particles", type=_csv(int), default=[50, 200, 500])
     demo.add_argument("--frames", type=int, default=150)
     demo.add_argument("--anneal", type=int, default=0)
-    demo.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap")
+    demo.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap",
+                      help="bootstrap or partitioned (see kinetrack track --help)")
     demo.add_argument("--inflation", type=float, default=None,
                       help="variance multiplier of every prior's velocity distribution (default 1)")
     demo.set_defaults(func=cmd_demo)
