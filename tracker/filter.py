@@ -241,6 +241,53 @@ class ParticleFilter:
                 hi = mid
         return max(lo, 1e-12)
 
+    def _bootstrap(self, root: RootState, dirs, logw, uv, vis, conf, rng, fixed_root, prev_est):
+        """One frame of whole-body weighting, after any annealing layers; resampling when
+        the ESS falls below the threshold.
+
+        ``fixed_root`` (the true root, or None) replaces the root after every re-diffusion;
+        ``prev_est`` stands in for an estimate that is not finite.  Returns ``root``,
+        ``dirs``, ``logw`` and a dict like :meth:`_partitioned`'s, whose ``joints`` and
+        ``weights`` are the scored particles before resampling.
+        """
+        n = len(dirs)
+        joints, ll = self._score(root, dirs, uv, vis, conf)
+        for layer in range(self.anneal_layers):
+            if not np.any(np.isfinite(ll)):
+                break
+            beta = self._beta(np.where(np.isfinite(ll), ll, -np.inf), self.anneal_target)
+            if beta >= 1.0 and layer > 0:
+                break
+            w, _ = resampling.normalise_log_weights(beta * ll)
+            idx = resampling.resample(w, rng, self.resampling)
+            root, dirs = root.take(idx), dirs[idx]
+            shrink = self.anneal_decay ** layer
+            root, dirs = self._jitter(root, dirs, rng, self.anneal_sigma * shrink, shrink)
+            if fixed_root is not None:
+                root = fixed_root
+            logw = np.full(n, -np.log(n))
+            joints, ll = self._score(root, dirs, uv, vis, conf)
+        new = logw + ll
+        degenerate = resampling.is_degenerate(new)
+        log_ev = 0.0
+        if degenerate:
+            w, _ = resampling.normalise_log_weights(logw)
+        else:
+            log_ev = float(logsumexp(new) - logsumexp(logw))
+            w, _ = resampling.normalise_log_weights(new)
+            logw = np.log(np.maximum(w, 1e-300))
+        est = np.einsum("n,njd->jd", w, joints)
+        if not np.all(np.isfinite(est)):
+            est = prev_est if prev_est is not None else joints[0]
+        ess = 1.0 / float(np.sum(w * w))
+        f = dict(estimate=est, best=joints[int(np.argmax(w))], ess=ess, log_evidence=log_ev,
+                 degenerate=degenerate, joints=joints, weights=w, resampled=ess < self.ess_threshold * n)
+        if f["resampled"]:
+            idx = resampling.resample(w, rng, self.resampling)
+            root, dirs = root.take(idx), dirs[idx]
+            logw = np.full(n, -np.log(n))
+        return root, dirs, logw, f
+
     def _partitioned(self, root: RootState, dirs, logw, uv, vis, conf, rng):
         """One frame of partitioned weighting and resampling (module docstring).
 
@@ -292,7 +339,7 @@ class ParticleFilter:
         best = self.body.joints(best_root.rotation, best_root.translation, best_dirs[None])[0]
         return root, dirs, dict(estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
                                 log_evidence=log_ev if seen else 0.0, degenerate=not seen,
-                                joints=proposals[0], weights=proposals[1])
+                                joints=proposals[0], weights=proposals[1], resampled=True)
 
     # -- the run ------------------------------------------------------------------
     def run(
@@ -367,57 +414,18 @@ class ParticleFilter:
             if self.proposal == "partitioned":
                 root, dirs, f = self._partitioned(root, dirs, logw, uv[:, k], vis[:, k], c, rng)
                 logw = np.full(n, -np.log(n))
-                n_resamples += 1
-                for key in ("estimate", "best", "ess", "log_evidence", "degenerate"):
-                    out["estimates" if key == "estimate" else key][k] = f[key]
-                if log is not None:
-                    log(k, estimate=f["estimate"], particles=f["joints"], weights=f["weights"], ess=f["ess"],
-                        log_evidence=f["log_evidence"], truth=None if truth is None else truth[k])
-                out["seconds"][k] = time.perf_counter() - t0
-                if progress is not None:
-                    progress(k + 1, n_frames)
-                continue
-            joints, ll = self._score(root, dirs, uv[:, k], vis[:, k], c)
-            for layer in range(self.anneal_layers):
-                if not np.any(np.isfinite(ll)):
-                    break
-                beta = self._beta(np.where(np.isfinite(ll), ll, -np.inf), self.anneal_target)
-                if beta >= 1.0 and layer > 0:
-                    break
-                w, _ = resampling.normalise_log_weights(beta * ll)
-                idx = resampling.resample(w, rng, self.resampling)
-                root, dirs = root.take(idx), dirs[idx]
-                shrink = self.anneal_decay ** layer
-                root, dirs = self._jitter(root, dirs, rng, self.anneal_sigma * shrink, shrink)
-                if root_truth is not None:
-                    root = RootState.repeat(rt_rot[k], rt_trans[k], n)
-                logw = np.full(n, -np.log(n))
-                joints, ll = self._score(root, dirs, uv[:, k], vis[:, k], c)
-            new = logw + ll
-            if resampling.is_degenerate(new):
-                out["degenerate"][k] = True
-                w, _ = resampling.normalise_log_weights(logw)
             else:
-                out["log_evidence"][k] = logsumexp(new) - logsumexp(logw)
-                w, _ = resampling.normalise_log_weights(new)
-                logw = np.log(np.maximum(w, 1e-300))
-            est = np.einsum("n,njd->jd", w, joints)
-            if not np.all(np.isfinite(est)):
-                est = prev_est if prev_est is not None else joints[0]
-            out["estimates"][k] = est
-            out["best"][k] = joints[int(np.argmax(w))]
-            ess = 1.0 / float(np.sum(w * w))
-            out["ess"][k] = ess
+                fixed = root if root_truth is not None else None
+                root, dirs, logw, f = self._bootstrap(root, dirs, logw, uv[:, k], vis[:, k], c, rng,
+                                                      fixed, prev_est)
+            n_resamples += int(f["resampled"])
+            for key in ("best", "ess", "log_evidence", "degenerate"):
+                out[key][k] = f[key]
+            out["estimates"][k] = f["estimate"]
             if log is not None:
-                log(k, estimate=est, particles=joints, weights=w, ess=ess,
-                    log_evidence=out["log_evidence"][k],
-                    truth=None if truth is None else truth[k])
-            if ess < self.ess_threshold * n:
-                idx = resampling.resample(w, rng, self.resampling)
-                root, dirs = root.take(idx), dirs[idx]
-                logw = np.full(n, -np.log(n))
-                n_resamples += 1
-            prev_est = est
+                log(k, estimate=f["estimate"], particles=f["joints"], weights=f["weights"], ess=f["ess"],
+                    log_evidence=f["log_evidence"], truth=None if truth is None else truth[k])
+            prev_est = f["estimate"]
             out["seconds"][k] = time.perf_counter() - t0
             if progress is not None:
                 progress(k + 1, n_frames)
