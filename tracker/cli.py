@@ -341,16 +341,15 @@ def _tune(priors, validation, grid, args, config) -> dict:
         done[0] += 1
         bar(done[0], total)
 
-    chosen, rows = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
+    chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
                                   root=args.root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
                                   jobs=args.jobs, on_result=tick)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
     config["validation"] = {
         "recordings": [v.name for v in validation], "particles": args.tune_particles, "grid": grid,
-        "mpjpe_mm": {k: {sc: {str(f): float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == k
-                                                        and r["scenario"] == sc and r["inflation"] == f]))
-                              for f in grid} for sc in args.scenarios} for k in priors},
+        "mpjpe_mm": {k: {sc: {str(f): e for f, e in errors[(k, sc)].items()} for sc in args.scenarios}
+                     for k in priors},
     }
     for k in priors:
         _info(f"  {k}: inflation " + ", ".join(f"{sc} {chosen[(k, sc)]:g}" for sc in args.scenarios))

@@ -261,7 +261,7 @@ def tune_inflation(
     grid: Seq[float],
     n_particles: int,
     **grid_params,
-) -> tuple[dict, list[dict]]:
+) -> tuple[dict, dict]:
     """Each prior's inflation per scenario, chosen on validation recordings.
 
     Every prior tracks every validation recording with every value of ``grid`` (one
@@ -275,8 +275,8 @@ def tune_inflation(
     -------
     chosen : dict
         ``{(prior name, scenario): inflation}``, for ``run_grid(..., inflation=chosen)``.
-    rows : list of dict
-        The validation runs (with their ``inflation``).
+    errors : dict
+        ``{(prior name, scenario): {inflation: mean MPJPE (mm)}}`` of the validation runs.
     """
     from priors.base import checked_inflation
 
@@ -292,13 +292,12 @@ def tune_inflation(
         if len(got) < len(priors) * len(scenarios) * len(validation):
             raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
         rows += got
-    chosen = {}
-    for kind in priors:
-        for sc in scenarios:
-            err = {f: np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind and r["scenario"] == sc
-                               and r["inflation"] == f]) for f in grid}
-            chosen[(kind, sc)] = min(grid, key=lambda f: (err[f], f))
-    return chosen, rows
+    errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind
+                                              and r["scenario"] == sc and r["inflation"] == f]))
+                           for f in grid}
+              for kind in priors for sc in scenarios}
+    chosen = {key: min(grid, key=lambda f: (err[f], f)) for key, err in errors.items()}
+    return chosen, errors
 
 
 def summarise(rows: Seq[dict]) -> dict:
