@@ -19,8 +19,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
 
