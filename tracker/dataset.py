@@ -21,7 +21,7 @@ import numpy as np
 from priors.manifold import sphere_dist
 from tracker import body
 
-__all__ = ["PairSet", "Prepared", "prepare", "pose_pairs", "select_subjects"]
+__all__ = ["PairSet", "TripleSet", "Prepared", "prepare", "pose_pairs", "pose_triples", "select_subjects"]
 
 
 @dataclass
@@ -90,6 +90,44 @@ def pose_pairs(prepared: Iterable[Prepared], max_bone_speed: float = 40.0) -> Pa
     if not xs or sum(len(a) for a in xs) == 0:
         raise ValueError("no pose pairs: every recording has fewer than two usable frames")
     return PairSet(np.concatenate(xs), np.concatenate(ys), np.concatenate(idx), dropped)
+
+
+@dataclass
+class TripleSet:
+    """Consecutive pose triples ``x_{t-1}, x_t, x_{t+1}`` from several recordings."""
+
+    previous_poses: np.ndarray  # (M, 14, 3)
+    poses: np.ndarray           # (M, 14, 3)
+    next_poses: np.ndarray      # (M, 14, 3)
+    sequence: np.ndarray        # (M,)
+    n_dropped: int              # triples dropped as implausible steps
+
+
+def pose_triples(prepared: Iterable[Prepared], max_bone_speed: float = 40.0) -> TripleSet:
+    """Consecutive pose triples, for second-order priors; a triple is dropped when either
+    of its steps is implausible (see :func:`pose_pairs`).
+
+    Raises
+    ------
+    ValueError
+        If no triple remains (every recording shorter than three frames).
+    """
+    ps, xs, ys, idx = [], [], [], []
+    dropped = 0
+    for i, p in enumerate(prepared):
+        d = p.directions
+        if len(d) < 3:
+            continue
+        speed = sphere_dist(d[:-1], d[1:]).max(axis=1) * p.fps
+        ok = (speed[:-1] <= max_bone_speed) & (speed[1:] <= max_bone_speed)
+        dropped += int((~ok).sum())
+        ps.append(d[:-2][ok])
+        xs.append(d[1:-1][ok])
+        ys.append(d[2:][ok])
+        idx.append(np.full(int(ok.sum()), i))
+    if not xs or sum(len(a) for a in xs) == 0:
+        raise ValueError("no pose triples: every recording has fewer than three usable frames")
+    return TripleSet(np.concatenate(ps), np.concatenate(xs), np.concatenate(ys), np.concatenate(idx), dropped)
 
 
 def select_subjects(sequences: Seq, subjects: Seq[str] | None, what: str = "subjects") -> list:

@@ -4,7 +4,10 @@ A particle is a root pose (rotation, translation and their velocities, see
 :mod:`tracker.root`) plus one direction per bone in the body frame.  Every frame
 
 1. the motion prior draws next bone directions, ``x_{t+1} ~ p(. | x_t)``
-   (``prior.sample``), and the root model moves the root (or the true root is used);
+   (``prior.sample``; a second-order prior, ``prior.order == 2`` such as
+   :class:`priors.momentum.MomentumPrior`, also gets each particle's directions of the
+   frame before, ``x_{t+1} ~ p(. | x_t, x_{t-1})``, starting at rest), and the root model
+   moves the root (or the true root is used);
 2. forward kinematics gives the joints ``(N, 15, 3)``;
 3. the observation model scores them: ``l_i = log p(z_t | joints_i)``;
 4. the log-weights are updated, ``log w_i += l_i``; the log-evidence increment is
@@ -241,13 +244,14 @@ class ParticleFilter:
                 hi = mid
         return max(lo, 1e-12)
 
-    def _bootstrap(self, root: RootState, dirs, logw, uv, vis, conf, rng, fixed_root, prev_est):
+    def _bootstrap(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, fixed_root, prev_est):
         """One frame of whole-body weighting, after any annealing layers; resampling when
         the ESS falls below the threshold.
 
         ``fixed_root`` (the true root, or None) replaces the root after every re-diffusion;
-        ``prev_est`` stands in for an estimate that is not finite.  Returns ``root``,
-        ``dirs``, ``logw`` and a dict like :meth:`_partitioned`'s, whose ``joints`` and
+        ``prev_est`` stands in for an estimate that is not finite; ``last`` holds every
+        particle's bone directions one frame earlier and is resampled with it.  Returns
+        ``root``, ``dirs``, ``last``, ``logw`` and a dict like :meth:`_partitioned`'s, whose ``joints`` and
         ``weights`` are the scored particles before resampling.
         """
         n = len(dirs)
@@ -260,7 +264,7 @@ class ParticleFilter:
                 break
             w, _ = resampling.normalise_log_weights(beta * ll)
             idx = resampling.resample(w, rng, self.resampling)
-            root, dirs = root.take(idx), dirs[idx]
+            root, dirs, last = root.take(idx), dirs[idx], last[idx]
             shrink = self.anneal_decay ** layer
             root, dirs = self._jitter(root, dirs, rng, self.anneal_sigma * shrink, shrink)
             if fixed_root is not None:
@@ -284,14 +288,15 @@ class ParticleFilter:
                  degenerate=degenerate, joints=joints, weights=w, resampled=ess < self.ess_threshold * n)
         if f["resampled"]:
             idx = resampling.resample(w, rng, self.resampling)
-            root, dirs = root.take(idx), dirs[idx]
+            root, dirs, last = root.take(idx), dirs[idx], last[idx]
             logw = np.full(n, -np.log(n))
-        return root, dirs, logw, f
+        return root, dirs, last, logw, f
 
-    def _partitioned(self, root: RootState, dirs, logw, uv, vis, conf, rng):
+    def _partitioned(self, root: RootState, dirs, last, logw, uv, vis, conf, rng):
         """One frame of partitioned weighting and resampling (module docstring).
 
-        Returns the resampled ``root`` and ``dirs``, and a dict with ``estimate``,
+        ``last`` holds every particle's bone directions one frame earlier; they move with
+        the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a dict with ``estimate``,
         ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the proposals ``joints``
         with their whole-body ``weights`` (for logging).
         """
@@ -313,7 +318,7 @@ class ParticleFilter:
                 terms[:, js] = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf,
                                                             select=js).sum(axis=1)
             prev = logw if k == 0 else uniform
-            moved = dirs.copy() if k else dirs
+            moved, moved_last = (dirs.copy(), last.copy()) if k else (dirs, last)
             for _, bones, js in stage:
                 part = terms[:, js].sum(axis=1)
                 new = prev + part
@@ -332,14 +337,18 @@ class ParticleFilter:
                 idx = resampling.resample(w, rng, self.resampling) if np.ptp(w) > 0 else np.arange(n)
                 if k == 0:
                     best_root = root.take([best])
-                    root, dirs, joints, terms = root.take(idx), dirs[idx], joints[idx], terms[idx]
+                    root, dirs, last = root.take(idx), dirs[idx], last[idx]
+                    joints, terms = joints[idx], terms[idx]
                 else:
                     moved[:, bones] = dirs[idx[:, None], bones]
-            dirs = moved if k else dirs
+                    moved_last[:, bones] = last[idx[:, None], bones]
+            if k:
+                dirs, last = moved, moved_last
         best = self.body.joints(best_root.rotation, best_root.translation, best_dirs[None])[0]
-        return root, dirs, dict(estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
-                                log_evidence=log_ev if seen else 0.0, degenerate=not seen,
-                                joints=proposals[0], weights=proposals[1], resampled=True)
+        return root, dirs, last, dict(
+            estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
+            log_evidence=log_ev if seen else 0.0, degenerate=not seen,
+            joints=proposals[0], weights=proposals[1], resampled=True)
 
     # -- the run ------------------------------------------------------------------
     def run(
@@ -395,6 +404,8 @@ class ParticleFilter:
         dirs = np.repeat(np.asarray(init.directions, float)[None], n, axis=0)
         if init_noise > 0:
             root, dirs = self._jitter(root, dirs, rng, init_noise, 1.0)
+        last = dirs          # the previous frame's directions: a second-order prior starts at rest
+        second_order = getattr(self.prior, "order", 1) == 2
         logw = np.full(n, -np.log(n))
         out = dict(
             estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
@@ -406,18 +417,20 @@ class ParticleFilter:
         for k in range(n_frames):
             t0 = time.perf_counter()
             if k > 0:
-                dirs = self.prior.sample(dirs, rng)
+                new = (self.prior.sample(dirs, rng, previous=last) if second_order
+                       else self.prior.sample(dirs, rng))
+                last, dirs = dirs, new
                 root = self.root_model.sample(root, rng) if self.root_model is not None else root
             if root_truth is not None:
                 root = RootState.repeat(rt_rot[k], rt_trans[k], n)
             c = None if conf is None else conf[:, k]
             if self.proposal == "partitioned":
-                root, dirs, f = self._partitioned(root, dirs, logw, uv[:, k], vis[:, k], c, rng)
+                root, dirs, last, f = self._partitioned(root, dirs, last, logw, uv[:, k], vis[:, k], c, rng)
                 logw = np.full(n, -np.log(n))
             else:
                 fixed = root if root_truth is not None else None
-                root, dirs, logw, f = self._bootstrap(root, dirs, logw, uv[:, k], vis[:, k], c, rng,
-                                                      fixed, prev_est)
+                root, dirs, last, logw, f = self._bootstrap(root, dirs, last, logw, uv[:, k], vis[:, k],
+                                                            c, rng, fixed, prev_est)
             n_resamples += int(f["resampled"])
             for key in ("best", "ess", "log_evidence", "degenerate"):
                 out[key][k] = f[key]
