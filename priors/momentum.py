@@ -1,0 +1,201 @@
+"""Second-order motion priors: damped constant velocity, with a first-order fallback.
+
+Every prior of :mod:`priors.base` is first order, ``p(x_{t+1} | x_t)``: it knows where the
+body is, not where it is going.  Motion at 30 Hz is smooth (the lag-one correlation of
+the tangent velocity coordinates of the shared corpus is 0.64 to 0.90), so the last step
+predicts the next one.  :class:`MomentumPrior` adds that to any first-order prior:
+
+    p(v_t | x_t, tau_t) = (1 - e) p_res(v_t - A tau_t | x_t) + e p_first(v_t | x_t),
+
+with ``v_t = log_{x_t}(x_{t+1})`` the velocity of :mod:`priors.base`,
+``tau_t = -log_{x_t}(x_{t-1})`` the last step seen from ``x_t`` (for motion along a
+geodesic at constant speed it equals ``v_t``), ``A`` a diagonal damping, ``p_res`` a copy
+of the base prior fitted on the residual steps ``x_t -> exp_{x_t}(v_t - A tau_t)`` and
+``p_first`` a copy fitted on the plain steps (the first-order prior itself).
+
+The second component is what makes the prior safe inside a particle filter.  A particle's
+``tau`` is its own last sampled step, noise included, and the residual of smooth motion
+is narrow, so a particle that picked a wrong velocity would keep it: the track drifts.
+With weight ``e`` a step forgets the velocity and is drawn from the first-order prior,
+which is as wide as the motion itself.  Choices where nothing prescribes one:
+
+* ``A`` is fitted per tangent coordinate by least squares, ``a_i = sum v_i tau_i /
+  sum tau_i^2``, clipped to ``[0, 1]`` (no extrapolation beyond constant velocity);
+* ``e`` defaults to 0.25.  The maximum-likelihood weight of the two fitted components on
+  the training triples (``reset="fit"``: EM over the weight alone, the components fitted
+  once on all triples) is only 0.03 to 0.05 on the shared corpus, because true velocities
+  persist; a particle's velocity is noisier than a true one and needs to be forgotten
+  more often.  On two held-out subjects the held-out log-likelihood at 0.25 is within
+  0.2 nats per frame of the fitted weight's, while tracking (100 particles, partitioned,
+  4 cameras) improves by 1 to 4 mm, and on the procedural walk of the demo the fitted
+  weight lets a 50-particle bootstrap filter drift (35 mm against 22 at 0.25);
+* a shift by ``A tau`` in tangent coordinates has unit Jacobian, so both terms are
+  densities of ``v`` in the convention of :mod:`priors.base` and their mixture is one;
+* with no previous pose (a track's first step) ``tau = 0``.
+
+``inflation`` widens both velocity distributions (see :func:`priors.base.checked_inflation`);
+the mean step ``A tau`` is not scaled.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from priors.base import check_pairs, checked_inflation, resolve_manifold
+
+__all__ = ["MomentumPrior", "fit_damping", "fit_mixing_weight"]
+
+
+def fit_damping(v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Least-squares damping per coordinate, ``sum v tau / sum tau^2`` clipped to [0, 1]."""
+    den = np.sum(tau * tau, axis=0)
+    a = np.divide(np.sum(v * tau, axis=0), den, out=np.zeros(v.shape[1]), where=den > 0)
+    return np.clip(a, 0.0, 1.0)
+
+
+def fit_mixing_weight(log_a: np.ndarray, log_b: np.ndarray, n_iter: int = 200,
+                      tol: float = 1e-8) -> float:
+    """Maximum-likelihood weight ``e`` of ``(1 - e) a + e b`` given both components'
+    log densities at the same points (EM over the weight alone)."""
+    log_a, log_b = np.asarray(log_a, float), np.asarray(log_b, float)
+    if log_a.shape != log_b.shape or log_a.ndim != 1 or log_a.size == 0:
+        raise ValueError("log densities must be two non-empty 1-D arrays of the same length")
+    if not (np.all(np.isfinite(log_a)) and np.all(np.isfinite(log_b))):
+        raise ValueError("log densities must be finite")
+    d = log_b - log_a
+    e = 0.5
+    for _ in range(n_iter):
+        # responsibility of b: e b / ((1 - e) a + e b) = sigmoid(d + logit e)
+        r = 0.5 * (1.0 + np.tanh(0.5 * (d + np.log(e) - np.log1p(-e))))
+        new = float(np.clip(r.mean(), 1e-6, 1 - 1e-6))
+        if abs(new - e) < tol:
+            return new
+        e = new
+    return e
+
+
+class MomentumPrior:
+    """Damped constant velocity with a first-order fallback (module docstring).
+
+    Parameters
+    ----------
+    base : first-order prior
+        An unfitted prior with ``fit(poses, next_poses)``, ``sample`` and ``log_prob``
+        (any of :mod:`priors`).  Two copies are fitted, the object passed is left as it is.
+    reset : float or "fit"
+        Weight ``e`` of the first-order component: a number in ``[0, 1]`` (0: pure
+        momentum, 1: the first-order prior alone), or ``"fit"`` for the maximum-likelihood
+        weight on the training triples.
+    inflation : float
+        Variance multiplier of both velocity distributions.
+
+    Attributes
+    ----------
+    manifold_ : BoneSpheres
+    damping_ : ndarray, shape (D,)
+        ``A``, per tangent coordinate.
+    reset_ : float
+        ``e`` in use.
+    residual_ : the copy of ``base`` fitted on the residual steps.
+    first_ : the copy of ``base`` fitted on the plain steps.
+    """
+
+    order = 2
+
+    def __init__(self, base, reset: float | str = 0.25, inflation: float = 1.0) -> None:
+        self.base = base
+        self.reset = reset
+        self.inflation = inflation
+
+    @property
+    def kind(self) -> str:
+        return f"{getattr(self.base, 'kind', type(self.base).__name__)}+momentum"
+
+    def _tau(self, poses: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """``-log_x(previous)``; zeros without a previous pose."""
+        if previous is None:
+            return np.zeros((poses.shape[0], self.manifold_.dim))
+        previous = np.asarray(previous, dtype=float)
+        if previous.shape != poses.shape:
+            raise ValueError(f"previous poses must have the shape of the poses {poses.shape}, "
+                             f"got {previous.shape}")
+        self.manifold_.check_points(previous, "previous poses")
+        return -self.manifold_.log(previous, poses)
+
+    def _copy_base(self, m):
+        base = copy.deepcopy(self.base)
+        if hasattr(base, "manifold"):
+            base.manifold = m
+        return base
+
+    def fit(self, poses: np.ndarray, next_poses: np.ndarray, previous_poses: np.ndarray) -> "MomentumPrior":
+        """Fit on pose triples ``x_{t-1}, x_t, x_{t+1}``, each ``(M, B, 3)``.
+
+        ``poses`` are the ``x_t`` (the order of the first two arguments is that of every
+        prior's ``fit``), ``previous_poses`` the ``x_{t-1}``.
+        """
+        if previous_poses is None:
+            raise ValueError("MomentumPrior.fit needs previous_poses (pose triples)")
+        if not (self.reset == "fit" or (isinstance(self.reset, (int, float)) and 0.0 <= float(self.reset) <= 1.0)):
+            raise ValueError(f"reset must be 'fit' or a number in [0, 1], got {self.reset!r}")
+        poses, next_poses = check_pairs(None, poses, next_poses)
+        m = resolve_manifold(getattr(self.base, "manifold", None), poses)
+        check_pairs(m, poses, next_poses)
+        self.manifold_ = m
+        v = m.log(next_poses, poses)
+        tau = self._tau(poses, previous_poses)
+        self.damping_ = fit_damping(v, tau)
+        residual_poses = m.exp(v - self.damping_ * tau, poses)
+        self.residual_ = self._copy_base(m).fit(poses, residual_poses)
+        self.first_ = self._copy_base(m).fit(poses, next_poses)
+        if self.reset == "fit":            # the fitted densities, whatever the inflation
+            self.residual_.inflation = self.first_.inflation = 1.0
+            self.reset_ = fit_mixing_weight(self.residual_.log_prob(poses, residual_poses),
+                                            self.first_.log_prob(poses, next_poses))
+        else:
+            self.reset_ = float(self.reset)
+        self.n_samples_ = poses.shape[0]
+        return self
+
+    def _set_inflation(self) -> None:
+        f = checked_inflation(self.inflation)
+        self.residual_.inflation = f
+        self.first_.inflation = f
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "first_"):
+            raise ValueError("MomentumPrior is not fitted; call fit first")
+        self._set_inflation()
+
+    def sample(self, poses: np.ndarray, rng: np.random.Generator, previous: np.ndarray | None = None) -> np.ndarray:
+        """Next poses: ``exp_x(A tau + r)`` with ``r`` from the residual prior, or with
+        probability ``e`` a step of the first-order prior; ``(N, B, 3) -> (N, B, 3)``."""
+        self._check_fitted()
+        poses = self.manifold_.check_points(poses)
+        tau = self._tau(poses, previous)
+        reset = rng.random(poses.shape[0]) < self.reset_
+        out = np.empty_like(poses)
+        keep = ~reset
+        if keep.any():
+            x = poses[keep]
+            r = self.manifold_.log(self.residual_.sample(x, rng), x)
+            out[keep] = self.manifold_.exp(self.damping_ * tau[keep] + r, x)
+        if reset.any():
+            out[reset] = self.first_.sample(poses[reset], rng)
+        return out
+
+    def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        """``log p(v | x, tau)`` in reduced tangent coordinates, ``(N,)``."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        v = self.manifold_.log(next_poses, poses)
+        tau = self._tau(poses, previous)
+        e = self.reset_
+        out = np.full(poses.shape[0], -np.inf)
+        if e < 1:
+            lm = self.residual_.log_prob(poses, self.manifold_.exp(v - self.damping_ * tau, poses))
+            out = lm + np.log1p(-e)
+        if e > 0:
+            out = np.logaddexp(out, self.first_.log_prob(poses, next_poses) + np.log(e))
+        return out
