@@ -52,6 +52,8 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--inflation", "0"], "inflation"),
     (["--proposal", "partitioned", "--anneal", "2"], "does not combine"),
     (["--anneal", "-1"], "--anneal"),
+    (["--prior", "local+moment"], "+momentum"),
+    (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
@@ -168,3 +170,19 @@ def test_tuning_interrupted_makes_no_choice(monkeypatch):
     monkeypatch.setattr(tracking, "run_grid", stops_early)
     with pytest.raises(KeyboardInterrupt):
         tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20)
+
+
+def test_second_order_priors_side_by_side(tmp_path, sequence, capsys):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors",
+                 "local,local+momentum", "--particles", "30", "--scenarios", "multiview", "--seeds", "1",
+                 "--frames", "10", "--max-test", "1", "--momentum-reset", "0.5", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert {r["prior"] for r in res["runs"]} == {"local", "local+momentum"}
+    assert res["config"]["momentum_reset"] == {"local+momentum": 0.5}
+    assert "| local+momentum | 30 |" in (out / "results.md").read_text()
+    rec = tmp_path / "t.json"
+    assert main(["track", str(sequence), "--prior", "local+momentum", "--train", "synth_00", "--particles", "30",
+                 "--frames", "8", "--momentum-reset", "fit", "--json", str(rec)]) == 0
+    assert "with momentum" in capsys.readouterr().err
+    assert np.isfinite(json.loads(rec.read_text())["mpjpe_mm"])

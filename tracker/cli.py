@@ -154,28 +154,55 @@ FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinka
 TRACKING_REG_COVAR = 1e-6
 
 
-def _fit_named_prior(kind, pairs, args, log=_info):
-    """Fit a prior by name on pose pairs (``sklearn``: the tangent-plane baseline;
-    ``factored``: one geodesic mixture per bone, see :data:`FACTORED_PARAMS`)."""
-    from tracker.experiments import fit_prior
+def _named_prior(kind, args):
+    """An unfitted prior by name (``sklearn``: the tangent-plane baseline; ``factored``:
+    one geodesic mixture per bone, see :data:`FACTORED_PARAMS`)."""
+    from tracker import body
+    from tracker.experiments import make_prior
 
-    log(f"fitting {kind} on {len(pairs.poses)} pose pairs")
     if kind == "factored":
         from priors.factored import FactoredGFMM
-        from tracker import body
 
         params = dict(FACTORED_PARAMS)
         if args.max_components is not None:
             params["max_components"] = args.max_components        # per bone
-        return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps,
-                            **params).fit(pairs.poses, pairs.next_poses)
+        return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps, **params)
     if kind == "sklearn":
         from priors.tangent_gmm import TangentGMMPrior
-        from tracker import body
 
         return TangentGMMPrior(body.fitted_pose_manifold, n_components=20, structure="bone",
-                               random_state=args.seed).fit(pairs.poses, pairs.next_poses)
-    return fit_prior(kind, pairs, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
+                               random_state=args.seed)
+    return make_prior(kind, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
+
+
+MOMENTUM = "+momentum"
+
+
+def _check_prior_name(name: str, what: str) -> None:
+    """A prior name: one of :data:`PRIOR_CHOICES`, optionally with ``+momentum``."""
+    base = name[:-len(MOMENTUM)] if name.endswith(MOMENTUM) else name
+    if base not in PRIOR_CHOICES:
+        raise ValueError(f"{what}: unknown prior {name!r}; choose from {PRIOR_CHOICES}, "
+                         f"each optionally with {MOMENTUM!r} (a second-order prior)")
+
+
+def _fit_named_prior(kind, train, args, log=_info):
+    """Fit a prior by name on prepared recordings: on their pose pairs, or, for a name
+    ending in ``+momentum``, as a :class:`priors.momentum.MomentumPrior` on their pose
+    triples with the named prior as its base."""
+    from tracker.dataset import pose_pairs, pose_triples
+
+    if kind.endswith(MOMENTUM):
+        from priors.momentum import MomentumPrior
+
+        base = kind[:-len(MOMENTUM)]
+        tr = pose_triples(train)
+        log(f"fitting {base} with momentum on {len(tr.poses)} pose triples")
+        return MomentumPrior(_named_prior(base, args), reset=args.momentum_reset).fit(
+            tr.poses, tr.next_poses, tr.previous_poses)
+    pairs = pose_pairs(train)
+    log(f"fitting {kind} on {len(pairs.poses)} pose pairs")
+    return _named_prior(kind, args).fit(pairs.poses, pairs.next_poses)
 
 
 def _inflate(priors, args) -> None:
@@ -229,7 +256,7 @@ def _scenario_from_args(args):
 
 def cmd_track(args) -> int:
     from tracker import body
-    from tracker.dataset import pose_pairs, prepare
+    from tracker.dataset import prepare
     from tracker.io import load_sequence
     from tracker.tracking import fit_root_model, track_prepared
 
@@ -254,8 +281,8 @@ def cmd_track(args) -> int:
         if keypoints.n_cameras != len(rig):
             raise ValueError(f"{args.keypoints}: {keypoints.n_cameras} cameras, {args.rig} has {len(rig)}")
     model_file = args.prior.endswith(".npz")
-    if not model_file and args.prior not in PRIOR_CHOICES:
-        raise ValueError(f"--prior must be a model .npz or one of {PRIOR_CHOICES}, got {args.prior!r}")
+    if not model_file:
+        _check_prior_name(args.prior, "--prior")
     train = None
     if not model_file or args.root == "model":
         seqs = load_recordings(args.data, args.train, args.fps)
@@ -269,7 +296,7 @@ def cmd_track(args) -> int:
 
         prior = load_prior(args.prior, bones=body.BONES)
     else:
-        prior = _fit_named_prior(args.prior, pose_pairs(train), args)
+        prior = _fit_named_prior(args.prior, train, args)
     _inflate([prior], args)
     root_model = fit_root_model(train) if args.root == "model" else None
     res, summary = track_prepared(
@@ -355,12 +382,10 @@ def _tune(priors, validation, grid, args, config) -> dict:
 
 
 def cmd_compare(args) -> int:
-    from tracker.dataset import pose_pairs
     from tracker.tracking import SCENARIOS, fit_root_model, markdown_table
 
     for k in args.priors:
-        if k not in PRIOR_CHOICES:
-            raise ValueError(f"--priors: unknown prior {k!r}; choose from {PRIOR_CHOICES}")
+        _check_prior_name(k, "--priors")
     for sc in args.scenarios:
         if sc not in SCENARIOS:
             raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
@@ -397,15 +422,16 @@ def cmd_compare(args) -> int:
                                args.max_test)
     validation = _first_per_subject(_prepared([s for s in seqs if s.subject in set(validate)], args.fps),
                                     args.max_test) if validate else []
-    pairs = pose_pairs(train)
-    priors = {k: _fit_named_prior(k, pairs, args) for k in args.priors}
+    priors = {k: _fit_named_prior(k, train, args) for k in args.priors}
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
               "root": args.root, "seeds": args.seeds, "anneal": args.anneal, "proposal": args.proposal,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
-              "n_components": {k: getattr(p, "n_components_", None) for k, p in priors.items()}}
+              "n_components": {k: getattr(getattr(p, "first_", p), "n_components_", None)
+                               for k, p in priors.items()},
+              "momentum_reset": {k: p.reset_ for k, p in priors.items() if hasattr(p, "reset_")}}
     if args.root == "model":
         config["_root_model"] = fit_root_model(train)
     chosen = None
@@ -472,6 +498,19 @@ def _csv(kind):
     return parse
 
 
+def _reset(text):
+    """``--momentum-reset``: ``"fit"`` or a number in [0, 1]; ``ValueError`` otherwise."""
+    if text == "fit":
+        return text
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"--momentum-reset must be 'fit' or a number in [0, 1], got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="kinetrack", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -523,6 +562,10 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--inflation", type=float, default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
+        q.add_argument("--momentum-reset", default="0.25",
+                       help="for priors named NAME+momentum: the weight of the first-order "
+                            "component, a number in [0, 1] or 'fit' (default 0.25, see "
+                            "priors.momentum)")
         q.add_argument("--root", choices=["known", "model"], default="known",
                        help="known: the true root each frame (isolates the pose prior); "
                             "model: a constant-velocity root model fitted on the training data")
@@ -532,7 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
     common_track(tr)
     tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
     tr.add_argument("--prior", required=True,
-                    help="MODEL.npz, or diffusion|local|gfmm|factored|sklearn to fit now")
+                    help="MODEL.npz, or diffusion|local|gfmm|factored|sklearn to fit now; "
+                         "NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
@@ -596,6 +640,8 @@ def main(argv=None) -> int:
             from priors.base import checked_inflation
 
             checked_inflation(args.inflation)          # before any work
+        if getattr(args, "momentum_reset", None) is not None:
+            args.momentum_reset = _reset(args.momentum_reset)          # before any work
         if getattr(args, "anneal", 0) < 0:
             raise ValueError(f"--anneal must be >= 0, got {args.anneal}")
         if getattr(args, "proposal", None) == "partitioned" and getattr(args, "anneal", 0) > 0:
