@@ -12,6 +12,13 @@ respect to Lebesgue measure in those coordinates.  Tangent frames are orthonorma
 value does not depend on a prior's choice of frame reference, and numbers from different
 priors are directly comparable (a prior that rescales velocities internally adds the
 Jacobian of that scaling).
+
+A *second-order* prior, ``p(x_{t+1} | x_t, x_{t-1})``, says so with the class attribute
+``order = 2`` and takes the poses of the frame before as a keyword,
+``sample(poses, rng, previous=...)`` and ``log_prob(poses, next_poses, previous=...)``
+(:class:`priors.momentum.MomentumPrior`); its ``fit`` takes pose triples.  The particle
+filter keeps every particle's previous directions for it.  First-order priors need no
+``order`` attribute.
 """
 from __future__ import annotations
 

@@ -149,10 +149,9 @@ class MomentumPrior:
         residual_poses = m.exp(v - self.damping_ * tau, poses)
         self.residual_ = self._copy_base(m).fit(poses, residual_poses)
         self.first_ = self._copy_base(m).fit(poses, next_poses)
-        if self.reset == "fit":            # the fitted densities, whatever the inflation
-            self.residual_.inflation = self.first_.inflation = 1.0
-            self.reset_ = fit_mixing_weight(self.residual_.log_prob(poses, residual_poses),
-                                            self.first_.log_prob(poses, next_poses))
+        if self.reset == "fit":
+            self.reset_ = fit_mixing_weight(*self.component_log_probs(poses, next_poses, previous_poses,
+                                                                      inflation=1.0))
         else:
             self.reset_ = float(self.reset)
         self.n_samples_ = poses.shape[0]
@@ -185,17 +184,29 @@ class MomentumPrior:
             out[reset] = self.first_.sample(poses[reset], rng)
         return out
 
+    def component_log_probs(self, poses: np.ndarray, next_poses: np.ndarray, previous: np.ndarray | None = None,
+                            inflation: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The two components' log densities of ``v``: momentum (the residual prior at
+        ``v - A tau``) and first order, each ``(N,)``; at ``inflation`` when given, else
+        at the prior's own."""
+        self._check_fitted()
+        if inflation is not None:
+            self.residual_.inflation = self.first_.inflation = checked_inflation(inflation)
+        try:
+            poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+            v = self.manifold_.log(next_poses, poses)
+            tau = self._tau(poses, previous)
+            moved = self.manifold_.exp(v - self.damping_ * tau, poses)
+            return self.residual_.log_prob(poses, moved), self.first_.log_prob(poses, next_poses)
+        finally:
+            self._set_inflation()
+
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         """``log p(v | x, tau)`` in reduced tangent coordinates, ``(N,)``."""
-        self._check_fitted()
-        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        v = self.manifold_.log(next_poses, poses)
-        tau = self._tau(poses, previous)
+        lm, lf = self.component_log_probs(poses, next_poses, previous)
         e = self.reset_
-        out = np.full(poses.shape[0], -np.inf)
-        if e < 1:
-            lm = self.residual_.log_prob(poses, self.manifold_.exp(v - self.damping_ * tau, poses))
-            out = lm + np.log1p(-e)
-        if e > 0:
-            out = np.logaddexp(out, self.first_.log_prob(poses, next_poses) + np.log(e))
-        return out
+        if e <= 0:
+            return lm
+        if e >= 1:
+            return lf
+        return np.logaddexp(lm + np.log1p(-e), lf + np.log(e))
