@@ -1,6 +1,6 @@
 """Tracking figures: frames per second, where the time goes, and particle efficiency.
 
-    python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100]
+    python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100] [--momentum]
 
 Fits a GFMM prior with at least ``--components`` components on the shared corpus (all
 subjects but ``--test-subject``, 30 Hz; the tracking commands' settings: no shrinkage,
@@ -10,6 +10,9 @@ root given:
 
 * **speed** — frames per second of the whole filter, and milliseconds per frame of each
   stage (prior sampling, forward kinematics, likelihood, resampling) measured on their own;
+  with ``--momentum`` also of the second-order prior on that GFMM
+  (:class:`priors.momentum.MomentumPrior`, both components fitted with the same settings
+  on the same pairs' triples);
 * **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter, of
   the annealed filter with 1, 2 and 3 layers, and of partitioned sampling (ESS per group
   of bones, see :mod:`tracker.filter`), for global diffusion and the GFMM.
@@ -46,6 +49,7 @@ def main() -> None:
     ap.add_argument("--components", type=int, default=100)
     ap.add_argument("--train-pairs", type=int, default=8000)
     ap.add_argument("--test-subject", default="cmu_131")
+    ap.add_argument("--momentum", action="store_true", help="also time the second-order GFMM")
     ap.add_argument("--fast-blas", action="store_true")
     args = ap.parse_args()
     if args.fast_blas:
@@ -69,20 +73,41 @@ def main() -> None:
     idx = rng.choice(len(pairs.poses), min(args.train_pairs, len(pairs.poses)), replace=False)
     sub = PairSet(pairs.poses[idx], pairs.next_poses[idx], pairs.sequence[idx], 0)
     t0 = time.perf_counter()
-    # the settings the tracking commands fit with (no shrinkage, floor 1e-6), forced to K components
-    gfmm = GFMMPrior(body.fitted_pose_manifold, max_components=args.components + 20, random_state=0,
-                     shrinkage=None, reg_covar=1e-6,
-                     mixture_params={"min_components": args.components, "n_stall": 1}).fit(sub.poses, sub.next_poses)
+
+    def forced_gfmm():
+        # the settings the tracking commands fit with (no shrinkage, floor 1e-6), forced to K components
+        return GFMMPrior(body.fitted_pose_manifold, max_components=args.components + 20, random_state=0,
+                         shrinkage=None, reg_covar=1e-6,
+                         mixture_params={"min_components": args.components, "n_stall": 1})
+
+    gfmm = forced_gfmm().fit(sub.poses, sub.next_poses)
     print(f"GFMM: K = {gfmm.n_components_} components on {len(idx)} pairs, fitted in "
           f"{time.perf_counter() - t0:.0f} s", flush=True)
+    momentum = None
+    if args.momentum:
+        from priors.momentum import MomentumPrior
+        from tracker.dataset import pose_triples
+
+        triples = pose_triples(train)
+        keep = np.random.default_rng(0).choice(len(triples.poses), min(args.train_pairs, len(triples.poses)),
+                                               replace=False)
+        t0 = time.perf_counter()
+        momentum = MomentumPrior(forced_gfmm()).fit(triples.poses[keep], triples.next_poses[keep],
+                                                    triples.previous_poses[keep])
+        print(f"second-order GFMM: K = {momentum.residual_.n_components_} (residual) and "
+              f"{momentum.first_.n_components_} (first order) on {len(keep)} triples, fitted in "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
     diffusion = GaussianDiffusion(body.fitted_pose_manifold).fit(pairs.poses, pairs.next_poses)
 
     sc = SCENARIOS["multiview"]
     n = args.particles
     print(f"\n== speed: {test.name}, {args.frames} frames, {n} particles, 4 cameras, GFMM K = {gfmm.n_components_}")
-    for proposal in ("bootstrap", "partitioned"):
-        _, s = track_prepared(test, gfmm, sc, n, seed=0, max_frames=args.frames, proposal=proposal)
-        print(f"  whole filter, {proposal:<11}: {s['fps']:.1f} frames/s (MPJPE {s['mpjpe_mm']:.1f} mm)")
+    for name, prior in (("", gfmm), ("second order, ", momentum)):
+        if prior is None:
+            continue
+        for proposal in ("bootstrap", "partitioned"):
+            _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, proposal=proposal)
+            print(f"  whole filter, {name}{proposal:<11}: {s['fps']:.1f} frames/s (MPJPE {s['mpjpe_mm']:.1f} mm)")
     prep = centred(test, args.frames)
     rig = capture_rig(4)
     noise = detector_noise(sc)
@@ -102,8 +127,11 @@ def main() -> None:
         "likelihood": lambda: lik.log_likelihood(joints, kp.uv[:, 1], kp.visible[:, 1]),
         "systematic resampling": lambda: resampling.resample(w, rng, "systematic"),
     }
+    if momentum is not None:
+        before = np.repeat(prep.directions[:1], n, axis=0)
+        stages["prior sample (second-order GFMM)"] = lambda: momentum.sample(dirs, rng, previous=before)
     for name, fn in stages.items():
-        print(f"  {name:<26} {best_ms(fn):7.2f} ms per frame")
+        print(f"  {name:<33} {best_ms(fn):7.2f} ms per frame")
 
     print(f"\n== particle efficiency: ESS/N after weighting and MPJPE, {n} particles, 4 cameras, 5 px")
     for name, prior in (("global diffusion", diffusion), ("gfmm", gfmm)):
