@@ -23,12 +23,14 @@ which is as wide as the motion itself.  Choices where nothing prescribes one:
   sum tau_i^2``, clipped to ``[0, 1]`` (no extrapolation beyond constant velocity);
 * ``e`` defaults to 0.25.  The maximum-likelihood weight of the two fitted components on
   the training triples (``reset="fit"``: EM over the weight alone, the components fitted
-  once on all triples) is only 0.03 to 0.05 on the shared corpus, because true velocities
+  once on all triples) is only 0.02 to 0.05 on the shared corpus, because true velocities
   persist; a particle's velocity is noisier than a true one and needs to be forgotten
-  more often.  On two held-out subjects the held-out log-likelihood at 0.25 is within
-  0.2 nats per frame of the fitted weight's, while tracking (100 particles, partitioned,
-  4 cameras) improves by 1 to 4 mm, and on the procedural walk of the demo the fitted
-  weight lets a 50-particle bootstrap filter drift (35 mm against 22 at 0.25);
+  more often.  On three held-out subjects the log-likelihood at 0.25 is within 0.23 nats
+  per frame of the fitted weight's; tracking two held-out subjects (100 particles,
+  partitioned, multiview and occluded, local diffusion, scikit-learn and per-bone GFMM
+  bases) changes by -1.2 to +3.6 mm, better in five of the six cells; and on the
+  procedural walk of the demo the fitted weight lets a 50-particle bootstrap filter
+  drift (34.4 mm against 22.3 at 0.25);
 * a shift by ``A tau`` in tangent coordinates has unit Jacobian, so both terms are
   densities of ``v`` in the convention of :mod:`priors.base` and their mixture is one;
 * with no previous pose (a track's first step) ``tau = 0``.
