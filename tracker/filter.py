@@ -250,9 +250,11 @@ class ParticleFilter:
 
         ``fixed_root`` (the true root, or None) replaces the root after every re-diffusion;
         ``prev_est`` stands in for an estimate that is not finite; ``last`` holds every
-        particle's bone directions one frame earlier and is resampled with it.  Returns
-        ``root``, ``dirs``, ``last``, ``logw`` and a dict like :meth:`_partitioned`'s, whose ``joints`` and
-        ``weights`` are the scored particles before resampling.
+        particle's bone directions one frame earlier and is resampled with it (an
+        annealing layer's re-diffusion moves ``dirs`` only, so it counts as part of the
+        step).  Returns ``root``, ``dirs``, ``last``, ``logw`` and a dict like
+        :meth:`_partitioned`'s, whose ``joints`` and ``weights`` are the scored particles
+        before resampling.
         """
         n = len(dirs)
         joints, ll = self._score(root, dirs, uv, vis, conf)
@@ -296,9 +298,9 @@ class ParticleFilter:
         """One frame of partitioned weighting and resampling (module docstring).
 
         ``last`` holds every particle's bone directions one frame earlier; they move with
-        the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a dict with ``estimate``,
-        ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the proposals ``joints``
-        with their whole-body ``weights`` (for logging).
+        the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a
+        dict with ``estimate``, ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the
+        proposals ``joints`` with their whole-body ``weights`` (for logging).
         """
         n = len(dirs)
         uniform = np.full(n, -np.log(n))
