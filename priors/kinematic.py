@@ -395,6 +395,20 @@ class GFMMPrior:
         u = self._cond.sample(self._pose_coords(poses), rng, infl)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
+    def sample_steps(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One velocity per current pose, ``v ~ p(v | x_n)`` in reduced tangent
+        coordinates (radians per frame), ``(N, D)``: :meth:`sample` without the exp map,
+        and with the same draws (``sample`` is ``exp_x(sample_steps)`` for the same ``rng``
+        state)."""
+        self._check_fitted()
+        poses = self.manifold_.check_points(poses)
+        infl = self._inflation()
+        if self._fast is not None:
+            u = self._fast.sample(np.ascontiguousarray(poses), rng, infl)
+        else:
+            u = self._cond.sample(self._pose_coords(poses), rng, infl)
+        return u / self.velocity_scale
+
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, prune: bool = False) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` (radians per frame), ``(N,)``.
 

@@ -180,7 +180,8 @@ class MomentumPrior:
         keep = ~reset
         if keep.any():
             x = poses[keep]
-            r = self.manifold_.log(self.residual_.sample(x, rng), x)
+            steps = getattr(self.residual_, "sample_steps", None)     # skips an exp and a log
+            r = steps(x, rng) if steps is not None else self.manifold_.log(self.residual_.sample(x, rng), x)
             out[keep] = self.manifold_.exp(self.damping_ * tau[keep] + r, x)
         if reset.any():
             out[reset] = self.first_.sample(poses[reset], rng)

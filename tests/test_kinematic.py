@@ -165,3 +165,20 @@ def test_subsample_is_seeded():
     b = GFMMPrior(m, max_components=4, subsample=0.3, random_state=3).fit(x, y)
     assert a.n_train_ == 450
     np.testing.assert_array_equal(a.means_, b.means_)
+
+
+@pytest.mark.parametrize("covariance", ["block", "full"])      # the compiled and the numpy path
+def test_sample_steps_are_the_velocities_of_sample(covariance):
+    from priors.base import default_manifold
+
+    rng = np.random.default_rng(0)
+    ref = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    m = default_manifold(ref[None])
+    x = m.exp(0.3 * rng.standard_normal((400, m.dim)), np.repeat(ref[None], 400, axis=0))
+    y = m.exp(0.05 * rng.standard_normal((400, m.dim)) + 0.1, x)
+    prior = GFMMPrior(m, max_components=3, covariance=covariance, random_state=0).fit(x, y)
+    assert (prior._fast is not None) == (covariance == "block")
+    a = prior.sample(x[:50], np.random.default_rng(7))
+    v = prior.sample_steps(x[:50], np.random.default_rng(7))
+    np.testing.assert_allclose(m.exp(v, x[:50]), a, atol=1e-9)
+    np.testing.assert_allclose(v, m.log(a, x[:50]), atol=1e-7)
