@@ -260,3 +260,41 @@ def test_momentum_tracks_a_smooth_walk_better():
             kp, init, np.random.default_rng(s), root_truth=(test.rotation, test.translation)).estimates,
             test.positions) for s in range(2)])
     assert err["second"] < err["first"], err
+
+
+def test_loglik_table_scores_first_and_second_order_priors_on_the_same_steps():
+    from tracker.experiments import loglik_table
+
+    subj = make_subject(6)
+    train = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
+             for i, a in enumerate(["walk", "run", "wave"])]
+    test = [prepare(generate(make_subject(7), "walk", 3.0, 30.0, np.random.default_rng(9)), None)]
+    rows, priors, _ = loglik_table(train, test, kinds=["local", "local+momentum"])
+    first, second = rows
+    assert first.n_test == second.n_test == len(pose_triples(test).poses)
+    assert second.method == "Local diffusion + momentum" and priors["local+momentum"].order == 2
+    assert second.test_loglik > first.test_loglik + 5.0
+    te = pose_triples(test)
+    np.testing.assert_allclose(first.test_loglik, np.mean(priors["local"].log_prob(te.poses, te.next_poses)))
+
+
+def test_the_loglik_command_takes_second_order_priors(tmp_path, capsys):
+    import json
+
+    from tracker.cli import main
+
+    out = tmp_path / "ll.json"
+    assert main(["loglik", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors",
+                 "local,local+momentum", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["kind"] for r in rows] == ["local", "local+momentum"]
+    assert rows[1]["test_loglik"] > rows[0]["test_loglik"]
+    assert "Local diffusion + momentum" in capsys.readouterr().out
+
+
+def test_the_loglik_table_refuses_an_unknown_prior_before_fitting():
+    from tracker.experiments import loglik_table
+
+    seq = [prepare(generate(make_subject(6), "walk", 1.0, 30.0, np.random.default_rng(0)), None)]
+    with pytest.raises(ValueError, match="unknown prior 'magic\\+momentum'"):
+        loglik_table(seq, seq, kinds=["local", "magic+momentum"])

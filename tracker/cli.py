@@ -550,7 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
     common_fit(ll)
     ll.add_argument("--train", nargs="+", required=True)
     ll.add_argument("--test", nargs="+", required=True)
-    ll.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"])
+    ll.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"],
+                    help="diffusion, local, gfmm, each optionally with +momentum (second order; "
+                         "then every prior is scored on the steps of pose triples)")
     ll.add_argument("--json", default=None)
     ll.set_defaults(func=cmd_loglik)
 

@@ -3,7 +3,11 @@
 Simo-Serra et al. (MVA 2015, Table 2) compare priors by the mean log-likelihood per frame
 of held-out motion, ``mean_t log p(x_{t+1} | x_t)``, with every density over the same
 velocity coordinates (see :mod:`priors.base`).  :func:`loglik_table` reproduces that
-protocol on any recordings.
+protocol on any recordings.  A kind ending in ``+momentum`` is the second-order prior
+(:class:`priors.momentum.MomentumPrior`, default fallback weight) on the named prior,
+scored as ``log p(x_{t+1} | x_t, x_{t-1})``; with one in the table every prior is fitted
+and scored on the steps of pose triples (each recording's first step left out), so the
+columns stay comparable.
 """
 from __future__ import annotations
 
@@ -16,11 +20,12 @@ import numpy as np
 from priors.diffusion import GaussianDiffusion, LocalDiffusion
 from priors.kinematic import GFMMPrior
 from tracker import body
-from tracker.dataset import PairSet, Prepared, pose_pairs
+from tracker.dataset import PairSet, Prepared, TripleSet, pose_pairs, pose_triples
 
 __all__ = ["PRIOR_KINDS", "make_prior", "fit_prior", "score_prior", "loglik_table", "format_table"]
 
 PRIOR_KINDS = ("diffusion", "local", "gfmm")
+MOMENTUM = "+momentum"
 METHOD_NAMES = {"diffusion": "Global diffusion", "local": "Local diffusion", "gfmm": "GFMM prior"}
 
 
@@ -52,11 +57,17 @@ def fit_prior(kind: str, pairs: PairSet, **params):
     return make_prior(kind, **params).fit(pairs.poses, pairs.next_poses)
 
 
-def score_prior(prior, pairs: PairSet, chunk: int = 4000) -> np.ndarray:
-    """``log p(x_{t+1} | x_t)`` of every pair, in chunks to bound memory: ``(M,)``."""
+def score_prior(prior, pairs: PairSet | TripleSet, chunk: int = 4000) -> np.ndarray:
+    """``log p(x_{t+1} | x_t)`` of every pair, in chunks to bound memory: ``(M,)``; a
+    second-order prior (``order == 2``) scores triples, ``log p(x_{t+1} | x_t, x_{t-1})``."""
+    second = getattr(prior, "order", 1) == 2
+    if second and not hasattr(pairs, "previous_poses"):
+        raise ValueError("a second-order prior scores pose triples, not pairs")
     out = np.empty(len(pairs.poses))
     for i in range(0, len(out), chunk):
-        out[i:i + chunk] = prior.log_prob(pairs.poses[i:i + chunk], pairs.next_poses[i:i + chunk])
+        s = slice(i, i + chunk)
+        extra = {"previous": pairs.previous_poses[s]} if second else {}
+        out[s] = prior.log_prob(pairs.poses[s], pairs.next_poses[s], **extra)
     return out
 
 
@@ -98,22 +109,36 @@ def loglik_table(
     info : dict
         ``dropped_train`` and ``dropped_test``: pairs dropped as implausible steps.
     """
-    tr, te = pose_pairs(train), pose_pairs(test)
+    for kind in kinds:                       # every name before any work
+        if kind.removesuffix(MOMENTUM) not in PRIOR_KINDS:
+            raise ValueError(f"unknown prior {kind!r}; choose from {PRIOR_KINDS}, each optionally "
+                             f"with {MOMENTUM!r}")
+    second = any(k.endswith(MOMENTUM) for k in kinds)
+    tr, te = (pose_triples(train), pose_triples(test)) if second else (pose_pairs(train), pose_pairs(test))
     rows, priors = [], {}
+    params = dict(fps=fps, subsample=subsample, max_components=max_components, covariance=covariance,
+                  seed=seed, verbose=verbose, **gfmm_params)
     for kind in kinds:
+        base = kind.removesuffix(MOMENTUM)
         if log:
-            log(f"fitting {METHOD_NAMES.get(kind, kind)} on {len(tr.poses)} pairs")
+            log(f"fitting {METHOD_NAMES.get(base, base)}{' with momentum' if base != kind else ''} "
+                f"on {len(tr.poses)} {'triples' if second else 'pairs'}")
         t0 = time.perf_counter()
-        prior = fit_prior(kind, tr, fps=fps, subsample=subsample, max_components=max_components,
-                          covariance=covariance, seed=seed, verbose=verbose, **gfmm_params)
+        if base != kind:
+            from priors.momentum import MomentumPrior
+
+            prior = MomentumPrior(make_prior(base, **params)).fit(tr.poses, tr.next_poses, tr.previous_poses)
+        else:
+            prior = make_prior(kind, **params).fit(tr.poses, tr.next_poses)
         secs = time.perf_counter() - t0
         priors[kind] = prior
         n_train = getattr(prior, "n_train_", len(tr.poses))
         rows.append(TableRow(
-            method=METHOD_NAMES.get(kind, kind), kind=kind, n_train=int(n_train), n_test=len(te.poses),
+            method=METHOD_NAMES.get(base, base) + (" + momentum" if base != kind else ""), kind=kind,
+            n_train=int(n_train), n_test=len(te.poses),
             train_loglik=float(np.mean(score_prior(prior, tr))),
             test_loglik=float(np.mean(score_prior(prior, te))),
-            n_clusters=getattr(prior, "n_components_", None), fit_seconds=secs,
+            n_clusters=getattr(getattr(prior, "first_", prior), "n_components_", None), fit_seconds=secs,
         ))
     return rows, priors, {"dropped_train": tr.n_dropped, "dropped_test": te.n_dropped}
 
