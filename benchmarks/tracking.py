@@ -23,10 +23,7 @@ default leaves the environment as it is.
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
