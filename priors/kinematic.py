@@ -383,16 +383,11 @@ class GFMMPrior:
         -------
         ndarray, shape (N, B, 3)
         """
-        self._check_fitted()
-        poses = self.manifold_.check_points(poses)
-        infl = self._inflation()
+        poses, u = self._draw(poses, rng)
         if self._fast is not None:
             from priors.kernels import exp_poses
 
-            poses = np.ascontiguousarray(poses)
-            u = self._fast.sample(poses, rng, infl)
             return exp_poses(poses, u, float(self.velocity_scale), *self._exp_args)
-        u = self._cond.sample(self._pose_coords(poses), rng, infl)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def sample_steps(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -400,14 +395,18 @@ class GFMMPrior:
         coordinates (radians per frame), ``(N, D)``: :meth:`sample` without the exp map,
         and with the same draws (``sample`` is ``exp_x(sample_steps)`` for the same ``rng``
         state)."""
+        return self._draw(poses, rng)[1] / self.velocity_scale
+
+    def _draw(self, poses: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The checked poses and one scaled velocity draw per pose, ``(N, D)``: the draw
+        that :meth:`sample` and :meth:`sample_steps` share."""
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
         infl = self._inflation()
         if self._fast is not None:
-            u = self._fast.sample(np.ascontiguousarray(poses), rng, infl)
-        else:
-            u = self._cond.sample(self._pose_coords(poses), rng, infl)
-        return u / self.velocity_scale
+            poses = np.ascontiguousarray(poses)
+            return poses, self._fast.sample(poses, rng, infl)
+        return poses, self._cond.sample(self._pose_coords(poses), rng, infl)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, prune: bool = False) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` (radians per frame), ``(N,)``.
