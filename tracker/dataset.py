@@ -75,21 +75,8 @@ def pose_pairs(prepared: Iterable[Prepared], max_bone_speed: float = 40.0) -> Pa
     ValueError
         If no pair remains (every recording shorter than two frames).
     """
-    xs, ys, idx = [], [], []
-    dropped = 0
-    for i, p in enumerate(prepared):
-        if len(p.directions) < 2:
-            continue
-        x, y = p.directions[:-1], p.directions[1:]
-        speed = sphere_dist(x, y).max(axis=1) * p.fps
-        ok = speed <= max_bone_speed
-        dropped += int((~ok).sum())
-        xs.append(x[ok])
-        ys.append(y[ok])
-        idx.append(np.full(int(ok.sum()), i))
-    if not xs or sum(len(a) for a in xs) == 0:
-        raise ValueError("no pose pairs: every recording has fewer than two usable frames")
-    return PairSet(np.concatenate(xs), np.concatenate(ys), np.concatenate(idx), dropped)
+    (x, y), idx, dropped = _windows(prepared, 2, max_bone_speed, "pairs")
+    return PairSet(x, y, idx, dropped)
 
 
 @dataclass
@@ -112,22 +99,35 @@ def pose_triples(prepared: Iterable[Prepared], max_bone_speed: float = 40.0) -> 
     ValueError
         If no triple remains (every recording shorter than three frames).
     """
-    ps, xs, ys, idx = [], [], [], []
-    dropped = 0
+    (p, x, y), idx, dropped = _windows(prepared, 3, max_bone_speed, "triples")
+    return TripleSet(p, x, y, idx, dropped)
+
+
+def _windows(prepared: Iterable[Prepared], length: int, max_bone_speed: float, what: str):
+    """Every run of ``length`` consecutive frames whose steps are all plausible (no bone
+    faster than ``max_bone_speed`` radians per second), over all recordings.
+
+    Returns the ``length`` arrays of bone directions (the runs' first frames, their second
+    frames, ...), each ``(M, B, 3)``, the recording index of each run, and how many runs
+    were dropped; ``ValueError`` if none remains.
+    """
+    frames: list[list[np.ndarray]] = [[] for _ in range(length)]
+    idx, dropped = [], 0
     for i, p in enumerate(prepared):
         d = p.directions
-        if len(d) < 3:
+        n = len(d) - length + 1
+        if n < 1:
             continue
-        speed = sphere_dist(d[:-1], d[1:]).max(axis=1) * p.fps
-        ok = (speed[:-1] <= max_bone_speed) & (speed[1:] <= max_bone_speed)
+        step_ok = sphere_dist(d[:-1], d[1:]).max(axis=1) * p.fps <= max_bone_speed
+        ok = np.logical_and.reduce([step_ok[j:j + n] for j in range(length - 1)])
         dropped += int((~ok).sum())
-        ps.append(d[:-2][ok])
-        xs.append(d[1:-1][ok])
-        ys.append(d[2:][ok])
+        for j in range(length):
+            frames[j].append(d[j:j + n][ok])
         idx.append(np.full(int(ok.sum()), i))
-    if not xs or sum(len(a) for a in xs) == 0:
-        raise ValueError("no pose triples: every recording has fewer than three usable frames")
-    return TripleSet(np.concatenate(ps), np.concatenate(xs), np.concatenate(ys), np.concatenate(idx), dropped)
+    if sum(len(a) for a in frames[0]) == 0:
+        count = {2: "two", 3: "three"}.get(length, str(length))
+        raise ValueError(f"no pose {what}: every recording has fewer than {count} usable frames")
+    return [np.concatenate(f) for f in frames], np.concatenate(idx), dropped
 
 
 def select_subjects(sequences: Seq, subjects: Seq[str] | None, what: str = "subjects") -> list:
