@@ -175,13 +175,11 @@ def _named_prior(kind, args):
     return make_prior(kind, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
 
 
-MOMENTUM = "+momentum"
-
-
 def _check_prior_name(name: str, what: str) -> None:
     """A prior name: one of :data:`PRIOR_CHOICES`, optionally with ``+momentum``."""
-    base = name[:-len(MOMENTUM)] if name.endswith(MOMENTUM) else name
-    if base not in PRIOR_CHOICES:
+    from tracker.experiments import MOMENTUM
+
+    if name.removesuffix(MOMENTUM) not in PRIOR_CHOICES:
         raise ValueError(f"{what}: unknown prior {name!r}; choose from {PRIOR_CHOICES}, "
                          f"each optionally with {MOMENTUM!r} (a second-order prior)")
 
@@ -189,20 +187,17 @@ def _check_prior_name(name: str, what: str) -> None:
 def _fit_named_prior(kind, train, args, log=_info):
     """Fit a prior by name on prepared recordings: on their pose pairs, or, for a name
     ending in ``+momentum``, as a :class:`priors.momentum.MomentumPrior` on their pose
-    triples with the named prior as its base."""
+    triples with the named prior as its base (:func:`tracker.experiments.fit_named`)."""
     from tracker.dataset import pose_pairs, pose_triples
+    from tracker.experiments import MOMENTUM, fit_named
 
     if kind.endswith(MOMENTUM):
-        from priors.momentum import MomentumPrior
-
-        base = kind[:-len(MOMENTUM)]
-        tr = pose_triples(train)
-        log(f"fitting {base} with momentum on {len(tr.poses)} pose triples")
-        return MomentumPrior(_named_prior(base, args), reset=args.momentum_reset).fit(
-            tr.poses, tr.next_poses, tr.previous_poses)
-    pairs = pose_pairs(train)
-    log(f"fitting {kind} on {len(pairs.poses)} pose pairs")
-    return _named_prior(kind, args).fit(pairs.poses, pairs.next_poses)
+        data = pose_triples(train)
+        log(f"fitting {kind.removesuffix(MOMENTUM)} with momentum on {len(data.poses)} pose triples")
+    else:
+        data = pose_pairs(train)
+        log(f"fitting {kind} on {len(data.poses)} pose pairs")
+    return fit_named(kind, data, lambda name: _named_prior(name, args), args.momentum_reset)
 
 
 def _inflate(priors, args) -> None:

@@ -22,7 +22,8 @@ from priors.kinematic import GFMMPrior
 from tracker import body
 from tracker.dataset import PairSet, Prepared, TripleSet, pose_pairs, pose_triples
 
-__all__ = ["PRIOR_KINDS", "make_prior", "fit_prior", "score_prior", "loglik_table", "format_table"]
+__all__ = ["PRIOR_KINDS", "MOMENTUM", "make_prior", "fit_prior", "fit_named", "score_prior", "loglik_table",
+           "format_table"]
 
 PRIOR_KINDS = ("diffusion", "local", "gfmm")
 MOMENTUM = "+momentum"
@@ -55,6 +56,18 @@ def make_prior(kind: str, fps: float | None = None, subsample: float = 1.0,
 def fit_prior(kind: str, pairs: PairSet, **params):
     """Fit a prior of ``kind`` on pose pairs."""
     return make_prior(kind, **params).fit(pairs.poses, pairs.next_poses)
+
+
+def fit_named(kind: str, data: PairSet | TripleSet, make_base: Callable, reset: float | str = 0.25):
+    """Fit the prior named ``kind`` on ``data``: ``make_base(kind)`` on its pairs, or, for a
+    name ending in :data:`MOMENTUM`, a :class:`priors.momentum.MomentumPrior` with fallback
+    weight ``reset`` on ``make_base(base name)``, fitted on its triples."""
+    base = kind.removesuffix(MOMENTUM)
+    if base == kind:
+        return make_base(kind).fit(data.poses, data.next_poses)
+    from priors.momentum import MomentumPrior
+
+    return MomentumPrior(make_base(base), reset=reset).fit(data.poses, data.next_poses, data.previous_poses)
 
 
 def score_prior(prior, pairs: PairSet | TripleSet, chunk: int = 4000) -> np.ndarray:
@@ -124,12 +137,7 @@ def loglik_table(
             log(f"fitting {METHOD_NAMES.get(base, base)}{' with momentum' if base != kind else ''} "
                 f"on {len(tr.poses)} {'triples' if second else 'pairs'}")
         t0 = time.perf_counter()
-        if base != kind:
-            from priors.momentum import MomentumPrior
-
-            prior = MomentumPrior(make_prior(base, **params)).fit(tr.poses, tr.next_poses, tr.previous_poses)
-        else:
-            prior = make_prior(kind, **params).fit(tr.poses, tr.next_poses)
+        prior = fit_named(kind, tr, lambda name: make_prior(name, **params))
         secs = time.perf_counter() - t0
         priors[kind] = prior
         n_train = getattr(prior, "n_train_", len(tr.poses))
