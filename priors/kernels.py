@@ -11,7 +11,12 @@ rounding (tests compare them).
 
 Loops marked ``parallel`` split the points over numba's threads (``NUMBA_NUM_THREADS``,
 by default one per core).  Every point is computed on its own from inputs drawn before
-the loop, so results do not depend on the thread count.  Compiled code is cached beside
+the loop, so results do not depend on the thread count.  Each is also compiled serial,
+and calls with fewer than :data:`SERIAL_BELOW` points run on the calling thread: waking
+the threads for a hundred particles costs more than the loop, and when the other cores
+are busy (parallel experiments, other jobs) every parallel region waits for a time slice
+of each thread (a factored prior's density of 100 particles took 27 ms that way against
+7 ms serial, with one core busy elsewhere).  Compiled code is cached beside
 the module (``cache=True``); the first call in a fresh checkout compiles (seconds).
 
 Conventions shared by the kernels (all arrays C-contiguous ``float64`` / ``int64``):
@@ -33,7 +38,9 @@ so the mass left out is below ``K exp(-margin)`` relative to the largest weight.
 """
 from __future__ import annotations
 
+import functools
 import math
+import types
 
 import numpy as np
 from numba import njit, prange
@@ -42,6 +49,29 @@ __all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", 
            "exp_poses", "log_poses", "logsumexp_rows"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
+
+#: Calls of a parallel kernel with fewer points than this run its serial build.
+SERIAL_BELOW = 256
+
+
+def _parallel(f):
+    """Compile ``f`` with ``parallel=True`` and without; the returned function calls the
+    serial build when its first argument has fewer than :data:`SERIAL_BELOW` rows.
+
+    The serial build is compiled from a copy of ``f`` under another name, so the two
+    builds have their own entries in numba's on-disk cache.
+    """
+    par = njit(cache=True, parallel=True)(f)
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
+    g.__qualname__ = f.__qualname__ + "_serial"
+    ser = njit(cache=True)(g)
+
+    @functools.wraps(f)
+    def call(*args):
+        return (ser if args[0].shape[0] < SERIAL_BELOW else par)(*args)
+
+    call.parallel, call.serial = par, ser
+    return call
 
 
 def _ratio_series(n_terms: int) -> tuple[float, ...]:
@@ -268,7 +298,7 @@ def _lse(a, m):
     return top + math.log(s)
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def pose_log_weights(x, coef, margin, base, mu, e, ab, bstart, pd, po, swap):
     """Normalised ``log pi_k(x)`` of every point, ``-inf`` where pruned: ``(N, K)``."""
     n, kk = x.shape[0], base.shape[0]
@@ -290,7 +320,7 @@ def pose_log_weights(x, coef, margin, base, mu, e, ab, bstart, pd, po, swap):
     return out
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def sample_block(x, coef, unif, z, margin, base, mu, e, ab, bstart, pd, po, swap,
                  mean_u, gd, go, cd, co):
     """One ``u`` per point from its conditional mixture: ``(N, D)``.
@@ -340,7 +370,7 @@ def _mixture_term(k, ui, l, mean_u, gd, go, qd, qo, swap, res):
     return -0.5 * _sq_pair(k, res, qd, qo, swap)
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def log_prob_block(x, u, coef, margin, base, mu, e, ab, bstart, pd, po, swap,
                    mean_u, gd, go, qd, qo, logdet_c):
     """``log p(u | x)`` per point over the components the pose bound keeps: ``(N,)``.
@@ -457,7 +487,7 @@ def _exp_bone(xb, t0, t1, t2, out):
     out[2] = y2 * nrm
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def exp_poses(x, v, scale, reference, basis, rows, cols, vals):
     """``exp_x(v / scale)`` for points ``x (N, B, 3)`` and reduced coordinates ``v (N, D)``.
 
@@ -496,7 +526,7 @@ def _asin_series(n_terms: int) -> tuple[float, ...]:
 _ASIN = _asin_series(9)             # s < 0.1: the next term is below 1e-19
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def log_poses(x, y, scale, reference, basis, src):
     """``scale * log_x(y)`` in reduced coordinates: ``(N, D)``.
 
@@ -549,7 +579,7 @@ def log_poses(x, y, scale, reference, basis, src):
     return out
 
 
-@njit(cache=True, parallel=True)
+@_parallel
 def logsumexp_rows(a):
     """``log sum_k exp(a[i, k])`` per row of ``a (n, K)``: ``(n,)``."""
     n, kk = a.shape

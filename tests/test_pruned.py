@@ -161,3 +161,23 @@ def test_results_do_not_depend_on_the_thread_count():
         numba.set_num_threads(before)
     np.testing.assert_array_equal(one, many)
     np.testing.assert_array_equal(lp_one, lp_many)
+
+
+def test_serial_and_parallel_builds_agree():
+    """Below ``SERIAL_BELOW`` points the kernels run serial; both builds give the same
+    numbers (every point is computed on its own), for scores, samples and the maps."""
+    from priors import kernels
+
+    rng = np.random.default_rng(11)
+    p, m, mu_x, covs = random_prior(rng, k=12)
+    n = 2 * kernels.SERIAL_BELOW - 2          # whole: the parallel build; halves: the serial one
+    x = m.exp(0.3 * rng.normal(size=(n, m.dim)), np.broadcast_to(m.reference, (n, 14, 3)))
+    y = m.exp(0.05 * rng.normal(size=(n, m.dim)), x)
+    whole = p.log_prob(x, y, prune=True)
+    halves = np.concatenate([p.log_prob(x[:n // 2], y[:n // 2], prune=True),
+                             p.log_prob(x[n // 2:], y[n // 2:], prune=True)])
+    np.testing.assert_array_equal(whole, halves)
+    v = 0.1 * rng.normal(size=(n, m.dim))
+    np.testing.assert_array_equal(kernels.exp_poses.parallel(x, v, 1.0, *p._exp_args),
+                                  kernels.exp_poses.serial(x, v, 1.0, *p._exp_args))
+    assert kernels.exp_poses(x[:3], v[:3], 1.0, *p._exp_args).shape == (3, 14, 3)
