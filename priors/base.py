@@ -19,6 +19,22 @@ A *second-order* prior, ``p(x_{t+1} | x_t, x_{t-1})``, says so with the class at
 (:class:`priors.momentum.MomentumPrior`); its ``fit`` takes pose triples.  The particle
 filter keeps every particle's previous directions for it.  First-order priors need no
 ``order`` attribute.
+
+*Local evaluation.*  A prior whose density is a product of factors over groups of bones
+(diffusion, per-bone mixtures), or a mixture of a few such products (momentum on one),
+may also offer
+
+    log_prob_parts(poses, next_poses, bones=None[, previous=...]) -> (N, C)
+    combine_parts(parts) -> (N,)
+
+``parts[:, c]`` is the sum of component ``c``'s log-factors that involve any of ``bones``
+(all of them for ``None``), so ``combine_parts(log_prob_parts(x, y))`` is
+``log_prob(x, y)``, and for ``y'`` equal to ``y`` but at ``bones``,
+``log_prob(x, y') = combine_parts(P - log_prob_parts(x, y, bones) + log_prob_parts(x, y',
+bones))`` with ``P = log_prob_parts(x, y)``.  A sampler that changes one bone at a time
+(the particle filter's moves) then evaluates one factor instead of the body.
+:func:`log_prob_parts` and :func:`combine_parts` give every prior that form, a prior
+without it being one factor over all bones.
 """
 from __future__ import annotations
 
@@ -29,7 +45,8 @@ import numpy as np
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
 __all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
-           "manifold_state", "manifold_from_state"]
+           "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
+           "coordinates_of"]
 
 
 @runtime_checkable
@@ -119,3 +136,33 @@ def manifold_from_state(arrays, names) -> BoneSpheres:
     """Inverse of :func:`manifold_state`."""
     return BoneSpheres(np.asarray(arrays["manifold_reference"]), np.asarray(arrays["manifold_basis"]),
                        np.asarray(arrays["manifold_coords"]), names=tuple(names))
+
+
+def has_parts(prior) -> bool:
+    """Whether ``prior`` evaluates its factors locally (module docstring)."""
+    return callable(getattr(prior, "log_prob_parts", None)) and callable(getattr(prior, "combine_parts", None))
+
+
+def log_prob_parts(prior, poses, next_poses, bones=None, previous=None) -> np.ndarray:
+    """``prior.log_prob_parts`` where it exists, else the whole density as one part:
+    ``(N, C)`` (module docstring)."""
+    second = getattr(prior, "order", 1) == 2
+    if has_parts(prior):
+        if second:
+            return np.asarray(prior.log_prob_parts(poses, next_poses, bones, previous=previous), float)
+        return np.asarray(prior.log_prob_parts(poses, next_poses, bones), float)
+    if second:
+        return np.asarray(prior.log_prob(poses, next_poses, previous=previous), float)[:, None]
+    return np.asarray(prior.log_prob(poses, next_poses), float)[:, None]
+
+
+def combine_parts(prior, parts: np.ndarray) -> np.ndarray:
+    """``prior.combine_parts`` where it exists, else the one part: ``(N,)``."""
+    return np.asarray(prior.combine_parts(parts), float) if has_parts(prior) else parts[:, 0]
+
+
+def coordinates_of(m: BoneSpheres, bones) -> np.ndarray:
+    """The reduced coordinates of ``bones`` (all for ``None``): indices into ``(D,)``."""
+    if bones is None:
+        return np.arange(m.dim)
+    return np.flatnonzero(np.isin(m.coordinate_bones, np.asarray(bones, dtype=int)))

@@ -19,7 +19,8 @@ import numpy as np
 from pathlib import Path
 from typing import Sequence
 
-from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import (check_pairs, checked_inflation, coordinates_of, manifold_from_state, manifold_state,
+                         resolve_manifold)
 from priors.manifold import BoneSpheres
 
 __all__ = ["GaussianDiffusion", "LocalDiffusion"]
@@ -83,6 +84,21 @@ class _Diffusion:
         sigma = self._sigma()
         z = v / sigma
         return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * v.shape[-1] * _LOG_2PI
+
+    def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
+        """The coordinates of ``bones`` only: ``(N, 1)`` (local form, :mod:`priors.base`)."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        cols = coordinates_of(self.manifold_, bones)
+        v = self.manifold_.log(next_poses, poses)[:, cols]
+        sigma = self._sigma()[cols]
+        z = v / sigma
+        out = -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * cols.size * _LOG_2PI
+        return out[:, None]
+
+    @staticmethod
+    def combine_parts(parts: np.ndarray) -> np.ndarray:
+        return parts[:, 0]
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""

@@ -138,6 +138,22 @@ class FactoredGFMM:
             prior.inflation = checked_inflation(self.inflation)
         return sum(prior.log_prob(poses[:, g], next_poses[:, g]) for g, prior in self.parts_)
 
+    def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
+        """The groups holding any of ``bones`` only: ``(N, 1)`` (local form, :mod:`priors.base`)."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        wanted = None if bones is None else set(np.asarray(bones, dtype=int).tolist())
+        out = np.zeros(poses.shape[0])
+        for g, prior in self.parts_:
+            if wanted is None or wanted.intersection(g):
+                prior.inflation = checked_inflation(self.inflation)
+                out += prior.log_prob(poses[:, g], next_poses[:, g])
+        return out[:, None]
+
+    @staticmethod
+    def combine_parts(parts: np.ndarray) -> np.ndarray:
+        return parts[:, 0]
+
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         return float(np.mean(self.log_prob(poses, next_poses)))
 

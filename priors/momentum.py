@@ -44,7 +44,7 @@ import copy
 
 import numpy as np
 
-from priors.base import check_pairs, checked_inflation, resolve_manifold
+from priors.base import check_pairs, checked_inflation, log_prob_parts, resolve_manifold
 
 __all__ = ["MomentumPrior", "fit_damping", "fit_mixing_weight"]
 
@@ -204,9 +204,30 @@ class MomentumPrior:
         finally:
             self._set_inflation()
 
+    def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None,
+                       previous: np.ndarray | None = None) -> np.ndarray:
+        """The two components' factors that involve ``bones``: ``(N, 2)``, momentum then
+        first order (local form, :mod:`priors.base`; a base prior without it counts as
+        one factor over every bone).  The residual step ``v - A tau`` of a bone depends
+        on that bone alone (``A`` is diagonal), so the factors are the base prior's."""
+        self._check_fitted()
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        v = self.manifold_.log(next_poses, poses)
+        moved = self.manifold_.exp(v - self.damping_ * self._tau(poses, previous), poses)
+        parts = [log_prob_parts(self.residual_, poses, moved, bones), log_prob_parts(self.first_, poses, next_poses, bones)]
+        if any(p.shape[1] != 1 for p in parts):
+            raise ValueError("MomentumPrior.log_prob_parts needs a base prior with one-column parts")
+        return np.concatenate(parts, axis=1)
+
+    def combine_parts(self, parts: np.ndarray) -> np.ndarray:
+        """``log p`` from the two components' totals ``(N, 2)``: ``(N,)``."""
+        return self._mix(parts[:, 0], parts[:, 1])
+
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
         """``log p(v | x, tau)`` in reduced tangent coordinates, ``(N,)``."""
-        lm, lf = self.component_log_probs(poses, next_poses, previous)
+        return self._mix(*self.component_log_probs(poses, next_poses, previous))
+
+    def _mix(self, lm: np.ndarray, lf: np.ndarray) -> np.ndarray:
         e = self.reset_
         if e <= 0:
             return lm

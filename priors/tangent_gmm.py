@@ -105,6 +105,23 @@ class TangentGMMPrior:
             out += cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
         return out
 
+    def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
+        """The groups holding a coordinate of ``bones`` only: ``(N, 1)`` (local form,
+        :mod:`priors.base`)."""
+        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        u = self.velocity_scale * self.manifold_.log(next_poses, poses)
+        cb = self.manifold_.coordinate_bones
+        wanted = None if bones is None else np.asarray(bones, dtype=int)
+        out = np.zeros(poses.shape[0])
+        for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
+            if wanted is None or np.isin(cb[g], wanted).any():
+                out += len(g) * np.log(self.velocity_scale) + cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
+        return out[:, None]
+
+    @staticmethod
+    def combine_parts(parts: np.ndarray) -> np.ndarray:
+        return parts[:, 0]
+
     @property
     def n_components_(self) -> int:
         return int(sum(c.n_components for _, c in self.parts_))

@@ -52,6 +52,7 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--inflation", "0"], "inflation"),
     (["--proposal", "partitioned", "--anneal", "2"], "does not combine"),
     (["--anneal", "-1"], "--anneal"),
+    (["--moves", "-1"], "--moves"),
     (["--prior", "local+moment"], "+momentum"),
     (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
 ])
@@ -186,3 +187,19 @@ def test_second_order_priors_side_by_side(tmp_path, sequence, capsys):
                  "--frames", "8", "--momentum-reset", "fit", "--json", str(rec)]) == 0
     assert "with momentum" in capsys.readouterr().err
     assert np.isfinite(json.loads(rec.read_text())["mpjpe_mm"])
+
+
+def test_track_and_compare_with_moves(tmp_path, sequence, capsys):
+    rec = tmp_path / "m.json"
+    assert main(["track", str(sequence), "--prior", "local", "--particles", "30", "--frames", "12",
+                 "--proposal", "partitioned", "--moves", "2", "--json", str(rec)]) == 0
+    assert "moves: 2 sweeps per frame, acceptance" in capsys.readouterr().out
+    got = json.loads(rec.read_text())
+    assert 0.0 < got["move_acceptance"] < 1.0
+    out = tmp_path / "cmp"
+    assert main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors", "local",
+                 "--particles", "20", "--scenarios", "multiview", "--seeds", "1", "--frames", "6",
+                 "--max-test", "1", "--moves", "1", "--jobs", "2", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["config"]["moves"] == 1
+    assert all(0.0 < r["move_acceptance"] < 1.0 for r in res["runs"])

@@ -236,3 +236,87 @@ def test_partitioned_tracks_with_the_root_model(setup):
                for s in range(3)] for p in ("bootstrap", "partitioned")}
     assert np.mean(err["partitioned"]) < 25.0, err
     assert np.mean(err["partitioned"]) < np.mean(err["bootstrap"]), err
+
+
+# -- Metropolis-Hastings moves -------------------------------------------------------------
+def _blind(kp):
+    """The detections with nothing visible: the likelihood is flat."""
+    return type(kp)(kp.uv, np.zeros_like(kp.visible))
+
+
+def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
+    """With nothing seen the target is the prior itself: particles drawn from it stay
+    distributed as it after several sweeps (a kernel without the prior's ratio would
+    widen them by the random walk's variance: steps of 1.5 sigma, five sweeps)."""
+    prior, test, kp, lik, root = setup
+    n, m = 4000, prior.manifold_
+    pf = ParticleFilter(prior, lik, body.BodyModel(test.lengths), n, moves=5)
+    pf._blocks = pf._move_blocks()
+    rng = np.random.default_rng(0)
+    x0 = np.repeat(test.directions[10][None], n, axis=0)
+    dirs = prior.sample(x0, rng)
+    from tracker.root import RootState
+    state = RootState.repeat(test.rotation[10], test.translation[10], n)
+    blind = _blind(kp)
+    steps = np.array([1.5 * np.mean(prior.sigma_[cols]) for _, cols, _ in pf._blocks])
+    moved, _, ll, rate = pf._move(state, dirs, np.concatenate([x0, x0], axis=-1), np.full(n, -np.log(n)),
+                                  blind.uv[:, 11], blind.visible[:, 11], None, rng, steps)
+    assert np.all(ll == 0.0)
+    assert np.all((rate > 0.05) & (rate < 0.95))       # the chain moved
+    v = m.log(moved, x0)
+    ratio = np.std(v, axis=0) / prior.sigma_
+    assert np.all(np.abs(ratio - 1.0) < 0.08), ratio
+    assert abs(np.mean(ratio) - 1.0) < 0.02
+    assert np.max(np.abs(np.mean(v, axis=0) / prior.sigma_)) < 0.08
+    assert np.mean(np.abs(m.log(moved, dirs)) > 0) > 0.5   # most particles did move
+
+
+def test_moves_lower_the_error_with_few_particles(setup):
+    """30 particles of a blind random walk: the bootstrap filter loses the body, moves
+    towards the posterior keep it (119 / 136 mm without, 65 / 59 with five sweeps)."""
+    truth = setup[1].positions
+    plain = [mpjpe(_run(setup, seed=s, n=30, guided=False).estimates, truth) for s in range(2)]
+    moved = [mpjpe(_run(setup, seed=s, n=30, guided=False, moves=5).estimates, truth) for s in range(2)]
+    assert max(moved) < 0.7 * min(plain), (plain, moved)
+
+
+def test_move_steps_adapt_to_the_acceptance_asked_for(setup):
+    res = _run(setup, n=50, guided=False, proposal="partitioned", moves=1, move_acceptance=0.3)
+    assert res.acceptance.shape == (len(setup[1].positions), 12)
+    assert np.all(np.isnan(res.acceptance[0]))
+    late = res.acceptance[len(res.acceptance) // 2:]
+    assert 0.15 < np.mean(late) < 0.45
+    assert _run(setup, n=20, guided=False).acceptance.shape[1] == 0
+
+
+def test_moves_with_a_second_order_prior_are_reproducible(setup):
+    from priors.momentum import MomentumPrior
+    from tracker.dataset import pose_triples
+
+    prior, test, kp, lik, root = setup
+    subj = make_subject(1)
+    train = [prepare(generate(subj, a, 6.0, 30.0, np.random.default_rng(i)), None)
+             for i, a in enumerate(["walk", "run", "wave"])]
+    tr = pose_triples(train)
+    mom = MomentumPrior(LocalDiffusion(body.fitted_pose_manifold)).fit(tr.poses, tr.next_poses, tr.previous_poses)
+    init = InitialState.from_decomposition(test.rotation, test.translation, test.directions)
+    rt = (test.rotation, test.translation)
+    runs = [ParticleFilter(mom, lik, body.BodyModel(test.lengths), 40, moves=1, proposal="partitioned")
+            .run(kp, init, np.random.default_rng(s), root_truth=rt) for s in (1, 1, 2)]
+    np.testing.assert_array_equal(runs[0].estimates, runs[1].estimates)
+    assert np.abs(runs[0].estimates - runs[2].estimates).max() > 1e-6
+    assert np.all(np.isfinite(runs[0].estimates))
+    assert 0.1 < np.nanmean(runs[0].acceptance) < 0.6
+
+
+def test_moves_bad_input(setup):
+    prior, test, kp, lik, root = setup
+    b = body.BodyModel(test.lengths)
+    with pytest.raises(ValueError, match="moves must be"):
+        ParticleFilter(prior, lik, b, 10, moves=-1)
+    with pytest.raises(ValueError, match="move_acceptance"):
+        ParticleFilter(prior, lik, b, 10, moves=1, move_acceptance=1.0)
+    with pytest.raises(ValueError, match="log_prob"):
+        ParticleFilter(GuidedPrior(test.directions, prior.manifold_), lik, b, 10, moves=1)
+    with pytest.raises(ValueError, match="per_keypoint"):
+        ParticleFilter(prior, type("L", (), {"log_likelihood": lik.log_likelihood})(), b, 10, moves=1)

@@ -298,12 +298,14 @@ def cmd_track(args) -> int:
         prep, prior, _scenario_from_args(args), args.particles, seed=args.seed, root=args.root,
         root_model=root_model, anneal_layers=args.anneal, max_frames=n_frames, rig=rig,
         keypoints=keypoints, rrd=rrd, log_particles=args.log_particles, proposal=args.proposal,
-        progress=_progress_bar(f"tracking {prep.name}"))
+        moves=args.moves, progress=_progress_bar(f"tracking {prep.name}"))
     print(f"{prep.name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}")
     print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
     per = " per group of bones" if args.proposal == "partitioned" else ""
     print(f"  ESS{per} mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
           f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
+    if args.moves:
+        print(f"  moves: {args.moves} sweeps per frame, acceptance {summary['move_acceptance']:.2f}")
     print(f"  speed {summary['fps']:.1f} frames/s")
     if rrd:
         print(f"wrote {rrd}")
@@ -328,7 +330,8 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
 
     run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
-             proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation)
+             proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
+             moves=args.moves)
     config.pop("_root_model", None)
     return write_outputs(rows, out_dir, config)
 
@@ -364,7 +367,7 @@ def _tune(priors, validation, grid, args, config) -> dict:
     chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
                                   root=args.root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
-                                  jobs=args.jobs, on_result=tick)
+                                  moves=args.moves, jobs=args.jobs, on_result=tick)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
     config["validation"] = {
         "recordings": [v.name for v in validation], "particles": args.tune_particles, "grid": grid,
@@ -422,6 +425,7 @@ def cmd_compare(args) -> int:
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
               "root": args.root, "seeds": args.seeds, "anneal": args.anneal, "proposal": args.proposal,
+              "moves": args.moves,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(getattr(p, "first_", p), "n_components_", None)
@@ -471,14 +475,15 @@ def cmd_demo(args) -> int:
     args.scenarios, args.seeds, args.root, args.jobs = ["multiview"], 1, "known", 1
     summary = _run_comparison(priors, [test], args, out_dir,
                               {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
-                               "proposal": args.proposal,
+                               "proposal": args.proposal, "moves": args.moves,
                                "scenario": SCENARIOS["multiview"].__dict__})
     print(f"Tracking {test.name} ({args.frames} frames, 4 cameras, known root), MPJPE in mm:\n"
           + markdown_table(summary) + "\n")
     rrd = out_dir / "gfmm_tracking.rrd"
     n_rrd = max(args.particles)
     _, s = track_prepared(test, priors["gfmm"], SCENARIOS["multiview"], n_rrd, seed=args.seed,
-                          max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal)
+                          max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal,
+                          moves=args.moves)
     print(f"GFMM with {n_rrd} particles: MPJPE {s['mpjpe_mm']:.1f} mm, {s['fps']:.0f} frames/s")
     print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}")
     print(f"open the recording with: rerun {rrd}")
@@ -556,6 +561,10 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap",
                        help="bootstrap: weight whole bodies; partitioned: weight and resample each "
                             "bone by its own keypoints, outward from the torso")
+        q.add_argument("--moves", type=int, default=0,
+                       help="Metropolis-Hastings sweeps over the bones per frame after resampling "
+                            "(resample-move: particles spread over the posterior; see "
+                            "tracker.filter.ParticleFilter._move); default 0")
         q.add_argument("--inflation", type=float, default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
@@ -624,6 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bootstrap or partitioned (see kinetrack track --help)")
     demo.add_argument("--inflation", type=float, default=None,
                       help="variance multiplier of every prior's velocity distribution (default 1)")
+    demo.add_argument("--moves", type=int, default=0,
+                      help="Metropolis-Hastings sweeps per frame (see kinetrack track --help)")
     demo.set_defaults(func=cmd_demo)
 
     return p
@@ -639,6 +650,8 @@ def main(argv=None) -> int:
             checked_inflation(args.inflation)          # before any work
         if getattr(args, "momentum_reset", None) is not None:
             args.momentum_reset = _reset(args.momentum_reset)          # before any work
+        if getattr(args, "moves", 0) < 0:
+            raise ValueError(f"--moves must be >= 0, got {args.moves}")
         if getattr(args, "anneal", 0) < 0:
             raise ValueError(f"--anneal must be >= 0, got {args.anneal}")
         if getattr(args, "proposal", None) == "partitioned" and getattr(args, "anneal", 0) > 0:

@@ -49,6 +49,15 @@ group's best; the reported ESS is the mean over the groups of each group's ESS, 
 log-evidence increment the sum of the groups' (exact under that factorisation).  Every
 frame ends resampled.
 
+**Moves** (``moves > 0``; resample-move, Gilks and Berzuini 2001).  Resampling copies
+the few particles the likelihood keeps, so after it the cloud holds a handful of
+distinct poses.  After the frame's weighting and resampling, every particle's bone
+directions are moved by Metropolis-Hastings sweeps that leave its target, likelihood
+times prior given the particle's own past, invariant (:meth:`ParticleFilter._move`):
+the weights stay valid and the copies spread over the posterior.  This is where a prior
+acts beyond proposing: every move is accepted by likelihood *times prior density*.  The
+estimate is then the weighted mean of the moved particles.
+
 **Degenerate frames.**  If every new log-weight is zero, NaN or -inf (every detection
 missing or absurd), the frame keeps the previous weights, the estimate carries the
 particles forward, and the frame is marked degenerate; no NaN ever reaches an estimate.
@@ -62,7 +71,7 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.special import logsumexp
 
-from tracker.body import BodyModel, partition_stages
+from tracker.body import BONE_CHILDREN, BodyModel, descendants, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState
 from tracker import resampling
 
@@ -112,6 +121,8 @@ class TrackResult:
     seconds : (T,) wall time per frame
     n_resamples : int
     n_particles : int
+    acceptance : (T, moves) acceptance rate of every bone's move per frame (NaN at frame
+        0, which is not moved; no columns without moves)
     """
 
     estimates: np.ndarray
@@ -122,6 +133,7 @@ class TrackResult:
     seconds: np.ndarray
     n_resamples: int
     n_particles: int
+    acceptance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def fps(self) -> float:
@@ -161,6 +173,12 @@ class ParticleFilter:
         Weight whole particles, or each group of bones by its own keypoints (module
         docstring).  ``"partitioned"`` needs a likelihood with ``per_keypoint`` and does
         not combine with annealing.
+    moves : int
+        Metropolis-Hastings sweeps per frame after the weighting and resampling
+        (resample-move, see :meth:`_move`); 0: none.  Needs a prior with ``log_prob``
+        and a likelihood with ``per_keypoint``.
+    move_acceptance : float
+        Acceptance rate the random-walk step of every bone is adapted to, frame by frame.
     """
 
     def __init__(
@@ -177,6 +195,8 @@ class ParticleFilter:
         anneal_sigma: float = 0.02,
         root_model: ConstantVelocityRoot | None = None,
         proposal: str = "bootstrap",
+        moves: int = 0,
+        move_acceptance: float = 0.3,
     ) -> None:
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be at least 1, got {n_particles}")
@@ -195,6 +215,16 @@ class ParticleFilter:
             if not callable(getattr(likelihood, "per_keypoint", None)):
                 raise ValueError("the partitioned proposal needs a likelihood with per_keypoint "
                                  "(joints, uv, visible, confidence) -> (N, C, J)")
+        if int(moves) < 0:
+            raise ValueError(f"moves must be >= 0, got {moves}")
+        if not 0.0 < move_acceptance < 1.0:
+            raise ValueError(f"move_acceptance must be in (0, 1), got {move_acceptance}")
+        if int(moves) > 0:
+            if not callable(getattr(prior, "log_prob", None)) or getattr(prior, "manifold_", None) is None:
+                raise ValueError("moves need a fitted prior with log_prob and manifold_")
+            if not callable(getattr(likelihood, "per_keypoint", None)):
+                raise ValueError("moves need a likelihood with per_keypoint "
+                                 "(joints, uv, visible, confidence) -> (N, C, J)")
         self.prior = prior
         self.likelihood = likelihood
         self.body = body
@@ -207,6 +237,8 @@ class ParticleFilter:
         self.anneal_sigma = anneal_sigma
         self.root_model = root_model
         self.proposal = proposal
+        self.moves = int(moves)
+        self.move_acceptance = float(move_acceptance)
         self._stages = partition_stages()
 
     # -- pieces -------------------------------------------------------------------
@@ -250,7 +282,8 @@ class ParticleFilter:
 
         ``fixed_root`` (the true root, or None) replaces the root after every re-diffusion;
         ``prev_est`` stands in for an estimate that is not finite; ``last`` holds every
-        particle's bone directions one frame earlier and is resampled with it (an
+        particle's bone directions of the two frames before, ``(N, B, 6)``, and is
+        resampled with it (an
         annealing layer's re-diffusion moves ``dirs`` only, so it counts as part of the
         step).  Returns ``root``, ``dirs``, ``last``, ``logw`` and a dict like
         :meth:`_partitioned`'s, whose ``joints`` and ``weights`` are the scored particles
@@ -297,8 +330,8 @@ class ParticleFilter:
     def _partitioned(self, root: RootState, dirs, last, logw, uv, vis, conf, rng):
         """One frame of partitioned weighting and resampling (module docstring).
 
-        ``last`` holds every particle's bone directions one frame earlier; they move with
-        the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a
+        ``last`` holds every particle's bone directions of the two frames before,
+        ``(N, B, 6)``; they move with the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a
         dict with ``estimate``, ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the
         proposals ``joints`` with their whole-body ``weights`` (for logging).
         """
@@ -351,6 +384,81 @@ class ParticleFilter:
             estimate=est, best=best, ess=float(np.mean(group_ess)) if group_ess else 0.0,
             log_evidence=log_ev if seen else 0.0, degenerate=not seen,
             joints=proposals[0], weights=proposals[1], resampled=True)
+
+    def _move_blocks(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """``(bones, coordinates, joints)`` of every move: one bone with coordinates (with
+        the bones tied to it), its reduced coordinates, and the joints it displaces."""
+        from priors.factored import bone_groups
+
+        m = self.prior.manifold_
+        blocks = []
+        for bones in bone_groups(m):
+            cols = np.flatnonzero(np.isin(m.coordinate_bones, bones))
+            below = np.unique(np.concatenate([descendants(b) for b in bones]))
+            blocks.append((np.asarray(bones), cols, BONE_CHILDREN[below]))
+        return blocks
+
+    def _prior_parts(self, dirs, last, bones=None) -> np.ndarray:
+        """The prior's factors of ``dirs`` that involve ``bones`` (:func:`priors.base.log_prob_parts`)."""
+        from priors.base import log_prob_parts
+
+        return log_prob_parts(self.prior, last[..., :3], dirs, bones, previous=last[..., 3:])
+
+    def _move(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, steps):
+        """Metropolis-Hastings moves of the bone directions (resample-move; Gilks and
+        Berzuini, JRSS B 2001).
+
+        Particle ``i``'s directions ``x`` are moved by a kernel that leaves
+        ``p(z_t | x) p(x | x_{t-1}^i [, x_{t-2}^i])`` invariant, the target the filter's
+        weights already stand for, so the weights stay as they are and the particles
+        spread over the posterior instead of sitting on the few values resampling copied.
+        One sweep moves every bone with coordinates in turn (outward from the torso): a
+        random walk ``exp_x(s_b e)``, ``e`` standard normal on the bone's reduced
+        coordinates (symmetric: the sphere's exp map of an isotropic tangent Gaussian),
+        accepted with probability ``min(1, ratio)`` of likelihood times prior.  Only the
+        keypoints below the bone change, so only those are rescored, and a prior with the
+        local form of :mod:`priors.base` (a product over bones, or momentum on one) only
+        re-evaluates the bone's factors; any other prior is evaluated whole, so the
+        kernel is exact for every prior.  The root stays fixed.  ``steps`` (one per move, radians) is adapted in place after
+        the frame towards :attr:`move_acceptance` (multiplicatively; a kernel fixed
+        within the frame, chosen from earlier frames only).
+
+        Returns the moved ``dirs``, their joints, their whole-body log-likelihoods and
+        the acceptance rate of every move.
+        """
+        n = len(dirs)
+        m = self.prior.manifold_
+        joints = self.body.joints(root.rotation, root.translation, dirs)
+        terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)   # (N, J)
+        from priors.base import combine_parts, has_parts
+
+        local = has_parts(self.prior)
+        parts = self._prior_parts(dirs, last)
+        lp = combine_parts(self.prior, parts)
+        dirs = dirs.copy()
+        accepted = np.zeros(len(self._blocks))
+        for _ in range(self.moves):
+            for i, (bones, cols, js) in enumerate(self._blocks):
+                v = np.zeros((n, m.dim))
+                v[:, cols] = steps[i] * rng.standard_normal((n, cols.size))
+                cand = dirs.copy()
+                cand[:, bones] = m.exp(v, dirs)[:, bones]
+                cj = self.body.joints(root.rotation, root.translation, cand)
+                ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf, select=js).sum(axis=1)
+                if local:
+                    cparts = parts - self._prior_parts(dirs, last, bones) + self._prior_parts(cand, last, bones)
+                else:
+                    cparts = self._prior_parts(cand, last)
+                clp = combine_parts(self.prior, cparts)
+                log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
+                ok = np.log(rng.random(n)) < log_a
+                dirs[ok], joints[ok], lp[ok], parts[ok] = cand[ok], cj[ok], clp[ok], cparts[ok]
+                terms[np.ix_(ok, js)] = ct[ok]
+                accepted[i] += np.mean(ok)
+        rate = accepted / self.moves
+        steps *= np.exp(rate - self.move_acceptance)
+        np.clip(steps, 1e-4, 0.5, out=steps)
+        return dirs, joints, terms.sum(axis=1), rate
 
     # -- the run ------------------------------------------------------------------
     def run(
@@ -406,22 +514,27 @@ class ParticleFilter:
         dirs = np.repeat(np.asarray(init.directions, float)[None], n, axis=0)
         if init_noise > 0:
             root, dirs = self._jitter(root, dirs, rng, init_noise, 1.0)
-        last = dirs          # the previous frame's directions: a second-order prior starts at rest
+        # the directions of the two frames before, side by side: a second-order prior starts at rest
+        last = np.concatenate([dirs, dirs], axis=-1)
+        if self.moves:
+            self._blocks = self._move_blocks()
+            steps = np.full(len(self._blocks), self.anneal_sigma)
         second_order = getattr(self.prior, "order", 1) == 2
         logw = np.full(n, -np.log(n))
         out = dict(
             estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
             ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
             degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
+            acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
         )
         n_resamples = 0
         prev_est = None
         for k in range(n_frames):
             t0 = time.perf_counter()
             if k > 0:
-                new = (self.prior.sample(dirs, rng, previous=last) if second_order
+                new = (self.prior.sample(dirs, rng, previous=last[..., :3]) if second_order
                        else self.prior.sample(dirs, rng))
-                last, dirs = dirs, new
+                last, dirs = np.concatenate([dirs, last[..., :3]], axis=-1), new
                 root = self.root_model.sample(root, rng) if self.root_model is not None else root
             if root_truth is not None:
                 root = RootState.repeat(rt_rot[k], rt_trans[k], n)
@@ -433,6 +546,13 @@ class ParticleFilter:
                 fixed = root if root_truth is not None else None
                 root, dirs, last, logw, f = self._bootstrap(root, dirs, last, logw, uv[:, k], vis[:, k],
                                                             c, rng, fixed, prev_est)
+            if self.moves and k > 0:
+                dirs, joints, ll, out["acceptance"][k] = self._move(root, dirs, last, logw, uv[:, k], vis[:, k],
+                                                                   c, rng, steps)
+                w, _ = resampling.normalise_log_weights(logw)
+                f["estimate"] = np.einsum("n,njd->jd", w, joints)
+                post = np.where(np.isfinite(ll), logw + ll, -np.inf)
+                f["best"] = joints[int(np.argmax(post))]
             n_resamples += int(f["resampled"])
             for key in ("best", "ess", "log_evidence", "degenerate"):
                 out[key][k] = f[key]

@@ -119,6 +119,7 @@ def track_prepared(
     init_noise: float = 0.0,
     progress: Callable[[int, int], None] | None = None,
     proposal: str = "bootstrap",
+    moves: int = 0,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -127,7 +128,8 @@ def track_prepared(
     result : TrackResult
     summary : dict
         ``mpjpe_mm``, ``mpjpe_root_aligned_mm``, ``ess_mean``, ``ess_min``, ``fps``,
-        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``.
+        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``, and with
+        ``moves`` the mean ``move_acceptance``.
     """
     if root not in ("known", "model"):
         raise ValueError(f"root must be 'known' or 'model', got {root!r}")
@@ -157,7 +159,7 @@ def track_prepared(
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
                         anneal_layers=anneal_layers, root_model=root_model if root == "model" else None,
-                        proposal=proposal)
+                        proposal=proposal, moves=moves)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
     logger = None
     if rrd is not None:
@@ -183,19 +185,30 @@ def track_prepared(
         "degenerate_frames": int(np.sum(res.degenerate)),
         "log_evidence": float(np.sum(res.log_evidence)),
     }
+    if moves:
+        summary["move_acceptance"] = float(np.nanmean(res.acceptance))
     return res, summary
 
 
 # -- the comparison grid ----------------------------------------------------------------
 def _job(args):
-    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal, inflation = args
+    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal, inflation, moves = args
     if inflation is not None:       # a shallow copy: the fitted state is shared, not copied
         prior = copy.copy(prior)
         prior.inflation = inflation
     _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames,
-                          proposal=proposal)
+                          proposal=proposal, moves=moves)
     return {"prior": kind, "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
             "particles": n, "seed": seed, "inflation": float(getattr(prior, "inflation", 1.0)), **s}
+
+
+def _one_thread() -> None:
+    """A worker of :func:`run_grid` runs its compiled loops on one thread: the processes
+    already use the cores, and threads of several processes on the same cores wait for
+    each other at every parallel loop."""
+    import numba
+
+    numba.set_num_threads(1)
 
 
 def run_grid(
@@ -212,6 +225,7 @@ def run_grid(
     jobs: int = 1,
     on_result: Callable[[dict, int, int], None] | None = None,
     inflation: dict | None = None,
+    moves: int = 0,
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed.
 
@@ -226,7 +240,7 @@ def run_grid(
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
     work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers,
-             proposal, (inflation or {}).get((kind, sc)))
+             proposal, (inflation or {}).get((kind, sc)), moves)
             for sc in scenarios for kind, prior in priors.items() for n in particles
             for seed in range(seeds) for p in tests]
     rows: list[dict] = []
@@ -238,7 +252,7 @@ def run_grid(
                 if on_result:
                     on_result(rows[-1], len(rows), total)
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as ex:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread) as ex:
                 futs = [ex.submit(_job, w) for w in work]
                 try:
                     for f in as_completed(futs):

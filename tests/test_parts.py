@@ -1,0 +1,83 @@
+"""The local form of a prior's density: its factors add up to ``log_prob``, and changing
+one bone changes only that bone's factors."""
+import numpy as np
+import pytest
+
+from priors.base import combine_parts, has_parts, log_prob_parts
+from priors.diffusion import GaussianDiffusion, LocalDiffusion
+from priors.factored import FactoredGFMM, bone_groups
+from priors.kinematic import GFMMPrior
+from priors.momentum import MomentumPrior
+from priors.tangent_gmm import TangentGMMPrior
+from tracker import body
+
+
+@pytest.fixture(scope="module")
+def triples():
+    from tracker.dataset import pose_triples, prepare
+    from tracker.synthetic import generate, make_subject
+
+    subj = make_subject(4)
+    preps = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
+             for i, a in enumerate(["walk", "wave"])]
+    return pose_triples(preps)
+
+
+M = body.fitted_pose_manifold
+MAKERS = {
+    "diffusion": lambda: GaussianDiffusion(M),
+    "local": lambda: LocalDiffusion(M),
+    "factored": lambda: FactoredGFMM(M, max_components=3),
+    "sklearn": lambda: TangentGMMPrior(M, 3, "bone", random_state=0),
+    "local+momentum": lambda: MomentumPrior(LocalDiffusion(M), reset=0.3),
+    "factored+momentum": lambda: MomentumPrior(FactoredGFMM(M, max_components=3), reset=0.3),
+    "gfmm+momentum": lambda: MomentumPrior(GFMMPrior(M, max_components=3), reset=0.3),
+    "gfmm": lambda: GFMMPrior(M, max_components=3),
+}
+
+
+@pytest.fixture(scope="module")
+def fitted(triples):
+    out = {}
+    for name, make in MAKERS.items():
+        p = make()
+        out[name] = (p.fit(triples.poses, triples.next_poses, triples.previous_poses) if name.endswith("momentum")
+                     else p.fit(triples.poses, triples.next_poses))
+        out[name].inflation = 1.5          # the local form honours the inflation too
+    return out
+
+
+def _lp(prior, x, y, prev):
+    if getattr(prior, "order", 1) == 2:
+        return prior.log_prob(x, y, previous=prev)
+    return prior.log_prob(x, y)
+
+
+@pytest.mark.parametrize("name", list(MAKERS))
+def test_parts_add_up_to_the_density(fitted, triples, name):
+    prior = fitted[name]
+    x, y, prev = triples.poses[:150], triples.next_poses[:150], triples.previous_poses[:150]
+    parts = log_prob_parts(prior, x, y, previous=prev)
+    np.testing.assert_allclose(combine_parts(prior, parts), _lp(prior, x, y, prev), rtol=1e-10, atol=1e-8)
+    assert has_parts(prior) == (name != "gfmm")     # momentum has it on any base
+
+
+@pytest.mark.parametrize("name", list(MAKERS))
+def test_changing_one_bone_changes_only_its_factors(fitted, triples, name):
+    prior = fitted[name]
+    m = prior.manifold_
+    rng = np.random.default_rng(3)
+    x, y, prev = triples.poses[:120], triples.next_poses[:120], triples.previous_poses[:120]
+    total = log_prob_parts(prior, x, y, previous=prev)
+    for bones in bone_groups(m):
+        v = np.zeros((len(x), m.dim))
+        cols = np.flatnonzero(np.isin(m.coordinate_bones, bones))
+        v[:, cols] = 0.05 * rng.standard_normal((len(x), cols.size))
+        y2 = y.copy()
+        y2[:, bones] = m.exp(v, y)[:, bones]
+        new = (total - log_prob_parts(prior, x, y, bones, previous=prev)
+               + log_prob_parts(prior, x, y2, bones, previous=prev))
+        want = _lp(prior, x, y2, prev)
+        np.testing.assert_allclose(combine_parts(prior, new), want, rtol=1e-9, atol=1e-7)
+        if not name.startswith("gfmm"):                      # a product: a bone's factors are not the body
+            assert not np.allclose(log_prob_parts(prior, x, y, bones, previous=prev), total)
