@@ -1,6 +1,6 @@
 """Tracking figures: frames per second, where the time goes, and particle efficiency.
 
-    python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100] [--momentum]
+    python benchmarks/tracking.py [--particles 1000] [--frames 150] [--components 100] [--momentum] [--moves 2]
 
 Fits a GFMM prior with at least ``--components`` components on the shared corpus (all
 subjects but ``--test-subject``, 30 Hz; the tracking commands' settings: no shrinkage,
@@ -15,7 +15,9 @@ root given:
   on the same pairs' triples);
 * **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter, of
   the annealed filter with 1, 2 and 3 layers, and of partitioned sampling (ESS per group
-  of bones, see :mod:`tracker.filter`), for global diffusion and the GFMM.
+  of bones, see :mod:`tracker.filter`), for global diffusion and the GFMM; with
+  ``--moves M`` also of both proposals followed by ``M`` Metropolis-Hastings sweeps
+  (resample-move), with their acceptance rates.
 
 ``--fast-blas`` re-runs the script with ``OPENBLAS_CORETYPE`` unset (it says so); the
 default leaves the environment as it is.
@@ -47,6 +49,8 @@ def main() -> None:
     ap.add_argument("--train-pairs", type=int, default=8000)
     ap.add_argument("--test-subject", default="cmu_131")
     ap.add_argument("--momentum", action="store_true", help="also time the second-order GFMM")
+    ap.add_argument("--moves", type=int, default=0,
+                    help="also measure both proposals with this many Metropolis-Hastings sweeps per frame")
     ap.add_argument("--fast-blas", action="store_true")
     args = ap.parse_args()
     if args.fast_blas:
@@ -132,12 +136,16 @@ def main() -> None:
 
     print(f"\n== particle efficiency: ESS/N after weighting and MPJPE, {n} particles, 4 cameras, 5 px")
     for name, prior in (("global diffusion", diffusion), ("gfmm", gfmm)):
-        for layers in (0, 1, 2, 3, "partitioned"):
-            kw = {"proposal": "partitioned"} if layers == "partitioned" else {"anneal_layers": layers}
+        runs = [(f"anneal {layers}", {"anneal_layers": layers}) for layers in (0, 1, 2, 3)]
+        runs.append(("partitioned", {"proposal": "partitioned"}))
+        if args.moves:
+            runs += [(f"{proposal} + {args.moves} moves", {"proposal": proposal, "moves": args.moves})
+                     for proposal in ("bootstrap", "partitioned")]
+        for what, kw in runs:
             _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, **kw)
-            what = "partitioned" if layers == "partitioned" else f"anneal {layers}"
+            acc = f", acceptance {s['move_acceptance']:.2f}" if "move_acceptance" in s else ""
             print(f"  {name:<17} {what:<11}: ESS/N mean {s['ess_mean'] / n:.4f} "
-                  f"(ESS {s['ess_mean']:.1f}), MPJPE {s['mpjpe_mm']:6.1f} mm, {s['fps']:6.1f} frames/s",
+                  f"(ESS {s['ess_mean']:.1f}), MPJPE {s['mpjpe_mm']:6.1f} mm, {s['fps']:6.1f} frames/s{acc}",
                   flush=True)
 
 

@@ -45,8 +45,7 @@ import numpy as np
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
 __all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
-           "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
-           "coordinates_of"]
+           "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts"]
 
 
 @runtime_checkable
@@ -161,8 +160,3 @@ def combine_parts(prior, parts: np.ndarray) -> np.ndarray:
     return np.asarray(prior.combine_parts(parts), float) if has_parts(prior) else parts[:, 0]
 
 
-def coordinates_of(m: BoneSpheres, bones) -> np.ndarray:
-    """The reduced coordinates of ``bones`` (all for ``None``): indices into ``(D,)``."""
-    if bones is None:
-        return np.arange(m.dim)
-    return np.flatnonzero(np.isin(m.coordinate_bones, np.asarray(bones, dtype=int)))

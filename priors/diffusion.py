@@ -19,8 +19,7 @@ import numpy as np
 from pathlib import Path
 from typing import Sequence
 
-from priors.base import (check_pairs, checked_inflation, coordinates_of, manifold_from_state, manifold_state,
-                         resolve_manifold)
+from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
 from priors.manifold import BoneSpheres
 
 __all__ = ["GaussianDiffusion", "LocalDiffusion"]
@@ -89,8 +88,9 @@ class _Diffusion:
         """The coordinates of ``bones`` only: ``(N, 1)`` (local form, :mod:`priors.base`)."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        cols = coordinates_of(self.manifold_, bones)
-        v = self.manifold_.log(next_poses, poses)[:, cols]
+        m = self.manifold_
+        cols = m.coordinates_of(bones)
+        v = m.log(next_poses, poses) if bones is None else m.log_of(next_poses, poses, bones)
         sigma = self._sigma()[cols]
         z = v / sigma
         out = -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * cols.size * _LOG_2PI

@@ -192,3 +192,20 @@ def test_product_manifold_splits_and_joins():
     mean = prod.mean(y, np.ones((1, 10)), base[:1], 1e-12, 100)
     assert mean.shape == (1, 11)
     np.testing.assert_allclose(mean[0, 9:], y[:, 9:].mean(axis=0))
+
+
+def test_log_of_some_bones_equals_the_columns_of_the_whole_log():
+    from tracker import body
+
+    m = body.pose_manifold()
+    rng = np.random.default_rng(21)
+    n = 50
+    base = m.exp(0.5 * rng.normal(size=(n, m.dim)), np.broadcast_to(m.reference, (n, 14, 3)))
+    x = m.exp(0.3 * rng.normal(size=(n, m.dim)), base)
+    whole = m.log(x, base)
+    li, ri = body.BONE_INDEX["lhip"], body.BONE_INDEX["rhip"]
+    for bones in ([li], [ri], [li, ri], [body.BONE_INDEX["lforearm"]], [1, 2, 9], None):
+        cols = m.coordinates_of(bones)
+        np.testing.assert_allclose(m.log_of(x, base, bones), whole[:, cols], atol=1e-14)
+    assert m.coordinates_of([ri]).size == 0            # the tied bone has no coordinate of its own
+    assert m.coordinates_of([li]).size == 1            # the hip moves on a circle

@@ -393,7 +393,7 @@ class ParticleFilter:
         m = self.prior.manifold_
         blocks = []
         for bones in bone_groups(m):
-            cols = np.flatnonzero(np.isin(m.coordinate_bones, bones))
+            cols = m.coordinates_of(bones)
             below = np.unique(np.concatenate([descendants(b) for b in bones]))
             blocks.append((np.asarray(bones), cols, BONE_CHILDREN[below]))
         return blocks
