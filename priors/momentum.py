@@ -41,10 +41,13 @@ the mean step ``A tau`` is not scaled.
 from __future__ import annotations
 
 import copy
+from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from priors.base import check_pairs, checked_inflation, log_prob_parts, resolve_manifold
+from priors.base import (check_pairs, checked_inflation, log_prob_parts, manifold_from_state, manifold_state,
+                         resolve_manifold)
 
 __all__ = ["MomentumPrior", "fit_damping", "fit_mixing_weight"]
 
@@ -75,6 +78,10 @@ def fit_mixing_weight(log_a: np.ndarray, log_b: np.ndarray, n_iter: int = 200,
             return new
         e = new
     return e
+
+
+FORMAT_VERSION = 1
+_COMPONENTS = ("residual", "first")
 
 
 class MomentumPrior:
@@ -234,3 +241,47 @@ class MomentumPrior:
         if e >= 1:
             return lf
         return np.logaddexp(lm + np.log1p(-e), lf + np.log(e))
+
+    # -- persistence --------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted prior to one ``.npz``: the damping, the fallback weight, and
+        both fitted components, each as its own ``save`` records it (so the base must be
+        a prior that can be saved)."""
+        from priors.persist import pack, save_arrays
+
+        self._check_fitted()
+        meta = {"kind": "momentum", "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+                "base_kind": getattr(self.first_, "kind", type(self.first_).__name__),
+                "reset": float(self.reset_), "inflation": checked_inflation(self.inflation),
+                "n_train": int(getattr(self, "n_samples_", 0))}
+        arrays = {"damping": self.damping_, **manifold_state(self.manifold_)}
+        for name in _COMPONENTS:
+            part_meta, part_arrays = pack(getattr(self, name + "_"))
+            meta[name] = part_meta
+            arrays.update({f"{name}.{k}": v for k, v in part_arrays.items()})
+        return save_arrays(path, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "MomentumPrior":
+        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
+        from priors.persist import load_arrays, unpack
+
+        meta, arrays = load_arrays(path, "momentum", FORMAT_VERSION, bones)
+        try:
+            parts = {name: unpack(meta[name], {k[len(name) + 1:]: v for k, v in arrays.items()
+                                               if k.startswith(name + ".")}, meta["bones"])
+                     for name in _COMPONENTS}
+            m = manifold_from_state(arrays, meta["bones"])
+            damping = np.asarray(arrays["damping"], float)
+            reset = float(meta["reset"])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: corrupt momentum model (missing {exc})") from exc
+        except ValueError as exc:
+            raise ValueError(f"{path}: corrupt momentum model ({exc})") from exc
+        if damping.shape != (m.dim,) or not np.all((damping >= 0) & (damping <= 1)) or not 0 <= reset <= 1:
+            raise ValueError(f"{path}: corrupt momentum model (bad damping or fallback weight)")
+        prior = cls(parts["first"], reset=reset, inflation=meta.get("inflation", 1.0))
+        prior.manifold_, prior.damping_, prior.reset_ = m, damping, reset
+        prior.residual_, prior.first_ = parts["residual"], parts["first"]
+        prior.n_samples_ = meta.get("n_train", 0)
+        return prior

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior"]
+__all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior", "pack", "unpack"]
 
 
 def save_arrays(path: str | Path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
@@ -66,15 +66,35 @@ def save_prior(prior, path: str | Path) -> Path:
     return prior.save(path)
 
 
+def pack(prior) -> tuple[dict, dict[str, np.ndarray]]:
+    """A fitted prior's record as ``(metadata, arrays)``, what its ``save`` writes, for a
+    prior that holds others (:class:`priors.momentum.MomentumPrior`)."""
+    import tempfile
+
+    if not callable(getattr(prior, "save", None)):
+        raise ValueError(f"a {type(prior).__name__} prior cannot be saved")
+    with tempfile.TemporaryDirectory() as tmp:
+        return read_metadata(prior.save(Path(tmp) / "part.npz"))
+
+
+def unpack(metadata: dict, arrays: dict[str, np.ndarray], bones: Sequence[str] | None = None):
+    """The prior of a record made by :func:`pack` (checked as :func:`load_prior` checks a file)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return load_prior(save_arrays(Path(tmp) / "part.npz", metadata, arrays), bones)
+
+
 def load_prior(path: str | Path, bones: Sequence[str] | None = None):
     """Load a prior of whatever kind the file holds."""
     from priors.diffusion import GaussianDiffusion, LocalDiffusion
     from priors.factored import FactoredGFMM
     from priors.kinematic import GFMMPrior
+    from priors.momentum import MomentumPrior
 
     meta, _ = read_metadata(path)
     classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion,
-               "factored": FactoredGFMM}
+               "factored": FactoredGFMM, "momentum": MomentumPrior}
     if meta["kind"] not in classes:
         raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
     return classes[meta["kind"]].load(path, bones=bones)

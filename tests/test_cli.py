@@ -203,3 +203,24 @@ def test_track_and_compare_with_moves(tmp_path, sequence, capsys):
     res = json.loads((out / "results.json").read_text())
     assert res["config"]["moves"] == 1
     assert all(0.0 < r["move_acceptance"] < 1.0 for r in res["runs"])
+
+
+def test_fit_saves_a_second_order_prior_that_track_reads(tmp_path, sequence, capsys):
+    model = tmp_path / "m.npz"
+    assert main(["fit", "--subjects", "synth_00", "synth_01", "--prior", "local+momentum",
+                 "--momentum-reset", "0.4", "--out", str(model)]) == 0
+    assert "with momentum" in capsys.readouterr().err
+    from priors.persist import load_prior
+
+    prior = load_prior(model)
+    assert prior.kind == "local+momentum" and prior.reset_ == 0.4
+    rec = tmp_path / "t.json"
+    assert main(["track", str(sequence), "--prior", str(model), "--particles", "30", "--frames", "8",
+                 "--proposal", "partitioned", "--moves", "1", "--json", str(rec)]) == 0
+    assert np.isfinite(json.loads(rec.read_text())["mpjpe_mm"])
+    assert main(["fit", "--prior", "sklearn+momentum", "--out", str(tmp_path / "s.npz")]) == 2
+    assert "cannot fit and save" in capsys.readouterr().err
+    assert main(["fit", "--prior", "local+momentum", "--momentum-reset", "2", "--out",
+                 str(tmp_path / "s.npz")]) == 2
+    assert "--momentum-reset" in capsys.readouterr().err
+    assert not (tmp_path / "s.npz").exists()

@@ -298,3 +298,41 @@ def test_the_loglik_table_refuses_an_unknown_prior_before_fitting():
     seq = [prepare(generate(make_subject(6), "walk", 1.0, 30.0, np.random.default_rng(0)), None)]
     with pytest.raises(ValueError, match="unknown prior 'magic\\+momentum'"):
         loglik_table(seq, seq, kinds=["local", "magic+momentum"])
+
+
+@pytest.mark.parametrize("base", ["local", "factored"])
+def test_save_and_load_round_trip(tmp_path, base):
+    from priors.factored import FactoredGFMM
+    from priors.persist import load_prior
+
+    subj = make_subject(2)
+    tr = pose_triples([prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
+                       for i, a in enumerate(["walk", "wave"])])
+    make = {"local": lambda: LocalDiffusion(body.fitted_pose_manifold),
+            "factored": lambda: FactoredGFMM(body.fitted_pose_manifold, max_components=3)}[base]
+    prior = MomentumPrior(make(), reset=0.3, inflation=2.0).fit(tr.poses, tr.next_poses, tr.previous_poses)
+    path = prior.save(tmp_path / "m.npz")
+    back = load_prior(path, bones=body.BONES)
+    assert isinstance(back, MomentumPrior) and back.kind == f"{base}+momentum"
+    assert back.reset_ == 0.3 and back.inflation == 2.0
+    np.testing.assert_array_equal(back.damping_, prior.damping_)
+    x, y, p = tr.poses[:100], tr.next_poses[:100], tr.previous_poses[:100]
+    np.testing.assert_allclose(back.log_prob(x, y, previous=p), prior.log_prob(x, y, previous=p), rtol=1e-12)
+    np.testing.assert_array_equal(back.sample(x, np.random.default_rng(4), previous=p),
+                                  prior.sample(x, np.random.default_rng(4), previous=p))
+    with pytest.raises(ValueError, match="skeleton"):
+        load_prior(path, bones=tuple(reversed(body.BONES)))
+    with pytest.raises(ValueError, match="not 'momentum'"):
+        MomentumPrior.load(prior.first_.save(tmp_path / "first.npz"))
+
+
+def test_a_prior_that_cannot_be_saved_says_so(tmp_path):
+    from priors.tangent_gmm import TangentGMMPrior
+
+    subj = make_subject(2)
+    tr = pose_triples([prepare(generate(subj, "walk", 3.0, 30.0, np.random.default_rng(0)), None)])
+    prior = MomentumPrior(TangentGMMPrior(body.fitted_pose_manifold, 2, "bone", random_state=0))
+    prior.fit(tr.poses, tr.next_poses, tr.previous_poses)
+    with pytest.raises(ValueError, match="cannot be saved"):
+        prior.save(tmp_path / "m.npz")
+    assert not (tmp_path / "m.npz").exists()

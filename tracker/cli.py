@@ -101,19 +101,19 @@ def cmd_data_convert(args) -> int:
 
 # -- priors -------------------------------------------------------------------------
 def cmd_fit(args) -> int:
-    from tracker.dataset import pose_pairs
-    from tracker.experiments import fit_prior
+    from tracker.experiments import MOMENTUM
 
+    if args.prior.removesuffix(MOMENTUM) not in SAVABLE_PRIORS:
+        raise ValueError(f"--prior: cannot fit and save {args.prior!r}; choose from {SAVABLE_PRIORS}, "
+                         f"each optionally with {MOMENTUM!r} (a second-order prior)")
     out = _check_writable(args.out, "--out")
     if out.suffix != ".npz":
         raise ValueError("--out must end in .npz")
     seqs = load_recordings(args.data, args.subjects, args.fps)
-    pairs = pose_pairs(_prepared(seqs, args.fps))
-    _info(f"fitting {args.prior} on {len(pairs.poses)} pose pairs from {len(seqs)} recordings"
-          + (f" ({pairs.n_dropped} implausible steps dropped)" if pairs.n_dropped else ""))
-    prior = fit_prior(args.prior, pairs, **_gfmm_options(args), verbose=1)
+    _info(f"{len(seqs)} recordings")
+    prior = _fit_named_prior(args.prior, _prepared(seqs, args.fps), args)
     prior.save(out)
-    k = getattr(prior, "n_components_", None)
+    k = getattr(getattr(prior, "first_", prior), "n_components_", None)
     print(f"wrote {out}" + (f" ({k} components)" if k else ""))
     return 0
 
@@ -142,6 +142,8 @@ def cmd_loglik(args) -> int:
 
 # -- tracking -----------------------------------------------------------------------
 PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "sklearn")
+#: The priors ``kinetrack fit`` can save (the scikit-learn baseline cannot).
+SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored")
 # A particle filter proposes from the prior, and a sharper conditional serves it better
 # than the one of best held-out density: on the shared corpus (two held-out subjects, 4
 # cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
@@ -193,10 +195,11 @@ def _fit_named_prior(kind, train, args, log=_info):
 
     if kind.endswith(MOMENTUM):
         data = pose_triples(train)
-        log(f"fitting {kind.removesuffix(MOMENTUM)} with momentum on {len(data.poses)} pose triples")
+        what = f"{kind.removesuffix(MOMENTUM)} with momentum on {len(data.poses)} pose triples"
     else:
         data = pose_pairs(train)
-        log(f"fitting {kind} on {len(data.poses)} pose pairs")
+        what = f"{kind} on {len(data.poses)} pose pairs"
+    log(f"fitting {what}" + (f" ({data.n_dropped} implausible steps dropped)" if data.n_dropped else ""))
     return fit_named(kind, data, lambda name: _named_prior(name, args), args.momentum_reset)
 
 
@@ -542,7 +545,11 @@ def build_parser() -> argparse.ArgumentParser:
     fit = sub.add_parser("fit", help="fit one prior and save it")
     common_fit(fit)
     fit.add_argument("--subjects", nargs="+", default=None)
-    fit.add_argument("--prior", choices=["gfmm", "diffusion", "local"], required=True)
+    fit.add_argument("--prior", required=True,
+                     help="gfmm, diffusion, local or factored, each optionally with +momentum "
+                          "(the second-order prior on it, fitted on pose triples)")
+    fit.add_argument("--momentum-reset", default="0.25",
+                     help="for NAME+momentum: the weight of the first-order component, in [0, 1] or 'fit'")
     fit.add_argument("--out", required=True)
     fit.set_defaults(func=cmd_fit)
 
