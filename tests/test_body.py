@@ -141,3 +141,16 @@ def test_partition_stages_score_every_joint_once_and_move_whole_subtrees():
     np.testing.assert_array_equal(body.descendants(body.BONE_INDEX["lclavicle"]),
                                   [body.BONE_INDEX[x] for x in ("lclavicle", "lupperarm", "lforearm")])
     np.testing.assert_array_equal(body.descendants(body.BONE_INDEX["rforearm"]), [body.BONE_INDEX["rforearm"]])
+
+
+def test_moving_some_bones_shifts_the_joints_below_them_as_forward_kinematics_does():
+    rng = np.random.default_rng(8)
+    joints, (rot, trans, dirs, lengths) = random_bodies(rng)
+    model = body.BodyModel(lengths)
+    m = body.pose_manifold()
+    for bones in ([body.BONE_INDEX["lthigh"]], [0, 3], [body.BONE_INDEX["lupperarm"], body.BONE_INDEX["rforearm"]]):
+        new = dirs.copy()
+        new[:, bones] = m.exp(0.3 * rng.normal(size=(len(dirs), m.dim)), dirs)[:, bones]
+        moved = model.moved_joints(rot, joints, dirs, new, bones)
+        np.testing.assert_allclose(moved, model.joints(rot, trans, new), atol=1e-12)
+        assert np.any(np.abs(moved - joints) > 1e-3)

@@ -258,7 +258,7 @@ def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
     from tracker.root import RootState
     state = RootState.repeat(test.rotation[10], test.translation[10], n)
     blind = _blind(kp)
-    steps = np.array([1.5 * np.mean(prior.sigma_[cols]) for _, cols, _ in pf._blocks])
+    steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf._blocks])
     moved, _, ll, rate = pf._move(state, dirs, np.concatenate([x0, x0], axis=-1), np.full(n, -np.log(n)),
                                   blind.uv[:, 11], blind.visible[:, 11], None, rng, steps)
     assert np.all(ll == 0.0)

@@ -371,3 +371,16 @@ class BodyModel:
     def joints(self, rotation: np.ndarray, translation: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Joint positions ``(..., 15, 3)`` for root poses and bone directions."""
         return compose(rotation, translation, directions, self.lengths)
+
+    def moved_joints(self, rotation: np.ndarray, joints: np.ndarray, old: np.ndarray, new: np.ndarray,
+                     bones) -> np.ndarray:
+        """``joints`` after the directions of ``bones`` change from ``old`` to ``new`` (the
+        others unchanged): each bone's child joint and every joint below it shift by
+        ``R l_b (new_b - old_b)``.  The same positions as :meth:`joints` of the new
+        directions (to rounding), at the cost of the joints that move."""
+        out = np.array(joints, dtype=float, copy=True)
+        for b in bones:
+            b = int(b)
+            shift = np.einsum("...ij,...j->...i", rotation, self.lengths[..., b, None] * (new[..., b, :] - old[..., b, :]))
+            out[..., BONE_CHILDREN[descendants(b)], :] += shift[..., None, :]
+        return out

@@ -385,9 +385,10 @@ class ParticleFilter:
             log_evidence=log_ev if seen else 0.0, degenerate=not seen,
             joints=proposals[0], weights=proposals[1], resampled=True)
 
-    def _move_blocks(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """``(bones, coordinates, joints)`` of every move: one bone with coordinates (with
-        the bones tied to it), its reduced coordinates, and the joints it displaces."""
+    def _move_blocks(self) -> list[tuple]:
+        """``(bones, coordinates, joints, sub-manifold)`` of every move: one bone with
+        coordinates (with the bones tied to it), its reduced coordinates, the joints it
+        displaces, and the product of its bones alone (whose coordinates are those)."""
         from priors.factored import bone_groups
 
         m = self.prior.manifold_
@@ -395,7 +396,7 @@ class ParticleFilter:
         for bones in bone_groups(m):
             cols = m.coordinates_of(bones)
             below = np.unique(np.concatenate([descendants(b) for b in bones]))
-            blocks.append((np.asarray(bones), cols, BONE_CHILDREN[below]))
+            blocks.append((np.asarray(bones), cols, BONE_CHILDREN[below], m.subset(bones)))
         return blocks
 
     def _prior_parts(self, dirs, last, bones=None) -> np.ndarray:
@@ -427,7 +428,6 @@ class ParticleFilter:
         the acceptance rate of every move.
         """
         n = len(dirs)
-        m = self.prior.manifold_
         joints = self.body.joints(root.rotation, root.translation, dirs)
         terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)   # (N, J)
         from priors.base import combine_parts, has_parts
@@ -438,12 +438,10 @@ class ParticleFilter:
         dirs = dirs.copy()
         accepted = np.zeros(len(self._blocks))
         for _ in range(self.moves):
-            for i, (bones, cols, js) in enumerate(self._blocks):
-                v = np.zeros((n, m.dim))
-                v[:, cols] = steps[i] * rng.standard_normal((n, cols.size))
+            for i, (bones, cols, js, sub) in enumerate(self._blocks):
                 cand = dirs.copy()
-                cand[:, bones] = m.exp(v, dirs)[:, bones]
-                cj = self.body.joints(root.rotation, root.translation, cand)
+                cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
+                cj = self.body.moved_joints(root.rotation, joints, dirs, cand, bones)
                 ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf, select=js).sum(axis=1)
                 if local:
                     cparts = parts - self._prior_parts(dirs, last, bones) + self._prior_parts(cand, last, bones)
