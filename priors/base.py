@@ -32,7 +32,9 @@ may also offer
 ``log_prob(x, y)``, and for ``y'`` equal to ``y`` but at ``bones``,
 ``log_prob(x, y') = combine_parts(P - log_prob_parts(x, y, bones) + log_prob_parts(x, y',
 bones))`` with ``P = log_prob_parts(x, y)``.  A sampler that changes one bone at a time
-(the particle filter's moves) then evaluates one factor instead of the body.
+(the particle filter's moves) then evaluates one factor instead of the body.  Such a
+prior may also say which bones those factors read, ``factor_bones(bones)`` (a set closed
+under the manifold's ties), so that a prior built on it computes only those.
 :func:`log_prob_parts` and :func:`combine_parts` give every prior that form, a prior
 without it being one factor over all bones.
 """

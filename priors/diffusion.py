@@ -100,6 +100,11 @@ class _Diffusion:
     def combine_parts(parts: np.ndarray) -> np.ndarray:
         return parts[:, 0]
 
+    def factor_bones(self, bones) -> np.ndarray:
+        """The bones the factors of ``bones`` read (their coordinates' bones, with ties)."""
+        self._check_fitted()
+        return self.manifold_.bones_of(bones)
+
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""
         return float(np.mean(self.log_prob(poses, next_poses)))

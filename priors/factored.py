@@ -154,6 +154,12 @@ class FactoredGFMM:
     def combine_parts(parts: np.ndarray) -> np.ndarray:
         return parts[:, 0]
 
+    def factor_bones(self, bones) -> np.ndarray:
+        """The bones of the groups holding any of ``bones``."""
+        self._check_fitted()
+        wanted = set(np.asarray(bones, dtype=int).tolist())
+        return np.array(sorted({b for g, _ in self.parts_ if wanted.intersection(g) for b in g}), dtype=int)
+
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         return float(np.mean(self.log_prob(poses, next_poses)))
 

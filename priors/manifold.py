@@ -484,29 +484,41 @@ class BoneSpheres:
             return np.arange(self.dim)
         return np.flatnonzero(np.isin(self.coordinate_bones, np.asarray(bones, dtype=int)))
 
+    def bones_of(self, bones) -> np.ndarray:
+        """The bones the coordinates of ``bones`` involve, with every bone tied to them:
+        the smallest set closed under ties whose product holds those coordinates (sorted)."""
+        rows = self.coordinates_of(bones)
+        sb = np.unique(np.flatnonzero(np.any(self.coords[rows] != 0, axis=0)) // 2)
+        while True:
+            sub_rows = np.flatnonzero(np.isin(self.source // 2, sb))
+            grown = np.union1d(sb, np.flatnonzero(np.any(self.coords[sub_rows] != 0, axis=0)) // 2)
+            if grown.size == sb.size:
+                return sb.astype(int)
+            sb = grown
+
+    def sub_product(self, bones) -> "BoneSpheres":
+        """:meth:`subset` of ``bones`` (closed under ties), cached: its coordinates are
+        ``coordinates_of(bones)``, in order."""
+        cache = self.__dict__.setdefault("_sub_cache", {})
+        key = tuple(int(b) for b in bones)
+        if key not in cache:
+            cache[key] = self.subset(key)
+        return cache[key]
+
     def log_of(self, x: np.ndarray, base: np.ndarray, bones) -> np.ndarray:
         """The coordinates :meth:`coordinates_of` ``(bones)`` of ``log_base(x)``: (..., d).
 
         Equal to ``log(x, base)[..., coordinates_of(bones)]`` but computed on the bones
-        those coordinates involve only (ties included), through a sub-product cached per
-        set of bones: a sampler that changes one bone at a time pays for one bone.
+        those coordinates involve only (:meth:`bones_of`), through a cached sub-product:
+        a sampler that changes one bone at a time pays for one bone.
         """
         rows = self.coordinates_of(bones)
         if rows.size == 0:
             return np.zeros(np.broadcast_shapes(np.shape(x), np.shape(base))[:-2] + (0,))
-        cache = self.__dict__.setdefault("_log_of_cache", {})
-        key = tuple(rows.tolist())
-        if key not in cache:
-            sb = np.unique(np.flatnonzero(np.any(self.coords[rows] != 0, axis=0)) // 2)
-            while True:   # every bone tied to a coordinate of the sub-product
-                sub_rows = np.flatnonzero(np.isin(self.source // 2, sb))
-                grown = np.union1d(sb, np.flatnonzero(np.any(self.coords[sub_rows] != 0, axis=0)) // 2)
-                if grown.size == sb.size:
-                    break
-                sb = grown
-            cache[key] = (sb, self.subset(sb), np.searchsorted(sub_rows, rows))
-        sb, sub, pick = cache[key]
-        return sub.log(np.asarray(x, float)[..., sb, :], np.asarray(base, float)[..., sb, :])[..., pick]
+        sb = self.bones_of(bones)
+        pick = np.searchsorted(self.coordinates_of(sb), rows)
+        x, base = np.asarray(x, float), np.asarray(base, float)
+        return self.sub_product(sb).log(x[..., sb, :], base[..., sb, :])[..., pick]
 
     def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
         """``exp_base(v)`` for reduced coordinates ``v`` (..., D): points (..., B, 3)."""

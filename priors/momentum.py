@@ -121,16 +121,28 @@ class MomentumPrior:
     def kind(self) -> str:
         return f"{getattr(self.base, 'kind', type(self.base).__name__)}+momentum"
 
-    def _tau(self, poses: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-        """``-log_x(previous)``; zeros without a previous pose."""
+    def _tau(self, poses: np.ndarray, previous: np.ndarray | None, sub=None) -> np.ndarray:
+        """``-log_x(previous)``; zeros without a previous pose.  With ``sub = (product,
+        bones)``: on those bones only, in the product's coordinates."""
+        m, bones = (self.manifold_, slice(None)) if sub is None else sub
         if previous is None:
-            return np.zeros((poses.shape[0], self.manifold_.dim))
+            return np.zeros((poses.shape[0], m.dim))
         previous = np.asarray(previous, dtype=float)
         if previous.shape != poses.shape:
             raise ValueError(f"previous poses must have the shape of the poses {poses.shape}, "
                              f"got {previous.shape}")
-        self.manifold_.check_points(previous, "previous poses")
-        return -self.manifold_.log(previous, poses)
+        m.check_points(previous[:, bones], "previous poses")
+        return -m.log(previous[:, bones], poses[:, bones])
+
+    def _factor_bones(self, bones) -> np.ndarray | None:
+        """The bones both components' factors of ``bones`` read, or None for all of them
+        (no ``bones``, or a base prior that does not say)."""
+        if bones is None:
+            return None
+        spans = [getattr(c, "factor_bones", None) for c in (self.residual_, self.first_)]
+        if not all(callable(f) for f in spans):
+            return None
+        return np.union1d(*(np.asarray(f(bones), dtype=int) for f in spans)).astype(int)
 
     def _copy_base(self, m):
         base = copy.deepcopy(self.base)
@@ -219,8 +231,17 @@ class MomentumPrior:
         on that bone alone (``A`` is diagonal), so the factors are the base prior's."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        v = self.manifold_.log(next_poses, poses)
-        moved = self.manifold_.exp(v - self.damping_ * self._tau(poses, previous), poses)
+        span = self._factor_bones(bones)
+        if span is None:
+            v = self.manifold_.log(next_poses, poses)
+            moved = self.manifold_.exp(v - self.damping_ * self._tau(poses, previous), poses)
+        else:   # the residual step of the bones the factors read; the others are not read
+            moved = next_poses.copy()
+            if span.size:
+                sub, x = self.manifold_.sub_product(span), poses[:, span]
+                tau = self._tau(poses, previous, sub=(sub, span))
+                cols = self.manifold_.coordinates_of(span)
+                moved[:, span] = sub.exp(sub.log(next_poses[:, span], x) - self.damping_[cols] * tau, x)
         parts = [log_prob_parts(self.residual_, poses, moved, bones), log_prob_parts(self.first_, poses, next_poses, bones)]
         if any(p.shape[1] != 1 for p in parts):
             raise ValueError("MomentumPrior.log_prob_parts needs a base prior with one-column parts")

@@ -122,6 +122,12 @@ class TangentGMMPrior:
     def combine_parts(parts: np.ndarray) -> np.ndarray:
         return parts[:, 0]
 
+    def factor_bones(self, bones) -> np.ndarray:
+        """The bones the groups holding a coordinate of ``bones`` read (with ties)."""
+        m, wanted = self.manifold_, np.asarray(bones, dtype=int)
+        touched = [m.coordinate_bones[g] for g in self.groups_ if np.isin(m.coordinate_bones[g], wanted).any()]
+        return m.bones_of(np.unique(np.concatenate(touched))) if touched else np.zeros(0, dtype=int)
+
     @property
     def n_components_(self) -> int:
         return int(sum(c.n_components for _, c in self.parts_))

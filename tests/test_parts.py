@@ -31,6 +31,7 @@ MAKERS = {
     "sklearn": lambda: TangentGMMPrior(M, 3, "bone", random_state=0),
     "local+momentum": lambda: MomentumPrior(LocalDiffusion(M), reset=0.3),
     "factored+momentum": lambda: MomentumPrior(FactoredGFMM(M, max_components=3), reset=0.3),
+    "sklearn+momentum": lambda: MomentumPrior(TangentGMMPrior(M, 3, "bone", random_state=0), reset=0.3),
     "gfmm+momentum": lambda: MomentumPrior(GFMMPrior(M, max_components=3), reset=0.3),
     "gfmm": lambda: GFMMPrior(M, max_components=3),
 }
