@@ -144,7 +144,7 @@ def main() -> None:
         for what, kw in runs:
             _, s = track_prepared(test, prior, sc, n, seed=0, max_frames=args.frames, **kw)
             acc = f", acceptance {s['move_acceptance']:.2f}" if "move_acceptance" in s else ""
-            print(f"  {name:<17} {what:<11}: ESS/N mean {s['ess_mean'] / n:.4f} "
+            print(f"  {name:<17} {what:<23}: ESS/N mean {s['ess_mean'] / n:.4f} "
                   f"(ESS {s['ess_mean']:.1f}), MPJPE {s['mpjpe_mm']:6.1f} mm, {s['fps']:6.1f} frames/s{acc}",
                   flush=True)
 
