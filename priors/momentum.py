@@ -242,7 +242,8 @@ class MomentumPrior:
                 tau = self._tau(poses, previous, sub=(sub, span))
                 cols = self.manifold_.coordinates_of(span)
                 moved[:, span] = sub.exp(sub.log(next_poses[:, span], x) - self.damping_[cols] * tau, x)
-        parts = [log_prob_parts(self.residual_, poses, moved, bones), log_prob_parts(self.first_, poses, next_poses, bones)]
+        parts = [log_prob_parts(self.residual_, poses, moved, bones),
+                 log_prob_parts(self.first_, poses, next_poses, bones)]
         if any(p.shape[1] != 1 for p in parts):
             raise ValueError("MomentumPrior.log_prob_parts needs a base prior with one-column parts")
         return np.concatenate(parts, axis=1)

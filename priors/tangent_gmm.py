@@ -115,7 +115,8 @@ class TangentGMMPrior:
         out = np.zeros(poses.shape[0])
         for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
             if wanted is None or np.isin(cb[g], wanted).any():
-                out += len(g) * np.log(self.velocity_scale) + cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
+                out += (len(g) * np.log(self.velocity_scale)
+                        + cond.log_prob(u[:, g], l, checked_inflation(self.inflation)))
         return out[:, None]
 
     @staticmethod

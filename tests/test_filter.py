@@ -259,8 +259,8 @@ def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
     state = RootState.repeat(test.rotation[10], test.translation[10], n)
     blind = _blind(kp)
     steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf._blocks])
-    moved, _, ll, rate = pf._move(state, dirs, np.concatenate([x0, x0], axis=-1), np.full(n, -np.log(n)),
-                                  blind.uv[:, 11], blind.visible[:, 11], None, rng, steps)
+    moved, _, ll, rate = pf._move(state, dirs, np.concatenate([x0, x0], axis=-1), blind.uv[:, 11],
+                                  blind.visible[:, 11], None, rng, steps)
     assert np.all(ll == 0.0)
     assert np.all((rate > 0.05) & (rate < 0.95))       # the chain moved
     v = m.log(moved, x0)

@@ -381,6 +381,7 @@ class BodyModel:
         out = np.array(joints, dtype=float, copy=True)
         for b in bones:
             b = int(b)
-            shift = np.einsum("...ij,...j->...i", rotation, self.lengths[..., b, None] * (new[..., b, :] - old[..., b, :]))
+            step = self.lengths[..., b, None] * (new[..., b, :] - old[..., b, :])
+            shift = np.einsum("...ij,...j->...i", rotation, step)
             out[..., BONE_CHILDREN[descendants(b)], :] += shift[..., None, :]
         return out

@@ -178,7 +178,8 @@ class ParticleFilter:
         (resample-move, see :meth:`_move`); 0: none.  Needs a prior with ``log_prob``
         and a likelihood with ``per_keypoint``.
     move_acceptance : float
-        Acceptance rate the random-walk step of every bone is adapted to, frame by frame.
+        Acceptance rate the random-walk step of every bone is adapted to, frame by frame
+        (the steps start at ``anneal_sigma``).
     """
 
     def __init__(
@@ -331,9 +332,10 @@ class ParticleFilter:
         """One frame of partitioned weighting and resampling (module docstring).
 
         ``last`` holds every particle's bone directions of the two frames before,
-        ``(N, B, 6)``; they move with the particle's bones.  Returns the resampled ``root``, ``dirs`` and ``last``, and a
-        dict with ``estimate``, ``best``, ``ess``, ``log_evidence``, ``degenerate``, and the
-        proposals ``joints`` with their whole-body ``weights`` (for logging).
+        ``(N, B, 6)``; they move with the particle's bones.  Returns the resampled
+        ``root``, ``dirs`` and ``last``, and a dict with ``estimate``, ``best``, ``ess``,
+        ``log_evidence``, ``degenerate``, and the proposals ``joints`` with their
+        whole-body ``weights`` (for logging).
         """
         n = len(dirs)
         uniform = np.full(n, -np.log(n))
@@ -405,7 +407,7 @@ class ParticleFilter:
 
         return log_prob_parts(self.prior, last[..., :3], dirs, bones, previous=last[..., 3:])
 
-    def _move(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, steps):
+    def _move(self, root: RootState, dirs, last, uv, vis, conf, rng, steps):
         """Metropolis-Hastings moves of the bone directions (resample-move; Gilks and
         Berzuini, JRSS B 2001).
 
@@ -420,9 +422,10 @@ class ParticleFilter:
         keypoints below the bone change, so only those are rescored, and a prior with the
         local form of :mod:`priors.base` (a product over bones, or momentum on one) only
         re-evaluates the bone's factors; any other prior is evaluated whole, so the
-        kernel is exact for every prior.  The root stays fixed.  ``steps`` (one per move, radians) is adapted in place after
-        the frame towards :attr:`move_acceptance` (multiplicatively; a kernel fixed
-        within the frame, chosen from earlier frames only).
+        kernel is exact for every prior.  The root stays fixed.  ``steps`` (one per
+        move, radians; :attr:`anneal_sigma` at the first frame) is adapted in place after
+        the frame towards :attr:`move_acceptance`, multiplied by ``exp(rate - target)``:
+        the kernel is fixed within a frame and chosen from earlier frames only.
 
         Returns the moved ``dirs``, their joints, their whole-body log-likelihoods and
         the acceptance rate of every move.
@@ -545,8 +548,8 @@ class ParticleFilter:
                 root, dirs, last, logw, f = self._bootstrap(root, dirs, last, logw, uv[:, k], vis[:, k],
                                                             c, rng, fixed, prev_est)
             if self.moves and k > 0:
-                dirs, joints, ll, out["acceptance"][k] = self._move(root, dirs, last, logw, uv[:, k], vis[:, k],
-                                                                   c, rng, steps)
+                dirs, joints, ll, out["acceptance"][k] = self._move(root, dirs, last, uv[:, k], vis[:, k], c,
+                                                                   rng, steps)
                 w, _ = resampling.normalise_log_weights(logw)
                 f["estimate"] = np.einsum("n,njd->jd", w, joints)
                 post = np.where(np.isfinite(ll), logw + ll, -np.inf)
