@@ -47,7 +47,8 @@ import numpy as np
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
 __all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
-           "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts"]
+           "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
+           "ProductOfFactors"]
 
 
 @runtime_checkable
@@ -162,3 +163,13 @@ def combine_parts(prior, parts: np.ndarray) -> np.ndarray:
     return np.asarray(prior.combine_parts(parts), float) if has_parts(prior) else parts[:, 0]
 
 
+
+
+class ProductOfFactors:
+    """Mixin of priors whose density is one product of factors over bones: the local
+    form's ``combine_parts`` is the single column (their ``log_prob_parts`` returns
+    ``(N, 1)``)."""
+
+    @staticmethod
+    def combine_parts(parts: np.ndarray) -> np.ndarray:
+        return parts[:, 0]

@@ -19,7 +19,8 @@ import numpy as np
 from pathlib import Path
 from typing import Sequence
 
-from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import (ProductOfFactors, check_pairs, checked_inflation, manifold_from_state, manifold_state,
+                         resolve_manifold)
 from priors.manifold import BoneSpheres
 
 __all__ = ["GaussianDiffusion", "LocalDiffusion"]
@@ -28,7 +29,7 @@ _LOG_2PI = np.log(2.0 * np.pi)
 FORMAT_VERSION = 1
 
 
-class _Diffusion:
+class _Diffusion(ProductOfFactors):
     """Zero-mean Gaussian velocity with one sigma per group of coordinates."""
 
     per_bone = False
@@ -95,10 +96,6 @@ class _Diffusion:
         z = v / sigma
         out = -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * cols.size * _LOG_2PI
         return out[:, None]
-
-    @staticmethod
-    def combine_parts(parts: np.ndarray) -> np.ndarray:
-        return parts[:, 0]
 
     def factor_bones(self, bones) -> np.ndarray:
         """The bones the factors of ``bones`` read (their coordinates' bones, with ties)."""

@@ -24,7 +24,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import (ProductOfFactors, check_pairs, checked_inflation, manifold_from_state, manifold_state,
+                         resolve_manifold)
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
 
@@ -43,7 +44,7 @@ def bone_groups(m: BoneSpheres) -> list[list[int]]:
     return groups
 
 
-class FactoredGFMM:
+class FactoredGFMM(ProductOfFactors):
     """Independent GFMM priors over groups of bones, multiplied.
 
     Parameters
@@ -149,10 +150,6 @@ class FactoredGFMM:
                 prior.inflation = checked_inflation(self.inflation)
                 out += prior.log_prob(poses[:, g], next_poses[:, g])
         return out[:, None]
-
-    @staticmethod
-    def combine_parts(parts: np.ndarray) -> np.ndarray:
-        return parts[:, 0]
 
     def factor_bones(self, bones) -> np.ndarray:
         """The bones of the groups holding any of ``bones``."""

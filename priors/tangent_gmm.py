@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from priors.base import check_pairs, checked_inflation, resolve_manifold
+from priors.base import ProductOfFactors, check_pairs, checked_inflation, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
 
 __all__ = ["TangentGMMPrior"]
 
 
-class TangentGMMPrior:
+class TangentGMMPrior(ProductOfFactors):
     """Conditional tangent-plane Gaussian mixture (scikit-learn), a benchmark baseline.
 
     Parameters
@@ -118,10 +118,6 @@ class TangentGMMPrior:
                 out += (len(g) * np.log(self.velocity_scale)
                         + cond.log_prob(u[:, g], l, checked_inflation(self.inflation)))
         return out[:, None]
-
-    @staticmethod
-    def combine_parts(parts: np.ndarray) -> np.ndarray:
-        return parts[:, 0]
 
     def factor_bones(self, bones) -> np.ndarray:
         """The bones the groups holding a coordinate of ``bones`` read (with ties)."""
