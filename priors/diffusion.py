@@ -78,15 +78,11 @@ class _Diffusion(ProductOfFactors):
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
         """Log density of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
-        self._check_fitted()
-        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        v = self.manifold_.log(next_poses, poses)
-        sigma = self._sigma()
-        z = v / sigma
-        return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * v.shape[-1] * _LOG_2PI
+        return self.log_prob_parts(poses, next_poses)[:, 0]
 
     def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
-        """The coordinates of ``bones`` only: ``(N, 1)`` (local form, :mod:`priors.base`)."""
+        """The coordinates of ``bones`` only (all for ``None``): ``(N, 1)`` (local form,
+        :mod:`priors.base`)."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         m = self.manifold_

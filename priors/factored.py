@@ -133,14 +133,11 @@ class FactoredGFMM(ProductOfFactors):
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
         """``log p(v | x)`` (radians per frame), the sum over groups: ``(N,)``."""
-        self._check_fitted()
-        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        for _, prior in self.parts_:
-            prior.inflation = checked_inflation(self.inflation)
-        return sum(prior.log_prob(poses[:, g], next_poses[:, g]) for g, prior in self.parts_)
+        return self.log_prob_parts(poses, next_poses)[:, 0]
 
     def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
-        """The groups holding any of ``bones`` only: ``(N, 1)`` (local form, :mod:`priors.base`)."""
+        """The groups holding any of ``bones`` only (all for ``None``): ``(N, 1)`` (local
+        form, :mod:`priors.base`)."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         wanted = None if bones is None else set(np.asarray(bones, dtype=int).tolist())

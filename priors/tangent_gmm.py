@@ -98,25 +98,20 @@ class TangentGMMPrior(ProductOfFactors):
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
-        poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        u = self.velocity_scale * self.manifold_.log(next_poses, poses)
-        out = np.full(poses.shape[0], self.manifold_.dim * np.log(self.velocity_scale))
-        for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
-            out += cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
-        return out
+        return self.log_prob_parts(poses, next_poses)[:, 0]
 
     def log_prob_parts(self, poses: np.ndarray, next_poses: np.ndarray, bones=None) -> np.ndarray:
-        """The groups holding a coordinate of ``bones`` only: ``(N, 1)`` (local form,
-        :mod:`priors.base`)."""
+        """The groups holding a coordinate of ``bones`` only (all for ``None``): ``(N, 1)``
+        (local form, :mod:`priors.base`)."""
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
         u = self.velocity_scale * self.manifold_.log(next_poses, poses)
         cb = self.manifold_.coordinate_bones
-        wanted = None if bones is None else np.asarray(bones, dtype=int)
-        out = np.zeros(poses.shape[0])
-        for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
-            if wanted is None or np.isin(cb[g], wanted).any():
-                out += (len(g) * np.log(self.velocity_scale)
-                        + cond.log_prob(u[:, g], l, checked_inflation(self.inflation)))
+        use = [bones is None or bool(np.isin(cb[g], np.asarray(bones, dtype=int)).any()) for g in self.groups_]
+        out = np.full(poses.shape[0], sum(len(g) for g, ok in zip(self.groups_, use) if ok)
+                      * np.log(self.velocity_scale))
+        for (g, l), (_, cond), ok in zip(self._coords(poses), self.parts_, use):
+            if ok:
+                out += cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
         return out[:, None]
 
     def factor_bones(self, bones) -> np.ndarray:
