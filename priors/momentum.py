@@ -144,6 +144,19 @@ class MomentumPrior:
             return None
         return np.union1d(*(np.asarray(f(bones), dtype=int) for f in spans)).astype(int)
 
+    def _residual_poses(self, poses, next_poses, previous, span: np.ndarray | None = None) -> np.ndarray:
+        """``exp_x(v - A tau)``, the poses the residual prior scores.  With ``span``, on
+        those bones only (the others keep ``next_poses``, for factors that do not read them)."""
+        m = self.manifold_
+        if span is None:
+            return m.exp(m.log(next_poses, poses) - self.damping_ * self._tau(poses, previous), poses)
+        moved = next_poses.copy()
+        if span.size:
+            sub, x = m.sub_product(span), poses[:, span]
+            tau = self._tau(poses, previous, sub=(sub, span))
+            moved[:, span] = sub.exp(sub.log(next_poses[:, span], x) - self.damping_[m.coordinates_of(span)] * tau, x)
+        return moved
+
     def _copy_base(self, m):
         base = copy.deepcopy(self.base)
         if hasattr(base, "manifold"):
@@ -216,9 +229,7 @@ class MomentumPrior:
             self.residual_.inflation = self.first_.inflation = checked_inflation(inflation)
         try:
             poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-            v = self.manifold_.log(next_poses, poses)
-            tau = self._tau(poses, previous)
-            moved = self.manifold_.exp(v - self.damping_ * tau, poses)
+            moved = self._residual_poses(poses, next_poses, previous)
             return self.residual_.log_prob(poses, moved), self.first_.log_prob(poses, next_poses)
         finally:
             self._set_inflation()
@@ -231,17 +242,7 @@ class MomentumPrior:
         on that bone alone (``A`` is diagonal), so the factors are the base prior's."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        span = self._factor_bones(bones)
-        if span is None:
-            v = self.manifold_.log(next_poses, poses)
-            moved = self.manifold_.exp(v - self.damping_ * self._tau(poses, previous), poses)
-        else:   # the residual step of the bones the factors read; the others are not read
-            moved = next_poses.copy()
-            if span.size:
-                sub, x = self.manifold_.sub_product(span), poses[:, span]
-                tau = self._tau(poses, previous, sub=(sub, span))
-                cols = self.manifold_.coordinates_of(span)
-                moved[:, span] = sub.exp(sub.log(next_poses[:, span], x) - self.damping_[cols] * tau, x)
+        moved = self._residual_poses(poses, next_poses, previous, self._factor_bones(bones))
         parts = [log_prob_parts(self.residual_, poses, moved, bones),
                  log_prob_parts(self.first_, poses, next_poses, bones)]
         if any(p.shape[1] != 1 for p in parts):
