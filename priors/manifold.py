@@ -486,15 +486,23 @@ class BoneSpheres:
 
     def bones_of(self, bones) -> np.ndarray:
         """The bones the coordinates of ``bones`` involve, with every bone tied to them:
-        the smallest set closed under ties whose product holds those coordinates (sorted)."""
+        the smallest set closed under ties whose product holds those coordinates (sorted,
+        read-only; cached per set of coordinates, as samplers ask for it at every move)."""
         rows = self.coordinates_of(bones)
-        sb = np.unique(np.flatnonzero(np.any(self.coords[rows] != 0, axis=0)) // 2)
-        while True:
-            sub_rows = np.flatnonzero(np.isin(self.source // 2, sb))
-            grown = np.union1d(sb, np.flatnonzero(np.any(self.coords[sub_rows] != 0, axis=0)) // 2)
-            if grown.size == sb.size:
-                return sb.astype(int)
-            sb = grown
+        cache = self.__dict__.setdefault("_bones_of_cache", {})
+        key = tuple(rows.tolist())
+        if key not in cache:
+            sb = np.unique(np.flatnonzero(np.any(self.coords[rows] != 0, axis=0)) // 2)
+            while True:
+                sub_rows = np.flatnonzero(np.isin(self.source // 2, sb))
+                grown = np.union1d(sb, np.flatnonzero(np.any(self.coords[sub_rows] != 0, axis=0)) // 2)
+                if grown.size == sb.size:
+                    break
+                sb = grown
+            sb = sb.astype(int)
+            sb.setflags(write=False)
+            cache[key] = sb
+        return cache[key]
 
     def sub_product(self, bones) -> "BoneSpheres":
         """:meth:`subset` of ``bones`` (closed under ties), cached: its coordinates are

@@ -96,6 +96,10 @@ def descendants(bone: int) -> np.ndarray:
     return np.array(sorted(out))
 
 
+#: The joints at or below each bone's child joint: what moves with the bone (indices).
+SUBTREE_JOINTS: tuple[np.ndarray, ...] = tuple(BONE_CHILDREN[descendants(b)] for b in range(N_BONES))
+
+
 def partition_stages() -> list[list[tuple[str, np.ndarray, np.ndarray]]]:
     """:data:`PARTITION_STAGES` as ``(name, moved bones, scored joints)`` per group.
 
@@ -383,5 +387,5 @@ class BodyModel:
             b = int(b)
             step = self.lengths[..., b, None] * (new[..., b, :] - old[..., b, :])
             shift = np.einsum("...ij,...j->...i", rotation, step)
-            out[..., BONE_CHILDREN[descendants(b)], :] += shift[..., None, :]
+            out[..., SUBTREE_JOINTS[b], :] += shift[..., None, :]
         return out

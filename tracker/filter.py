@@ -71,7 +71,7 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.special import logsumexp
 
-from tracker.body import BONE_CHILDREN, BodyModel, descendants, partition_stages
+from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState
 from tracker import resampling
 
@@ -396,9 +396,8 @@ class ParticleFilter:
         m = self.prior.manifold_
         blocks = []
         for bones in bone_groups(m):
-            cols = m.coordinates_of(bones)
-            below = np.unique(np.concatenate([descendants(b) for b in bones]))
-            blocks.append((np.asarray(bones), cols, BONE_CHILDREN[below], m.subset(bones)))
+            js = np.unique(np.concatenate([SUBTREE_JOINTS[b] for b in bones]))
+            blocks.append((np.asarray(bones), m.coordinates_of(bones), js, m.sub_product(bones)))
         return blocks
 
     def _prior_parts(self, dirs, last, bones=None) -> np.ndarray:
