@@ -163,8 +163,6 @@ def combine_parts(prior, parts: np.ndarray) -> np.ndarray:
     return np.asarray(prior.combine_parts(parts), float) if has_parts(prior) else parts[:, 0]
 
 
-
-
 class ProductOfFactors:
     """Mixin of priors whose density is one product of factors over bones: the local
     form's ``combine_parts`` is the single column (their ``log_prob_parts`` returns

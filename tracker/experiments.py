@@ -22,7 +22,7 @@ from priors.kinematic import GFMMPrior
 from tracker import body
 from tracker.dataset import PairSet, Prepared, TripleSet, pose_pairs, pose_triples
 
-__all__ = ["PRIOR_KINDS", "MOMENTUM", "make_prior", "fit_prior", "fit_named", "score_prior", "loglik_table",
+__all__ = ["PRIOR_KINDS", "MOMENTUM", "make_prior", "fit_named", "score_prior", "loglik_table",
            "format_table"]
 
 PRIOR_KINDS = ("diffusion", "local", "gfmm")
@@ -51,11 +51,6 @@ def make_prior(kind: str, fps: float | None = None, subsample: float = 1.0,
                          covariance=covariance, subsample=subsample, fps=fps,
                          random_state=seed, verbose=verbose, **gfmm_params)
     raise ValueError(f"unknown prior {kind!r}; choose from {PRIOR_KINDS}")
-
-
-def fit_prior(kind: str, pairs: PairSet, **params):
-    """Fit a prior of ``kind`` on pose pairs."""
-    return make_prior(kind, **params).fit(pairs.poses, pairs.next_poses)
 
 
 def fit_named(kind: str, data: PairSet | TripleSet, make_base: Callable, reset: float | str = 0.25):
