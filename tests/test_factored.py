@@ -8,14 +8,10 @@ from tracker import body
 
 
 @pytest.fixture(scope="module")
-def pairs():
-    from tracker.dataset import pose_pairs, prepare
-    from tracker.synthetic import generate, make_subject
+def pairs(walk_and_wave):
+    from tracker.dataset import pose_pairs
 
-    subj = make_subject(4)
-    preps = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
-             for i, a in enumerate(["walk", "wave"])]
-    return pose_pairs(preps)
+    return pose_pairs(walk_and_wave)
 
 
 def test_bone_groups_keep_ties_and_skip_fixed_bones():

@@ -13,14 +13,10 @@ from tracker import body
 
 
 @pytest.fixture(scope="module")
-def triples():
-    from tracker.dataset import pose_triples, prepare
-    from tracker.synthetic import generate, make_subject
+def triples(walk_and_wave):
+    from tracker.dataset import pose_triples
 
-    subj = make_subject(4)
-    preps = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
-             for i, a in enumerate(["walk", "wave"])]
-    return pose_triples(preps)
+    return pose_triples(walk_and_wave)
 
 
 M = body.fitted_pose_manifold
