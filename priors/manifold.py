@@ -45,8 +45,10 @@ works on.
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
+from typing import Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -64,9 +66,29 @@ __all__ = [
     "BoneSpheres",
     "Euclidean",
     "ProductManifold",
+    "assume_valid",
 ]
 
 _TAYLOR = 1e-4  # below this angle (radians) sin(t)/t and t/sin(t) use their series
+
+_ASSUME_VALID = contextvars.ContextVar("kinetrack_assume_valid", default=False)
+
+
+@contextlib.contextmanager
+def assume_valid() -> Iterator[None]:
+    """Within this context, :meth:`BoneSpheres.check_points` checks shapes only, not the
+    values (NaN, unit length), like scikit-learn's ``config_context(assume_finite=True)``.
+
+    For callers that produce the poses themselves, in loops where the per-call check
+    would cost more than the work (the particle filter's moves call a prior's density a
+    few hundred times per frame on directions it made unit length itself).  A shape
+    error still raises.
+    """
+    token = _ASSUME_VALID.set(True)
+    try:
+        yield
+    finally:
+        _ASSUME_VALID.reset(token)
 
 
 def normalize(v: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -564,11 +586,14 @@ class BoneSpheres:
         """Validate an array of poses; return it as float ``(..., B, 3)``.
 
         Raises ``ValueError`` naming the problem for a wrong shape, NaN or infinite
-        entries, or bone vectors that are not unit length within ``atol``.
+        entries, or bone vectors that are not unit length within ``atol``; only for the
+        shape within :func:`assume_valid`.
         """
         x = np.asarray(x, dtype=float)
         if x.ndim < 2 or x.shape[-2:] != (self.n_bones, 3):
             raise ValueError(f"{what} must have shape (..., {self.n_bones}, 3), got {x.shape}")
+        if _ASSUME_VALID.get():
+            return x
         norms = _norm3(x)                      # NaN or inf in any coordinate shows here
         if not np.all(np.isfinite(norms)):
             raise ValueError(f"{what} contain NaN or infinite values")

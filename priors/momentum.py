@@ -144,6 +144,13 @@ class MomentumPrior:
             return None
         return np.union1d(*(np.asarray(f(bones), dtype=int) for f in spans)).astype(int)
 
+    def factor_bones(self, bones) -> np.ndarray:
+        """The bones the factors of ``bones`` read (every bone when the base prior does
+        not say): the local form's span, :mod:`priors.base`."""
+        self._check_fitted()
+        span = self._factor_bones(bones)
+        return np.arange(self.manifold_.n_bones) if span is None else span
+
     def _residual_poses(self, poses, next_poses, previous, span: np.ndarray | None = None) -> np.ndarray:
         """``exp_x(v - A tau)``, the poses the residual prior scores.  With ``span``, on
         those bones only (the others keep ``next_poses``, for factors that do not read them)."""

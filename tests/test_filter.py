@@ -251,7 +251,8 @@ def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
     prior, test, kp, lik, root = setup
     n, m = 4000, prior.manifold_
     pf = ParticleFilter(prior, lik, body.BodyModel(test.lengths), n, moves=5)
-    pf._blocks = pf._move_blocks()
+    pf._prepare_moves()
+    assert pf._own                     # local diffusion: one factor per bone
     rng = np.random.default_rng(0)
     x0 = np.repeat(test.directions[10][None], n, axis=0)
     dirs = prior.sample(x0, rng)
@@ -304,6 +305,11 @@ def test_moves_with_a_second_order_prior_are_reproducible(setup):
     runs = [ParticleFilter(mom, lik, body.BodyModel(test.lengths), 40, moves=1, proposal="partitioned")
             .run(kp, init, np.random.default_rng(s), root_truth=rt) for s in (1, 1, 2)]
     np.testing.assert_array_equal(runs[0].estimates, runs[1].estimates)
+    # each move's factors, kept from move to move, are those recomputed at every move
+    recomputed = ParticleFilter(mom, lik, body.BodyModel(test.lengths), 40, moves=1, proposal="partitioned")
+    recomputed._own_factors = lambda blocks: False
+    again = recomputed.run(kp, init, np.random.default_rng(1), root_truth=rt)
+    np.testing.assert_allclose(again.estimates, runs[0].estimates, rtol=0, atol=1e-9)
     assert np.abs(runs[0].estimates - runs[2].estimates).max() > 1e-6
     assert np.all(np.isfinite(runs[0].estimates))
     assert 0.1 < np.nanmean(runs[0].acceptance) < 0.6

@@ -145,6 +145,25 @@ def test_check_points_errors():
         m.check_points(bad)
 
 
+def test_assume_valid_skips_the_value_checks_only_within_it():
+    from priors.manifold import assume_valid
+
+    m = _three_bones()
+    bad = np.broadcast_to(m.reference, (4, 3, 3)).copy()
+    bad[1, 1] = [2.0, 0, 0]
+    with assume_valid():
+        assert m.check_points(bad) is not None
+        with pytest.raises(ValueError, match="shape"):
+            m.check_points(np.zeros((4, 2, 3)))
+    with pytest.raises(ValueError, match="unit"):
+        m.check_points(bad)
+    with pytest.raises(RuntimeError):
+        with assume_valid():
+            raise RuntimeError
+    with pytest.raises(ValueError, match="unit"):       # left on an exception too
+        m.check_points(bad)
+
+
 def test_frechet_mean_recovers_centre_and_weights():
     rng = np.random.default_rng(4)
     centre = normalize(np.array([[0.2, 0.3, 1.0], [1.0, 0, 0]]))

@@ -78,3 +78,28 @@ def test_changing_one_bone_changes_only_its_factors(fitted, triples, name):
         np.testing.assert_allclose(combine_parts(prior, new), want, rtol=1e-9, atol=1e-7)
         if not name.startswith("gfmm"):                      # a product: a bone's factors are not the body
             assert not np.allclose(log_prob_parts(prior, x, y, bones, previous=prev), total)
+
+
+@pytest.mark.parametrize("name", [n for n in MAKERS if n != "gfmm"])
+def test_factor_bones_name_what_the_factors_read(fitted, triples, name):
+    """Changing a bone outside ``factor_bones(bones)`` leaves the factors of ``bones`` as
+    they are, and the particle filter keeps each move's factors only when no other
+    move's bones are among them (the whole-body GFMM under momentum: never)."""
+    from tracker.filter import ParticleFilter
+
+    prior = fitted[name]
+    m = prior.manifold_
+    x, y, prev = triples.poses[:80], triples.next_poses[:80], triples.previous_poses[:80]
+    groups = bone_groups(m)
+    rng = np.random.default_rng(4)
+    for bones in groups:
+        span = set(np.asarray(prior.factor_bones(bones)).tolist())
+        assert set(bones) <= span
+        outside = [b for g in groups if not span.intersection(g) for b in g]
+        y2 = y.copy()
+        v = 0.1 * rng.standard_normal((len(x), m.dim))
+        y2[:, outside] = m.exp(v, y)[:, outside]
+        np.testing.assert_array_equal(log_prob_parts(prior, x, y2, bones, previous=prev),
+                                      log_prob_parts(prior, x, y, bones, previous=prev))
+    pf = ParticleFilter(prior, None, None, 10)
+    assert pf._own_factors(pf._move_blocks()) == (name != "gfmm+momentum")

@@ -71,6 +71,7 @@ from typing import Callable, Protocol
 import numpy as np
 from scipy.special import logsumexp
 
+from priors.manifold import assume_valid
 from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState
 from tracker import resampling
@@ -400,6 +401,25 @@ class ParticleFilter:
             blocks.append((np.asarray(bones), m.coordinates_of(bones), js, m.sub_product(bones)))
         return blocks
 
+    def _own_factors(self, blocks: list[tuple]) -> bool:
+        """Whether every move's prior factors read no bone another move changes, so that
+        each move's factors can be kept from move to move instead of recomputed."""
+        from priors.base import has_parts
+
+        span = getattr(self.prior, "factor_bones", None)
+        if not (has_parts(self.prior) and callable(span)):
+            return False
+        for i, (bones, *_) in enumerate(blocks):
+            others = [b for j, (b, *_) in enumerate(blocks) if j != i]
+            if others and np.intersect1d(np.asarray(span(bones), dtype=int), np.concatenate(others)).size:
+                return False
+        return True
+
+    def _prepare_moves(self) -> None:
+        """The moves' blocks (:meth:`_move_blocks`) and whether their factors are their own."""
+        self._blocks = self._move_blocks()
+        self._own = self._own_factors(self._blocks)
+
     def _prior_parts(self, dirs, last, bones=None) -> np.ndarray:
         """The prior's factors of ``dirs`` that involve ``bones`` (:func:`priors.base.log_prob_parts`)."""
         from priors.base import log_prob_parts
@@ -420,8 +440,11 @@ class ParticleFilter:
         accepted with probability ``min(1, ratio)`` of likelihood times prior.  Only the
         keypoints below the bone change, so only those are rescored, and a prior with the
         local form of :mod:`priors.base` (a product over bones, or momentum on one) only
-        re-evaluates the bone's factors; any other prior is evaluated whole, so the
-        kernel is exact for every prior.  The root stays fixed.  ``steps`` (one per
+        evaluates the bone's factors at the candidate (its factors at the current
+        directions are kept from move to move when no other move's bones enter them,
+        else recomputed); any other prior is evaluated whole, so the kernel is exact for
+        every prior.  The directions are the filter's own, so the prior does not
+        re-validate them (:func:`priors.manifold.assume_valid`).  The root stays fixed.  ``steps`` (one per
         move, radians; :attr:`anneal_sigma` at the first frame) is adapted in place after
         the frame towards :attr:`move_acceptance`, multiplied by ``exp(rate - target)``:
         the kernel is fixed within a frame and chosen from earlier frames only.
@@ -439,22 +462,27 @@ class ParticleFilter:
         lp = combine_parts(self.prior, parts)
         dirs = dirs.copy()
         accepted = np.zeros(len(self._blocks))
-        for _ in range(self.moves):
-            for i, (bones, cols, js, sub) in enumerate(self._blocks):
-                cand = dirs.copy()
-                cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
-                cj = self.body.moved_joints(root.rotation, joints, dirs, cand, bones)
-                ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf, select=js).sum(axis=1)
-                if local:
-                    cparts = parts - self._prior_parts(dirs, last, bones) + self._prior_parts(cand, last, bones)
-                else:
-                    cparts = self._prior_parts(cand, last)
-                clp = combine_parts(self.prior, cparts)
-                log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
-                ok = np.log(rng.random(n)) < log_a
-                dirs[ok], joints[ok], lp[ok], parts[ok] = cand[ok], cj[ok], clp[ok], cparts[ok]
-                terms[np.ix_(ok, js)] = ct[ok]
-                accepted[i] += np.mean(ok)
+        with assume_valid():            # every direction here is made unit length by the filter
+            own = [self._prior_parts(dirs, last, b) for b, *_ in self._blocks] if self._own else None
+            for _ in range(self.moves):
+                for i, (bones, cols, js, sub) in enumerate(self._blocks):
+                    cand = dirs.copy()
+                    cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
+                    cj = self.body.moved_joints(root.rotation, joints, dirs, cand, bones)
+                    ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf, select=js).sum(axis=1)
+                    if local:
+                        new = self._prior_parts(cand, last, bones)
+                        cparts = parts - (own[i] if own else self._prior_parts(dirs, last, bones)) + new
+                    else:
+                        cparts = self._prior_parts(cand, last)
+                    clp = combine_parts(self.prior, cparts)
+                    log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
+                    ok = np.log(rng.random(n)) < log_a
+                    dirs[ok], joints[ok], lp[ok], parts[ok] = cand[ok], cj[ok], clp[ok], cparts[ok]
+                    terms[np.ix_(ok, js)] = ct[ok]
+                    if own:
+                        own[i][ok] = new[ok]
+                    accepted[i] += np.mean(ok)
         rate = accepted / self.moves
         steps *= np.exp(rate - self.move_acceptance)
         np.clip(steps, 1e-4, 0.5, out=steps)
@@ -517,7 +545,7 @@ class ParticleFilter:
         # the directions of the two frames before, side by side: a second-order prior starts at rest
         last = np.concatenate([dirs, dirs], axis=-1)
         if self.moves:
-            self._blocks = self._move_blocks()
+            self._prepare_moves()
             steps = np.full(len(self._blocks), self.anneal_sigma)
         second_order = getattr(self.prior, "order", 1) == 2
         logw = np.full(n, -np.log(n))
