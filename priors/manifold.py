@@ -504,7 +504,9 @@ class BoneSpheres:
         """The reduced coordinates whose bone is in ``bones`` (all for ``None``): indices into (D,)."""
         if bones is None:
             return np.arange(self.dim)
-        return np.flatnonzero(np.isin(self.coordinate_bones, np.asarray(bones, dtype=int)))
+        chosen = np.zeros(self.n_bones, dtype=bool)
+        chosen[np.asarray(bones, dtype=int)] = True
+        return np.flatnonzero(chosen[self.coordinate_bones])
 
     def bones_of(self, bones) -> np.ndarray:
         """The bones the coordinates of ``bones`` involve, with every bone tied to them:

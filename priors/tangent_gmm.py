@@ -104,20 +104,34 @@ class TangentGMMPrior(ProductOfFactors):
         """The groups holding a coordinate of ``bones`` only (all for ``None``): ``(N, 1)``
         (local form, :mod:`priors.base`)."""
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        u = self.velocity_scale * self.manifold_.log(next_poses, poses)
-        cb = self.manifold_.coordinate_bones
-        use = [bones is None or bool(np.isin(cb[g], np.asarray(bones, dtype=int)).any()) for g in self.groups_]
-        out = np.full(poses.shape[0], sum(len(g) for g, ok in zip(self.groups_, use) if ok)
-                      * np.log(self.velocity_scale))
-        for (g, l), (_, cond), ok in zip(self._coords(poses), self.parts_, use):
-            if ok:
-                out += cond.log_prob(u[:, g], l, checked_inflation(self.inflation))
+        m, cb = self.manifold_, self.manifold_.coordinate_bones
+        if bones is None:
+            use = list(range(len(self.groups_)))
+            cols = np.arange(m.dim)
+            u = self.velocity_scale * m.log(next_poses, poses)
+            y = self.plane_.log(poses, np.broadcast_to(self.mean_, poses.shape))
+        else:                    # the coordinates of the groups holding one of bones, and no others
+            wanted = set(np.asarray(bones, dtype=int).tolist())
+            use = [i for i, g in enumerate(self.groups_) if wanted.intersection(cb[g].tolist())]
+            if not use:
+                return np.zeros((poses.shape[0], 1))
+            touched = np.unique(cb[np.concatenate([self.groups_[i] for i in use])])
+            cols = m.coordinates_of(touched)
+            u = self.velocity_scale * m.log_of(next_poses, poses, touched)
+            y = self.plane_.log_of(poses, np.broadcast_to(self.mean_, poses.shape), touched)
+        out = np.full(poses.shape[0], sum(len(self.groups_[i]) for i in use) * np.log(self.velocity_scale))
+        for i in use:
+            g, (mx, cond) = self.groups_[i], self.parts_[i]
+            at = np.searchsorted(cols, g)
+            out += cond.log_prob(u[:, at], y[None, :, at] - mx[:, None], checked_inflation(self.inflation))
         return out[:, None]
 
     def factor_bones(self, bones) -> np.ndarray:
         """The bones the groups holding a coordinate of ``bones`` read (with ties)."""
-        m, wanted = self.manifold_, np.asarray(bones, dtype=int)
-        touched = [m.coordinate_bones[g] for g in self.groups_ if np.isin(m.coordinate_bones[g], wanted).any()]
+        m = self.manifold_
+        wanted = np.zeros(m.n_bones, dtype=bool)
+        wanted[np.asarray(bones, dtype=int)] = True
+        touched = [m.coordinate_bones[g] for g in self.groups_ if wanted[m.coordinate_bones[g]].any()]
         return m.bones_of(np.unique(np.concatenate(touched))) if touched else np.zeros(0, dtype=int)
 
     @property
