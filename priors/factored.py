@@ -19,6 +19,7 @@ tangent coordinates (the groups partition them), the convention of :mod:`priors.
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -26,6 +27,7 @@ import numpy as np
 
 from priors.base import (ProductOfFactors, check_pairs, checked_inflation, manifold_from_state, manifold_state,
                          resolve_manifold)
+from priors.gfmm import ConvergenceWarning
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
 
@@ -93,20 +95,35 @@ class FactoredGFMM(ProductOfFactors):
         return groups
 
     def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "FactoredGFMM":
-        """Fit one GFMM prior per group on consecutive pose pairs ``(M, B, 3)``."""
+        """Fit one GFMM prior per group on consecutive pose pairs ``(M, B, 3)``.
+
+        Warns once with :class:`priors.gfmm.ConvergenceWarning`, naming the groups, when
+        EM hit its iteration limit in some groups (instead of once per group)."""
         poses, next_poses = check_pairs(None, poses, next_poses)
         m = resolve_manifold(self.manifold, poses)
         check_pairs(m, poses, next_poses)
         t0 = time.perf_counter()
         ss = np.random.SeedSequence(self.random_state if isinstance(self.random_state, int) else None)
         self.parts_ = []
+        unconverged = []
         for g, seed in zip(self._groups(m), ss.spawn(len(self._groups(m)))):
             sub = m.subset(g)
             prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
                               covariance=self.covariance, reg_covar=self.reg_covar, shrinkage=self.shrinkage,
                               subsample=self.subsample, fps=self.fps, random_state=np.random.default_rng(seed),
                               verbose=self.verbose)
-            self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))
+            for w in caught:
+                if issubclass(w.category, ConvergenceWarning):
+                    unconverged.append("+".join(m.names[b] for b in g))
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        if unconverged:
+            warnings.warn(f"EM did not converge within its iteration limit in the round of the returned "
+                          f"model for {len(unconverged)} of {len(self.parts_)} groups "
+                          f"({', '.join(unconverged)})", ConvergenceWarning, stacklevel=2)
         self.manifold_ = m
         self.n_train_ = self.parts_[0][1].n_train_
         self.fit_seconds_ = time.perf_counter() - t0

@@ -49,3 +49,19 @@ def test_bad_groups(pairs):
         FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3], [0, 3]]).fit(pairs.poses, pairs.next_poses)
     with pytest.raises(ValueError, match="in no group"):
         FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3]]).fit(pairs.poses, pairs.next_poses)
+
+
+def test_groups_that_stop_at_the_iteration_limit_warn_once_by_name(pairs, monkeypatch):
+    import warnings
+
+    import priors.factored as factored
+    from priors.gfmm import ConvergenceWarning
+
+    real = factored.GFMMPrior
+    monkeypatch.setattr(factored, "GFMMPrior", lambda *a, **k: real(*a, mixture_params={"max_iter": 1}, **k))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        FactoredGFMM(body.fitted_pose_manifold, max_components=3).fit(pairs.poses[:400], pairs.next_poses[:400])
+    conv = [w for w in caught if issubclass(w.category, ConvergenceWarning)]
+    assert len(conv) == 1, [str(w.message) for w in caught]
+    assert "12 of 12 groups" in str(conv[0].message) and "lhip+rhip" in str(conv[0].message)
