@@ -444,10 +444,11 @@ class ParticleFilter:
         directions are kept from move to move when no other move's bones enter them,
         else recomputed); any other prior is evaluated whole, so the kernel is exact for
         every prior.  The directions are the filter's own, so the prior does not
-        re-validate them (:func:`priors.manifold.assume_valid`).  The root stays fixed.  ``steps`` (one per
-        move, radians; :attr:`anneal_sigma` at the first frame) is adapted in place after
-        the frame towards :attr:`move_acceptance`, multiplied by ``exp(rate - target)``:
-        the kernel is fixed within a frame and chosen from earlier frames only.
+        re-validate them (:func:`priors.manifold.assume_valid`).  The root stays fixed.
+        ``steps`` (one per move, radians; :attr:`anneal_sigma` at the first frame) is
+        adapted in place after the frame towards :attr:`move_acceptance`, multiplied by
+        ``exp(rate - target)``: the kernel is fixed within a frame and chosen from
+        earlier frames only.
 
         Returns the moved ``dirs``, their joints, their whole-body log-likelihoods and
         the acceptance rate of every move.
