@@ -111,8 +111,7 @@ class TangentGMMPrior(ProductOfFactors):
             u = self.velocity_scale * m.log(next_poses, poses)
             y = self.plane_.log(poses, np.broadcast_to(self.mean_, poses.shape))
         else:                    # the coordinates of the groups holding one of bones, and no others
-            wanted = set(np.asarray(bones, dtype=int).tolist())
-            use = [i for i, g in enumerate(self.groups_) if wanted.intersection(cb[g].tolist())]
+            use = self._groups_holding(bones)
             if not use:
                 return np.zeros((poses.shape[0], 1))
             touched = np.unique(cb[np.concatenate([self.groups_[i] for i in use])])
@@ -126,12 +125,17 @@ class TangentGMMPrior(ProductOfFactors):
             out += cond.log_prob(u[:, at], y[None, :, at] - mx[:, None], checked_inflation(self.inflation))
         return out[:, None]
 
-    def factor_bones(self, bones) -> np.ndarray:
-        """The bones the groups holding a coordinate of ``bones`` read (with ties)."""
+    def _groups_holding(self, bones) -> list[int]:
+        """Indices of the groups holding a coordinate of ``bones``."""
         m = self.manifold_
         wanted = np.zeros(m.n_bones, dtype=bool)
         wanted[np.asarray(bones, dtype=int)] = True
-        touched = [m.coordinate_bones[g] for g in self.groups_ if wanted[m.coordinate_bones[g]].any()]
+        return [i for i, g in enumerate(self.groups_) if wanted[m.coordinate_bones[g]].any()]
+
+    def factor_bones(self, bones) -> np.ndarray:
+        """The bones the groups holding a coordinate of ``bones`` read (with ties)."""
+        m = self.manifold_
+        touched = [m.coordinate_bones[self.groups_[i]] for i in self._groups_holding(bones)]
         return m.bones_of(np.unique(np.concatenate(touched))) if touched else np.zeros(0, dtype=int)
 
     @property
