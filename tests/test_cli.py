@@ -134,7 +134,8 @@ def test_track_with_the_partitioned_proposal(tmp_path, sequence, capsys):
 def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     out = tmp_path / "tuned"
     rc = main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--validate", "synth_03",
-               "--tune-inflation", "1,6", "--tune-particles", "20", "--priors", "diffusion,local",
+               "--tune-inflation", "1,6", "--tune-particles", "20", "--tune-seeds", "2",
+               "--priors", "diffusion,local",
                "--particles", "20", "--scenarios", "multiview", "--seeds", "1", "--frames", "10",
                "--max-test", "1", "--proposal", "partitioned", "--out", str(out)])
     assert rc == 0
@@ -142,6 +143,7 @@ def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     chosen = res["config"]["inflation"]
     val = res["config"]["validation"]
     assert val["recordings"] and val["recordings"][0].startswith("synth_03")
+    assert val["seeds"] == 2
     for kind in ("diffusion", "local"):
         errs = val["mpjpe_mm"][kind]["multiview"]
         assert set(errs) == {"1.0", "6.0"}
@@ -155,6 +157,7 @@ def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     (["--tune-inflation", "1,2"], "go together"),
     (["--validate", "synth_03", "--tune-inflation", "1,0"], "inflation"),
     (["--validate", "synth_03", "--tune-inflation", "1,2", "--inflation", "2"], "exclude"),
+    (["--validate", "synth_03", "--tune-inflation", "1,2", "--tune-seeds", "0"], "--tune-seeds"),
 ])
 def test_compare_refuses_bad_tuning_before_work(tmp_path, extra, message, capsys):
     base = ["compare", "--train", "synth_00", "--test", "synth_02", "--out", str(tmp_path)]
@@ -171,6 +174,30 @@ def test_tuning_interrupted_makes_no_choice(monkeypatch):
     monkeypatch.setattr(tracking, "run_grid", stops_early)
     with pytest.raises(KeyboardInterrupt):
         tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20)
+
+
+def test_tuning_averages_the_validation_seeds(monkeypatch):
+    from tracker import tracking
+
+    # seed 0 alone prefers 1; averaged over both seeds, 2 is better
+    error = {(1.0, 0): 10.0, (1.0, 1): 40.0, (2.0, 0): 12.0, (2.0, 1): 14.0}
+    asked = []
+
+    def fake(priors, tests, scenarios, particles, seeds, inflation=None, **kw):
+        asked.append(seeds)
+        f = set(inflation.values()).pop()
+        return [{"prior": "local", "scenario": "multiview", "inflation": f, "seed": s,
+                 "mpjpe_mm": error[(f, s)]} for s in range(seeds) for _ in tests]
+
+    monkeypatch.setattr(tracking, "run_grid", fake)
+    chosen, errors = tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20, seeds=2)
+    assert asked == [2, 2]
+    assert errors[("local", "multiview")] == {1.0: 25.0, 2.0: 13.0}
+    assert chosen[("local", "multiview")] == 2.0
+    chosen, _ = tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20)
+    assert chosen[("local", "multiview")] == 1.0
+    with pytest.raises(ValueError, match="seeds"):
+        tracking.tune_inflation({"local": object()}, [object()], ["multiview"], [1, 2], 20, seeds=0)
 
 
 def test_second_order_priors_side_by_side(tmp_path, sequence, capsys):

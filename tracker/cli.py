@@ -358,9 +358,9 @@ def _tune(priors, validation, grid, args, config) -> dict:
     from tracker.tracking import tune_inflation
 
     _info(f"choosing each prior's inflation from {grid} on {len(validation)} validation recordings "
-          f"({args.tune_particles} particles, 1 seed)")
+          f"({args.tune_particles} particles, {args.tune_seeds} seed{'s' * (args.tune_seeds > 1)})")
     bar = _progress_bar("validation")
-    total = len(grid) * len(priors) * len(args.scenarios) * len(validation)
+    total = len(grid) * len(priors) * len(args.scenarios) * len(validation) * args.tune_seeds
     done = [0]
 
     def tick(row, _done, _total):
@@ -368,12 +368,13 @@ def _tune(priors, validation, grid, args, config) -> dict:
         bar(done[0], total)
 
     chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
-                                  root=args.root, root_model=config.get("_root_model"),
+                                  seeds=args.tune_seeds, root=args.root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
                                   moves=args.moves, jobs=args.jobs, on_result=tick)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
     config["validation"] = {
-        "recordings": [v.name for v in validation], "particles": args.tune_particles, "grid": grid,
+        "recordings": [v.name for v in validation], "particles": args.tune_particles,
+        "seeds": args.tune_seeds, "grid": grid,
         "mpjpe_mm": {k: {sc: {str(f): e for f, e in errors[(k, sc)].items()} for sc in args.scenarios}
                      for k in priors},
     }
@@ -411,6 +412,8 @@ def cmd_compare(args) -> int:
         grid = [checked_inflation(f) for f in grid]
         if args.tune_particles < 1:
             raise ValueError(f"--tune-particles must be at least 1, got {args.tune_particles}")
+        if args.tune_seeds < 1:
+            raise ValueError(f"--tune-seeds must be at least 1, got {args.tune_seeds}")
         clash = set(validate) & (set(args.train) | set(args.test))
         if clash:
             raise ValueError(f"--validate subjects {sorted(clash)} are also in --train or --test")
@@ -626,6 +629,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="inflation values to choose from per prior and scenario, e.g. 1,2,4,8")
     cmp_.add_argument("--tune-particles", type=int, default=200,
                       help="particles of the validation runs (default 200)")
+    cmp_.add_argument("--tune-seeds", type=int, default=1,
+                      help="seeds of the validation runs, their errors averaged (default 1)")
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
 

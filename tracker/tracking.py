@@ -274,13 +274,16 @@ def tune_inflation(
     scenarios: Seq[str],
     grid: Seq[float],
     n_particles: int,
+    seeds: int = 1,
     **grid_params,
 ) -> tuple[dict, dict]:
     """Each prior's inflation per scenario, chosen on validation recordings.
 
-    Every prior tracks every validation recording with every value of ``grid`` (one
-    seed, ``n_particles`` particles, the other settings of :func:`run_grid` from
-    ``grid_params``); the value of lowest mean MPJPE wins, the smaller on a tie.
+    Every prior tracks every validation recording with every value of ``grid``
+    (``seeds`` seeds, ``n_particles`` particles, the other settings of :func:`run_grid`
+    from ``grid_params``); the value of lowest MPJPE, averaged over recordings and
+    seeds, wins, the smaller on a tie.  One seed is a noisy choice where tracking
+    sometimes loses a limb (the occluded scenario): a few seeds make it steadier.
 
     Raises ``KeyboardInterrupt`` when interrupted: a choice from part of the runs would be
     silently wrong.
@@ -299,11 +302,13 @@ def tune_inflation(
         raise ValueError("the inflation grid is empty")
     if not validation:
         raise ValueError("no validation recordings to choose the inflation on")
+    if int(seeds) < 1:
+        raise ValueError(f"seeds: must be at least 1, got {seeds}")
     rows = []
     for f in grid:
-        got = run_grid(priors, validation, scenarios, [n_particles], 1,
+        got = run_grid(priors, validation, scenarios, [n_particles], int(seeds),
                        inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
-        if len(got) < len(priors) * len(scenarios) * len(validation):
+        if len(got) < len(priors) * len(scenarios) * len(validation) * int(seeds):
             raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
         rows += got
     errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind
