@@ -134,7 +134,7 @@ def test_track_with_the_partitioned_proposal(tmp_path, sequence, capsys):
 def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     out = tmp_path / "tuned"
     rc = main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--validate", "synth_03",
-               "--tune-inflation", "1,6", "--tune-particles", "20", "--tune-seeds", "2",
+               "--tune-inflation", "1,6", "--tune-particles", "20", "--tune-seeds", "2", "--max-validate", "2",
                "--priors", "diffusion,local",
                "--particles", "20", "--scenarios", "multiview", "--seeds", "1", "--frames", "10",
                "--max-test", "1", "--proposal", "partitioned", "--out", str(out)])
@@ -142,7 +142,10 @@ def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     res = json.loads((out / "results.json").read_text())
     chosen = res["config"]["inflation"]
     val = res["config"]["validation"]
-    assert val["recordings"] and val["recordings"][0].startswith("synth_03")
+    # two recordings of the validation subject (--max-validate), one of the test subject
+    assert len(val["recordings"]) == 2 and all(r.startswith("synth_03") for r in val["recordings"])
+    assert res["config"]["tests"] == [t for t in res["config"]["tests"] if t.startswith("synth_02")]
+    assert len(res["config"]["tests"]) == 1
     assert val["seeds"] == 2
     for kind in ("diffusion", "local"):
         errs = val["mpjpe_mm"][kind]["multiview"]
@@ -158,6 +161,7 @@ def test_compare_chooses_each_priors_inflation_on_validation_subjects(tmp_path):
     (["--validate", "synth_03", "--tune-inflation", "1,0"], "inflation"),
     (["--validate", "synth_03", "--tune-inflation", "1,2", "--inflation", "2"], "exclude"),
     (["--validate", "synth_03", "--tune-inflation", "1,2", "--tune-seeds", "0"], "--tune-seeds"),
+    (["--validate", "synth_03", "--tune-inflation", "1,2", "--max-validate", "0"], "--max-validate"),
 ])
 def test_compare_refuses_bad_tuning_before_work(tmp_path, extra, message, capsys):
     base = ["compare", "--train", "synth_00", "--test", "synth_02", "--out", str(tmp_path)]

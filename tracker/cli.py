@@ -412,6 +412,8 @@ def cmd_compare(args) -> int:
         grid = [checked_inflation(f) for f in grid]
         if args.tune_particles < 1:
             raise ValueError(f"--tune-particles must be at least 1, got {args.tune_particles}")
+        if args.max_validate is not None and args.max_validate < 1:
+            raise ValueError(f"--max-validate must be at least 1, got {args.max_validate}")
         if args.tune_seeds < 1:
             raise ValueError(f"--tune-seeds must be at least 1, got {args.tune_seeds}")
         clash = set(validate) & (set(args.train) | set(args.test))
@@ -425,7 +427,8 @@ def cmd_compare(args) -> int:
     tests = _first_per_subject(_prepared([s for s in seqs if s.subject in set(args.test)], args.fps),
                                args.max_test)
     validation = _first_per_subject(_prepared([s for s in seqs if s.subject in set(validate)], args.fps),
-                                    args.max_test) if validate else []
+                                    args.max_test if args.max_validate is None else args.max_validate
+                                    ) if validate else []
     priors = {k: _fit_named_prior(k, train, args) for k in args.priors}
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
@@ -621,7 +624,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--seeds", type=int, default=3)
     cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
     cmp_.add_argument("--max-test", type=int, default=None,
-                      help="at most this many recordings of each test (and validation) subject")
+                      help="at most this many recordings of each test (and, by default, validation) subject")
+    cmp_.add_argument("--max-validate", type=int, default=None,
+                      help="at most this many recordings of each validation subject (default: --max-test)")
     cmp_.add_argument("--jobs", type=int, default=1)
     cmp_.add_argument("--validate", nargs="+", default=None,
                       help="subjects (in neither --train nor --test) to choose each prior's inflation on")
