@@ -15,6 +15,18 @@ Bones with no coordinates of their own (fixed by the body frame) keep their dire
 bones tied to another stay in the group of the bone they are tied to.  ``log_prob`` is
 the sum of the groups' densities, which is the density over the whole body's reduced
 tangent coordinates (the groups partition them), the convention of :mod:`priors.base`.
+
+*Heavy tail.*  With ``tail_weight = w > 0`` every group's factor is a mixture of two
+widths of its conditional,
+
+    p_g(v | x) = (1 - w) p_g(v | x; F) + w p_g(v | x; F W),
+
+``F`` the prior's ``inflation`` and ``W`` its ``tail_inflation``: the fitted density
+almost everywhere, and a wider one for the rare step far from it.  A tracker whose
+particles have all lost a limb (heavy occlusion, a run of outliers) gets it back within
+a few frames instead of at the fitted velocities' pace, while the other bones keep the
+sharp prior: the mixture is per group, so the density stays a product of factors (the
+local form of :mod:`priors.base`).  ``w = 0`` (the default) is the plain product.
 """
 from __future__ import annotations
 
@@ -60,6 +72,11 @@ class FactoredGFMM(ProductOfFactors):
         Components at the start of each group's MML search.
     subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance, shrinkage, inflation
         As :class:`priors.kinematic.GFMMPrior`, for every group.
+    tail_weight : float
+        Weight ``w`` in ``[0, 1)`` of every group's wide component (module docstring);
+        0: none.  Used by ``sample`` and ``log_prob``, not by ``fit``.
+    tail_inflation : float
+        ``W >= 1``: the wide component's variance over the prior's own.
     """
 
     kind = "factored"
@@ -68,7 +85,8 @@ class FactoredGFMM(ProductOfFactors):
                  max_components: int | None = 20, velocity_scale: float = 30.0,
                  covariance: str = "full", reg_covar: float = 1e-4, shrinkage: str | None = "ledoit_wolf",
                  subsample: float = 1.0,
-                 fps: float | None = None, random_state=0, verbose: int = 0, inflation: float = 1.0) -> None:
+                 fps: float | None = None, random_state=0, verbose: int = 0, inflation: float = 1.0,
+                 tail_weight: float = 0.0, tail_inflation: float = 16.0) -> None:
         self.manifold = manifold
         self.groups = groups
         self.max_components = max_components
@@ -81,6 +99,8 @@ class FactoredGFMM(ProductOfFactors):
         self.random_state = random_state
         self.verbose = verbose
         self.inflation = inflation
+        self.tail_weight = tail_weight
+        self.tail_inflation = tail_inflation
 
     def _groups(self, m: BoneSpheres) -> list[list[int]]:
         groups = bone_groups(m) if isinstance(self.groups, str) else [sorted(map(int, g)) for g in self.groups]
@@ -138,14 +158,34 @@ class FactoredGFMM(ProductOfFactors):
         if not hasattr(self, "parts_"):
             raise ValueError("FactoredGFMM is not fitted; call fit or load first")
 
+    def _tail(self) -> tuple[float, float]:
+        """``(w, F W)``: the tail's weight and the wide component's inflation."""
+        w = float(self.tail_weight)
+        if not 0.0 <= w < 1.0:
+            raise ValueError(f"tail_weight must be in [0, 1), got {self.tail_weight!r}")
+        wide = float(self.tail_inflation)
+        if not (np.isfinite(wide) and wide >= 1.0):
+            raise ValueError(f"tail_inflation must be a finite number >= 1, got {self.tail_inflation!r}")
+        return w, checked_inflation(self.inflation) * wide
+
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One next pose per pose ``(N, B, 3)``, every group from its own conditional."""
+        """One next pose per pose ``(N, B, 3)``, every group from its own conditional
+        (with the tail, each group of each pose from the wide component with probability
+        ``tail_weight``)."""
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
+        w, wide = self._tail()
+        f = checked_inflation(self.inflation)
         out = poses.copy()
         for g, prior in self.parts_:
-            prior.inflation = checked_inflation(self.inflation)
+            prior.inflation = f
             out[:, g] = prior.sample(poses[:, g], rng)
+            if w > 0:
+                far = np.flatnonzero(rng.random(len(poses)) < w)
+                if far.size:
+                    prior.inflation = wide
+                    out[np.ix_(far, g)] = prior.sample(poses[np.ix_(far, g)], rng)
+                    prior.inflation = f
         return out
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -157,12 +197,19 @@ class FactoredGFMM(ProductOfFactors):
         form, :mod:`priors.base`)."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        w, wide = self._tail()
+        f = checked_inflation(self.inflation)
         wanted = None if bones is None else set(np.asarray(bones, dtype=int).tolist())
         out = np.zeros(poses.shape[0])
         for g, prior in self.parts_:
             if wanted is None or wanted.intersection(g):
-                prior.inflation = checked_inflation(self.inflation)
-                out += prior.log_prob(poses[:, g], next_poses[:, g])
+                prior.inflation = f
+                lp = prior.log_prob(poses[:, g], next_poses[:, g])
+                if w > 0:
+                    prior.inflation = wide
+                    lp = np.logaddexp(lp + np.log1p(-w), prior.log_prob(poses[:, g], next_poses[:, g]) + np.log(w))
+                    prior.inflation = f
+                out += lp
         return out[:, None]
 
     def factor_bones(self, bones) -> np.ndarray:
@@ -179,6 +226,7 @@ class FactoredGFMM(ProductOfFactors):
         from priors.persist import save_arrays
 
         self._check_fitted()
+        self._tail()
         arrays = dict(manifold_state(self.manifold_))
         parts = []
         for i, (g, prior) in enumerate(self.parts_):
@@ -187,7 +235,8 @@ class FactoredGFMM(ProductOfFactors):
                             ("covariances", prior.covariances_)):
                 arrays[f"g{i}_{name}"] = a
         meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
-                "fps": self.fps, "parts": parts, "inflation": checked_inflation(self.inflation)}
+                "fps": self.fps, "parts": parts, "inflation": checked_inflation(self.inflation),
+                "tail_weight": float(self.tail_weight), "tail_inflation": float(self.tail_inflation)}
         return save_arrays(path, meta, arrays)
 
     @classmethod
@@ -197,7 +246,8 @@ class FactoredGFMM(ProductOfFactors):
 
         meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
         prior = cls(groups=[p["group"] for p in meta["parts"]], fps=meta.get("fps"),
-                    inflation=meta.get("inflation", 1.0))
+                    inflation=meta.get("inflation", 1.0), tail_weight=meta.get("tail_weight", 0.0),
+                    tail_inflation=meta.get("tail_inflation", 16.0))
         try:
             m = manifold_from_state(arrays, meta["bones"])
             prior.parts_ = []

@@ -55,6 +55,8 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--moves", "-1"], "--moves"),
     (["--prior", "local+moment"], "+momentum"),
     (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
+    (["--prior", "factored", "--tail", "1"], "--tail must be in [0, 1)"),
+    (["--prior", "local", "--tail", "0.1"], "only the per-bone GFMM"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
@@ -111,11 +113,15 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
 
 @pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
 def test_track_with_the_factored_prior(tmp_path, sequence):
-    out = tmp_path / "f.json"
-    assert main(["track", str(sequence), "--prior", "factored", "--train", "synth_00", "--particles", "20",
-                 "--max-components", "2", "--frames", "6", "--json", str(out)]) == 0
-    rec = json.loads(out.read_text())
-    assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])
+    runs = {}
+    for tail in ("0", "0.2"):
+        out = tmp_path / f"f{tail}.json"
+        assert main(["track", str(sequence), "--prior", "factored", "--train", "synth_00", "--particles", "20",
+                     "--max-components", "2", "--frames", "6", "--tail", tail, "--json", str(out)]) == 0
+        rec = json.loads(out.read_text())
+        assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])
+        runs[tail] = rec["mpjpe_mm"]
+    assert runs["0"] != runs["0.2"]          # the tail draws other particles from the same seed
 
 
 def test_track_with_the_partitioned_proposal(tmp_path, sequence, capsys):

@@ -24,6 +24,7 @@ MAKERS = {
     "diffusion": lambda: GaussianDiffusion(M),
     "local": lambda: LocalDiffusion(M),
     "factored": lambda: FactoredGFMM(M, max_components=3),
+    "factored+tail": lambda: FactoredGFMM(M, max_components=3, tail_weight=0.1),
     "sklearn": lambda: TangentGMMPrior(M, 3, "bone", random_state=0),
     "local+momentum": lambda: MomentumPrior(LocalDiffusion(M), reset=0.3),
     "factored+momentum": lambda: MomentumPrior(FactoredGFMM(M, max_components=3), reset=0.3),

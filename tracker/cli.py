@@ -204,14 +204,34 @@ def _fit_named_prior(kind, train, args, log=_info):
 
 
 def _inflate(priors, args) -> None:
-    """Set ``--inflation`` (when given) on every prior."""
+    """Set ``--inflation`` (when given) on every prior, and ``--tail`` on every prior
+    with a heavy tail (the per-bone GFMM, alone or as both components of momentum)."""
     from priors.base import checked_inflation
 
-    if getattr(args, "inflation", None) is None:
+    priors = list(priors)
+    if getattr(args, "inflation", None) is not None:
+        f = checked_inflation(args.inflation)
+        for p in priors:
+            p.inflation = f
+    w = getattr(args, "tail", None)
+    if w is not None:
+        for p in priors:
+            for part in (p, getattr(p, "residual_", None), getattr(p, "first_", None)):
+                if hasattr(part, "tail_weight"):
+                    part.tail_weight = w
+
+
+def _check_tail(args, names) -> None:
+    """``--tail``: a weight in [0, 1), for a list of priors holding a per-bone GFMM (a
+    model file counts: its kind is known once loaded)."""
+    w = getattr(args, "tail", None)
+    if w is None:
         return
-    f = checked_inflation(args.inflation)
-    for p in priors:
-        p.inflation = f
+    if not 0.0 <= w < 1.0:
+        raise ValueError(f"--tail must be in [0, 1), got {w}")
+    if not any(n.removesuffix("+momentum") == "factored" or n.endswith(".npz") for n in names):
+        raise ValueError(f"--tail: only the per-bone GFMM (factored, factored+momentum) has a tail, "
+                         f"not {', '.join(names)}")
 
 
 def _gfmm_options(args) -> dict:
@@ -260,6 +280,7 @@ def cmd_track(args) -> int:
 
     if args.particles < 1:
         raise ValueError(f"--particles must be at least 1, got {args.particles}")
+    _check_tail(args, [args.prior])
     rrd = _check_writable(args.rrd, "--rrd")
     json_out = _check_writable(args.json, "--json")
     seq = load_sequence(args.sequence, fps=args.seq_fps)
@@ -388,6 +409,7 @@ def cmd_compare(args) -> int:
 
     for k in args.priors:
         _check_prior_name(k, "--priors")
+    _check_tail(args, args.priors)
     for sc in args.scenarios:
         if sc not in SCENARIOS:
             raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
@@ -434,7 +456,7 @@ def cmd_compare(args) -> int:
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
               "root": args.root, "seeds": args.seeds, "anneal": args.anneal, "proposal": args.proposal,
-              "moves": args.moves,
+              "moves": args.moves, "tail": args.tail,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(getattr(p, "first_", p), "n_components_", None)
@@ -581,6 +603,10 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--inflation", type=float, default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
+        q.add_argument("--tail", type=float, default=None,
+                       help="weight in [0, 1) of a wide component (16 times the variance) in every "
+                            "bone's factor of the per-bone GFMM (factored, also with +momentum): "
+                            "lost limbs come back (priors.factored); other priors are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
                        help="for priors named NAME+momentum: the weight of the first-order "
                             "component, a number in [0, 1] or 'fit' (default 0.25, see "
