@@ -215,10 +215,15 @@ def _inflate(priors, args) -> None:
             p.inflation = f
     w = getattr(args, "tail", None)
     if w is not None:
+        applied = False
         for p in priors:
             for part in (p, getattr(p, "residual_", None), getattr(p, "first_", None)):
                 if hasattr(part, "tail_weight"):
                     part.tail_weight = w
+                    applied = True
+        if not applied:           # a model file of another kind: say so rather than ignore it
+            raise ValueError("--tail: only the per-bone GFMM (factored, factored+momentum) has a tail, "
+                             "and no prior here is one")
 
 
 def _check_tail(args, names) -> None:
