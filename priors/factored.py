@@ -158,15 +158,17 @@ class FactoredGFMM(ProductOfFactors):
         if not hasattr(self, "parts_"):
             raise ValueError("FactoredGFMM is not fitted; call fit or load first")
 
-    def _tail(self) -> tuple[float, float]:
-        """``(w, F W)``: the tail's weight and the wide component's inflation."""
+    def _widths(self) -> tuple[float, float, float]:
+        """``(F, w, F W)``: the prior's inflation, the tail's weight and the wide
+        component's inflation, each checked."""
         w = float(self.tail_weight)
         if not 0.0 <= w < 1.0:
             raise ValueError(f"tail_weight must be in [0, 1), got {self.tail_weight!r}")
         wide = float(self.tail_inflation)
         if not (np.isfinite(wide) and wide >= 1.0):
             raise ValueError(f"tail_inflation must be a finite number >= 1, got {self.tail_inflation!r}")
-        return w, checked_inflation(self.inflation) * wide
+        f = checked_inflation(self.inflation)
+        return f, w, f * wide
 
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One next pose per pose ``(N, B, 3)``, every group from its own conditional
@@ -174,8 +176,7 @@ class FactoredGFMM(ProductOfFactors):
         ``tail_weight``)."""
         self._check_fitted()
         poses = self.manifold_.check_points(poses)
-        w, wide = self._tail()
-        f = checked_inflation(self.inflation)
+        f, w, wide = self._widths()
         out = poses.copy()
         for g, prior in self.parts_:
             prior.inflation = f
@@ -197,8 +198,7 @@ class FactoredGFMM(ProductOfFactors):
         form, :mod:`priors.base`)."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
-        w, wide = self._tail()
-        f = checked_inflation(self.inflation)
+        f, w, wide = self._widths()
         wanted = None if bones is None else set(np.asarray(bones, dtype=int).tolist())
         out = np.zeros(poses.shape[0])
         for g, prior in self.parts_:
@@ -226,7 +226,7 @@ class FactoredGFMM(ProductOfFactors):
         from priors.persist import save_arrays
 
         self._check_fitted()
-        self._tail()
+        self._widths()
         arrays = dict(manifold_state(self.manifold_))
         parts = []
         for i, (g, prior) in enumerate(self.parts_):

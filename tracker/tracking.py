@@ -302,13 +302,14 @@ def tune_inflation(
         raise ValueError("the inflation grid is empty")
     if not validation:
         raise ValueError("no validation recordings to choose the inflation on")
-    if int(seeds) < 1:
+    seeds = int(seeds)
+    if seeds < 1:
         raise ValueError(f"seeds: must be at least 1, got {seeds}")
     rows = []
     for f in grid:
-        got = run_grid(priors, validation, scenarios, [n_particles], int(seeds),
+        got = run_grid(priors, validation, scenarios, [n_particles], seeds,
                        inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
-        if len(got) < len(priors) * len(scenarios) * len(validation) * int(seeds):
+        if len(got) < len(priors) * len(scenarios) * len(validation) * seeds:
             raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
         rows += got
     errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind
