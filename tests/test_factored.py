@@ -1,4 +1,6 @@
 """A product of per-group GFMM priors: grouping, density convention, persistence."""
+import copy
+
 import numpy as np
 import pytest
 
@@ -50,6 +52,13 @@ def tailed(pairs):
                         tail_inflation=9.0, inflation=1.5).fit(pairs.poses, pairs.next_poses)
 
 
+def _without_tail(prior):
+    """The same fitted groups and inflation, no tail."""
+    plain = copy.copy(prior)
+    plain.tail_weight = 0.0
+    return plain
+
+
 def test_tail_is_a_mixture_of_two_widths_in_every_group(pairs, tailed):
     x, y = pairs.poses[:200], pairs.next_poses[:200]
     expected = 0.0
@@ -61,8 +70,7 @@ def test_tail_is_a_mixture_of_two_widths_in_every_group(pairs, tailed):
         expected = expected + np.logaddexp(np.log(0.9) + narrow, np.log(0.1) + wide)
     np.testing.assert_allclose(tailed.log_prob(x, y), expected, rtol=1e-12)
     # far steps cost less than under the plain product, usual ones a little more
-    plain = FactoredGFMM(body.fitted_pose_manifold, max_components=3, inflation=1.5)
-    plain.__dict__.update({k: v for k, v in tailed.__dict__.items() if k.endswith("_")})
+    plain = _without_tail(tailed)
     assert np.all(tailed.log_prob(x, y) > plain.log_prob(x, y) + len(tailed.parts_) * np.log(0.9) - 1e-9)
     assert np.mean(tailed.log_prob(x, x[::-1]) - plain.log_prob(x, x[::-1])) > 5
 
@@ -75,8 +83,7 @@ def test_tail_samples_follow_its_density(pairs, tailed):
     s = tailed.sample(x, np.random.default_rng(3))
     li, ri = body.BONE_INDEX["lhip"], body.BONE_INDEX["rhip"]
     np.testing.assert_allclose(s[:, ri], -s[:, li], atol=1e-12)       # ties kept by both widths
-    plain = FactoredGFMM(body.fitted_pose_manifold, max_components=3, inflation=1.5)
-    plain.__dict__.update({k: v for k, v in tailed.__dict__.items() if k.endswith("_")})
+    plain = _without_tail(tailed)
     ratio = np.exp(plain.log_prob(x, s) - tailed.log_prob(x, s))
     assert abs(ratio.mean() - 1.0) < 0.03
     # the same average over the plain product's samples is far from one
