@@ -48,7 +48,7 @@ from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
 __all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
            "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
-           "ProductOfFactors"]
+           "ProductOfFactors", "HeavyTail"]
 
 
 @runtime_checkable
@@ -171,3 +171,44 @@ class ProductOfFactors:
     @staticmethod
     def combine_parts(parts: np.ndarray) -> np.ndarray:
         return parts[:, 0]
+
+
+class HeavyTail:
+    """Mixin of per-group mixture priors with a heavy tail in every group's factor.
+
+    With ``tail_weight = w > 0`` every group's conditional becomes a mixture of two widths,
+
+        p_g(v | x) = (1 - w) p_g(v | x; F) + w p_g(v | x; F W),
+
+    ``F`` the prior's ``inflation`` and ``W`` its ``tail_inflation``: the fitted density
+    almost everywhere, and a wider one for the rare step far from it.  A tracker whose
+    particles have all lost a limb (heavy occlusion, a run of outliers) gets it back within
+    a few frames instead of at the fitted velocities' pace, while the other bones keep the
+    sharp prior: the mixture is per group, so the density stays a product of factors (the
+    local form of the module docstring).  ``w = 0`` is the plain product.  The class sets
+    ``tail_weight`` and ``tail_inflation`` in its ``__init__``.
+    """
+
+    def _widths(self) -> tuple[float, float, float]:
+        """``(F, w, F W)``: the prior's inflation, the tail's weight and the wide
+        component's inflation, each checked."""
+        w = float(self.tail_weight)
+        if not 0.0 <= w < 1.0:
+            raise ValueError(f"tail_weight must be in [0, 1), got {self.tail_weight!r}")
+        wide = float(self.tail_inflation)
+        if not (np.isfinite(wide) and wide >= 1.0):
+            raise ValueError(f"tail_inflation must be a finite number >= 1, got {self.tail_inflation!r}")
+        f = checked_inflation(self.inflation)
+        return f, w, f * wide
+
+    @staticmethod
+    def _tail_rows(n: int, w: float, rng: np.random.Generator) -> np.ndarray:
+        """Indices of the ``n`` poses whose group is drawn from the wide component, each
+        with probability ``w`` (none, and no draw from ``rng``, for ``w = 0``)."""
+        return np.flatnonzero(rng.random(n) < w) if w > 0 else np.zeros(0, dtype=int)
+
+    @staticmethod
+    def _mix_tail(lp: np.ndarray, wide_lp: np.ndarray, w: float) -> np.ndarray:
+        """A group's log-density: ``lp`` at width ``F`` and ``wide_lp`` at ``F W``, mixed
+        at weight ``w > 0``."""
+        return np.logaddexp(lp + np.log1p(-w), wide_lp + np.log(w))

@@ -16,17 +16,9 @@ bones tied to another stay in the group of the bone they are tied to.  ``log_pro
 the sum of the groups' densities, which is the density over the whole body's reduced
 tangent coordinates (the groups partition them), the convention of :mod:`priors.base`.
 
-*Heavy tail.*  With ``tail_weight = w > 0`` every group's factor is a mixture of two
-widths of its conditional,
-
-    p_g(v | x) = (1 - w) p_g(v | x; F) + w p_g(v | x; F W),
-
-``F`` the prior's ``inflation`` and ``W`` its ``tail_inflation``: the fitted density
-almost everywhere, and a wider one for the rare step far from it.  A tracker whose
-particles have all lost a limb (heavy occlusion, a run of outliers) gets it back within
-a few frames instead of at the fitted velocities' pace, while the other bones keep the
-sharp prior: the mixture is per group, so the density stays a product of factors (the
-local form of :mod:`priors.base`).  ``w = 0`` (the default) is the plain product.
+*Heavy tail.*  With ``tail_weight = w > 0`` every group's factor is a mixture of its
+conditional at the prior's width and at ``tail_inflation`` times it
+(:class:`priors.base.HeavyTail`).
 """
 from __future__ import annotations
 
@@ -37,8 +29,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import (ProductOfFactors, check_pairs, checked_inflation, manifold_from_state, manifold_state,
-                         resolve_manifold)
+from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_inflation, manifold_from_state,
+                         manifold_state, resolve_manifold)
 from priors.gfmm import ConvergenceWarning
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
@@ -58,7 +50,7 @@ def bone_groups(m: BoneSpheres) -> list[list[int]]:
     return groups
 
 
-class FactoredGFMM(ProductOfFactors):
+class FactoredGFMM(HeavyTail, ProductOfFactors):
     """Independent GFMM priors over groups of bones, multiplied.
 
     Parameters
@@ -73,8 +65,8 @@ class FactoredGFMM(ProductOfFactors):
     subsample, fps, random_state, verbose, velocity_scale, reg_covar, covariance, shrinkage, inflation
         As :class:`priors.kinematic.GFMMPrior`, for every group.
     tail_weight : float
-        Weight ``w`` in ``[0, 1)`` of every group's wide component (module docstring);
-        0: none.  Used by ``sample`` and ``log_prob``, not by ``fit``.
+        Weight ``w`` in ``[0, 1)`` of every group's wide component
+        (:class:`priors.base.HeavyTail`); 0: none.  Used by ``sample`` and ``log_prob``, not by ``fit``.
     tail_inflation : float
         ``W >= 1``: the wide component's variance over the prior's own.
     """
@@ -158,18 +150,6 @@ class FactoredGFMM(ProductOfFactors):
         if not hasattr(self, "parts_"):
             raise ValueError("FactoredGFMM is not fitted; call fit or load first")
 
-    def _widths(self) -> tuple[float, float, float]:
-        """``(F, w, F W)``: the prior's inflation, the tail's weight and the wide
-        component's inflation, each checked."""
-        w = float(self.tail_weight)
-        if not 0.0 <= w < 1.0:
-            raise ValueError(f"tail_weight must be in [0, 1), got {self.tail_weight!r}")
-        wide = float(self.tail_inflation)
-        if not (np.isfinite(wide) and wide >= 1.0):
-            raise ValueError(f"tail_inflation must be a finite number >= 1, got {self.tail_inflation!r}")
-        f = checked_inflation(self.inflation)
-        return f, w, f * wide
-
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One next pose per pose ``(N, B, 3)``, every group from its own conditional
         (with the tail, each group of each pose from the wide component with probability
@@ -181,12 +161,11 @@ class FactoredGFMM(ProductOfFactors):
         for g, prior in self.parts_:
             prior.inflation = f
             out[:, g] = prior.sample(poses[:, g], rng)
-            if w > 0:
-                far = np.flatnonzero(rng.random(len(poses)) < w)
-                if far.size:
-                    prior.inflation = wide
-                    out[np.ix_(far, g)] = prior.sample(poses[np.ix_(far, g)], rng)
-                    prior.inflation = f
+            far = self._tail_rows(len(poses), w, rng)
+            if far.size:
+                prior.inflation = wide
+                out[np.ix_(far, g)] = prior.sample(poses[np.ix_(far, g)], rng)
+                prior.inflation = f
         return out
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -207,7 +186,7 @@ class FactoredGFMM(ProductOfFactors):
                 lp = prior.log_prob(poses[:, g], next_poses[:, g])
                 if w > 0:
                     prior.inflation = wide
-                    lp = np.logaddexp(lp + np.log1p(-w), prior.log_prob(poses[:, g], next_poses[:, g]) + np.log(w))
+                    lp = self._mix_tail(lp, prior.log_prob(poses[:, g], next_poses[:, g]), w)
                     prior.inflation = f
                 out += lp
         return out[:, None]

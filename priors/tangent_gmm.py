@@ -11,20 +11,22 @@ mixture over all coordinates.
 
 scikit-learn is an optional dependency (the ``bench`` extra); only this module needs it.
 ``log_prob`` follows the convention of :mod:`priors.base` (density of the unscaled
-velocity, Jacobian of the scaling included).
+velocity, Jacobian of the scaling included).  ``tail_weight`` gives every group's factor
+the same heavy tail as the per-bone GFMM's (:class:`priors.base.HeavyTail`), so the two
+can be compared with and without one.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from priors.base import ProductOfFactors, check_pairs, checked_inflation, resolve_manifold
+from priors.base import HeavyTail, ProductOfFactors, check_pairs, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
 
 __all__ = ["TangentGMMPrior"]
 
 
-class TangentGMMPrior(ProductOfFactors):
+class TangentGMMPrior(HeavyTail, ProductOfFactors):
     """Conditional tangent-plane Gaussian mixture (scikit-learn), a benchmark baseline.
 
     Parameters
@@ -40,11 +42,16 @@ class TangentGMMPrior(ProductOfFactors):
     inflation : float
         Variance multiplier of the conditional velocity distributions (see
         :func:`priors.base.checked_inflation`).
+    tail_weight : float
+        Weight ``w`` in ``[0, 1)`` of every group's wide component
+        (:class:`priors.base.HeavyTail`); 0: none.  Used by ``sample`` and ``log_prob``.
+    tail_inflation : float
+        ``W >= 1``: the wide component's variance over the prior's own.
     """
 
     def __init__(self, manifold=None, n_components: int = 20, structure: str = "bone",
                  velocity_scale: float = 30.0, reg_covar: float = 1e-4, random_state=0,
-                 inflation: float = 1.0) -> None:
+                 inflation: float = 1.0, tail_weight: float = 0.0, tail_inflation: float = 16.0) -> None:
         self.manifold = manifold
         self.n_components = n_components
         self.structure = structure
@@ -52,6 +59,8 @@ class TangentGMMPrior(ProductOfFactors):
         self.reg_covar = reg_covar
         self.random_state = random_state
         self.inflation = inflation
+        self.tail_weight = tail_weight
+        self.tail_inflation = tail_inflation
 
     def _groups(self, m: BoneSpheres) -> list[np.ndarray]:
         if self.structure == "full":
@@ -92,9 +101,13 @@ class TangentGMMPrior(ProductOfFactors):
 
     def sample(self, poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         poses = self.manifold_.check_points(poses)
+        f, w, wide = self._widths()
         u = np.empty((poses.shape[0], self.manifold_.dim))
         for (g, l), (_, cond) in zip(self._coords(poses), self.parts_):
-            u[:, g] = cond.sample(l, rng, checked_inflation(self.inflation))
+            u[:, g] = cond.sample(l, rng, f)
+            far = self._tail_rows(len(poses), w, rng)
+            if far.size:
+                u[np.ix_(far, g)] = cond.sample(l[:, far], rng, wide)
         return self.manifold_.exp(u / self.velocity_scale, poses)
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
@@ -104,6 +117,7 @@ class TangentGMMPrior(ProductOfFactors):
         """The groups holding a coordinate of ``bones`` only (all for ``None``): ``(N, 1)``
         (local form, :mod:`priors.base`)."""
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        f, w, wide = self._widths()
         m, cb = self.manifold_, self.manifold_.coordinate_bones
         if bones is None:
             use = list(range(len(self.groups_)))
@@ -122,7 +136,9 @@ class TangentGMMPrior(ProductOfFactors):
         for i in use:
             g, (mx, cond) = self.groups_[i], self.parts_[i]
             at = np.searchsorted(cols, g)
-            out += cond.log_prob(u[:, at], y[None, :, at] - mx[:, None], checked_inflation(self.inflation))
+            v, l = u[:, at], y[None, :, at] - mx[:, None]
+            lp = cond.log_prob(v, l, f)
+            out += self._mix_tail(lp, cond.log_prob(v, l, wide), w) if w > 0 else lp
         return out[:, None]
 
     def _groups_holding(self, bones) -> list[int]:

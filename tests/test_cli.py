@@ -56,7 +56,7 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--prior", "local+moment"], "+momentum"),
     (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
     (["--prior", "factored", "--tail", "1"], "--tail must be in [0, 1)"),
-    (["--prior", "local", "--tail", "0.1"], "only the per-bone GFMM"),
+    (["--prior", "local", "--tail", "0.1"], "only the per-bone mixtures"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]
@@ -112,11 +112,12 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
 
 
 @pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
-def test_track_with_the_factored_prior(tmp_path, sequence):
+@pytest.mark.parametrize("prior", ["factored", "sklearn"])
+def test_track_with_a_tailed_per_bone_prior(tmp_path, sequence, prior):
     runs = {}
     for tail in ("0", "0.2"):
         out = tmp_path / f"f{tail}.json"
-        assert main(["track", str(sequence), "--prior", "factored", "--train", "synth_00", "--particles", "20",
+        assert main(["track", str(sequence), "--prior", prior, "--train", "synth_00", "--particles", "20",
                      "--max-components", "2", "--frames", "6", "--tail", tail, "--json", str(out)]) == 0
         rec = json.loads(out.read_text())
         assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])

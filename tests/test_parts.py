@@ -26,6 +26,7 @@ MAKERS = {
     "factored": lambda: FactoredGFMM(M, max_components=3),
     "factored+tail": lambda: FactoredGFMM(M, max_components=3, tail_weight=0.1),
     "sklearn": lambda: TangentGMMPrior(M, 3, "bone", random_state=0),
+    "sklearn+tail": lambda: TangentGMMPrior(M, 3, "bone", random_state=0, tail_weight=0.1),
     "local+momentum": lambda: MomentumPrior(LocalDiffusion(M), reset=0.3),
     "factored+momentum": lambda: MomentumPrior(FactoredGFMM(M, max_components=3), reset=0.3),
     "sklearn+momentum": lambda: MomentumPrior(TangentGMMPrior(M, 3, "bone", random_state=0), reset=0.3),

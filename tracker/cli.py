@@ -150,6 +150,7 @@ SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored")
 # tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
 # priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
+TAILED = ("factored", "sklearn")                # priors.base.HeavyTail: priors taking --tail
 # The per-bone product of geodesic mixtures as measured in the README: 20 components at
 # the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
 FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
@@ -205,7 +206,7 @@ def _fit_named_prior(kind, train, args, log=_info):
 
 def _inflate(priors, args) -> None:
     """Set ``--inflation`` (when given) on every prior, and ``--tail`` on every prior
-    with a heavy tail (the per-bone GFMM, alone or as both components of momentum)."""
+    with a heavy tail (the per-bone mixtures, alone or as both components of momentum)."""
     from priors.base import checked_inflation
 
     priors = list(priors)
@@ -222,21 +223,23 @@ def _inflate(priors, args) -> None:
                     part.tail_weight = w
                     applied = True
         if not applied:           # a model file of another kind: say so rather than ignore it
-            raise ValueError("--tail: only the per-bone GFMM (factored, factored+momentum) has a tail, "
-                             "and no prior here is one")
+            raise ValueError(f"--tail: only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) "
+                             "have a tail, and no prior here is one")
 
 
 def _check_tail(args, names) -> None:
-    """``--tail``: a weight in [0, 1), for a list of priors holding a per-bone GFMM (a
+    """``--tail``: a weight in [0, 1), for a list of priors holding a per-bone mixture (a
     model file counts: its kind is known once loaded)."""
     w = getattr(args, "tail", None)
     if w is None:
         return
     if not 0.0 <= w < 1.0:
         raise ValueError(f"--tail must be in [0, 1), got {w}")
-    if not any(n.removesuffix("+momentum") == "factored" or n.endswith(".npz") for n in names):
-        raise ValueError(f"--tail: only the per-bone GFMM (factored, factored+momentum) has a tail, "
-                         f"not {', '.join(names)}")
+    from tracker.experiments import MOMENTUM
+
+    if not any(n.removesuffix(MOMENTUM) in TAILED or n.endswith(".npz") for n in names):
+        raise ValueError(f"--tail: only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) "
+                         f"have a tail, not {', '.join(names)}")
 
 
 def _gfmm_options(args) -> dict:
@@ -610,8 +613,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "the fitted priors; a saved model keeps its own)")
         q.add_argument("--tail", type=float, default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
-                            "bone's factor of the per-bone GFMM (factored, also with +momentum): "
-                            "lost limbs come back (priors.factored); other priors are unchanged")
+                            "bone's factor of the per-bone mixtures (factored, sklearn, also with "
+                            "+momentum): lost limbs come back (priors.base.HeavyTail); other priors "
+                            "are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
                        help="for priors named NAME+momentum: the weight of the first-order "
                             "component, a number in [0, 1] or 'fit' (default 0.25, see "
