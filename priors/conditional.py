@@ -15,7 +15,8 @@ triangular products (precision factors), never an inverse or a determinant.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp
+
+from priors.kernels import logsumexp_rows
 
 __all__ = ["ConditionalGaussians"]
 
@@ -75,8 +76,8 @@ class ConditionalGaussians:
     def log_resp(self, l: np.ndarray) -> np.ndarray:
         """``log pi_k`` given conditioning coordinates ``l (K, N, Dx)``: ``(N, K)``."""
         w = l @ self.prec_x
-        logp = (-0.5 * np.sum(w * w, axis=-1) + (self.logdet_x + self.log_weights)[:, None]).T
-        return logp - logsumexp(logp, axis=1, keepdims=True)
+        logp = np.ascontiguousarray((-0.5 * np.sum(w * w, axis=-1) + (self.logdet_x + self.log_weights)[:, None]).T)
+        return logp - logsumexp_rows(logp)[:, None]
 
     def means(self, l: np.ndarray) -> np.ndarray:
         """Conditional means ``mu_u + A_k l_k``: ``(K, N, Du)``."""
@@ -99,11 +100,20 @@ class ConditionalGaussians:
     def log_prob(self, u: np.ndarray, l: np.ndarray, inflation: float = 1.0) -> np.ndarray:
         """``log p(u | l)`` for ``u (N, Du)`` and ``l (K, N, Dx)``: ``(N,)``, with every
         ``C_k`` multiplied by ``inflation``."""
+        return self.log_prob_widths(u, l, (inflation,))[0]
+
+    def log_prob_widths(self, u: np.ndarray, l: np.ndarray, inflations) -> np.ndarray:
+        """:meth:`log_prob` at several inflations at once, ``(len(inflations), N)``: the
+        responsibilities, means and Mahalanobis terms are computed once."""
         r = u[None] - self.means(l)
-        w = r @ self.prec_c / np.sqrt(inflation)
-        logdet = self.logdet_c - 0.5 * self.du * np.log(inflation)
-        logn = -0.5 * np.sum(w * w, axis=-1) + logdet[:, None] - 0.5 * self.du * _LOG_2PI
-        return logsumexp(logn.T + self.log_resp(l), axis=1)
+        w = r @ self.prec_c
+        maha = np.sum(w * w, axis=-1).T                                 # (N, K)
+        resp = self.log_resp(l)
+        out = np.empty((len(inflations), u.shape[0]))
+        for i, f in enumerate(inflations):
+            logdet = self.logdet_c - 0.5 * self.du * (np.log(f) + _LOG_2PI)
+            out[i] = logsumexp_rows((-0.5 / f) * maha + logdet + resp)
+        return out
 
     def for_point(self, l: np.ndarray, scale: float = 1.0, inflation: float = 1.0):
         """Weights, means, Cholesky and precision factors of ``p(u / scale | l)`` for one
