@@ -183,12 +183,10 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
         for g, prior in self.parts_:
             if wanted is None or wanted.intersection(g):
                 prior.inflation = f
-                lp = prior.log_prob(poses[:, g], next_poses[:, g])
                 if w > 0:
-                    prior.inflation = wide
-                    lp = self._mix_tail(lp, prior.log_prob(poses[:, g], next_poses[:, g]), w)
-                    prior.inflation = f
-                out += lp
+                    out += self._mix_tail(*prior.log_prob_widths(poses[:, g], next_poses[:, g], (f, wide)), w)
+                else:
+                    out += prior.log_prob(poses[:, g], next_poses[:, g])
         return out[:, None]
 
     def factor_bones(self, bones) -> np.ndarray:

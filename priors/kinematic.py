@@ -421,15 +421,23 @@ class GFMMPrior:
         (log-densities some 50 nats or more below the mode), where it is lower.  The
         default evaluates every component.
         """
+        return self.log_prob_widths(poses, next_poses, (self._inflation(),), prune)[0]
+
+    def log_prob_widths(self, poses: np.ndarray, next_poses: np.ndarray, inflations,
+                        prune: bool = False) -> np.ndarray:
+        """:meth:`log_prob` at each of ``inflations`` instead of the prior's own,
+        ``(len(inflations), N)``: the velocities and the poses seen from every component
+        are computed once for all of them."""
         self._check_fitted()
         poses, next_poses = check_pairs(self.manifold_, poses, next_poses)
+        inflations = [checked_inflation(f) for f in inflations]
         s = self.velocity_scale
         if self._fast is not None:
             u = _scaled_log(self.manifold_, poses, next_poses, s)
-            lp = self._fast.log_prob(u, poses, self._inflation(), prune=prune)
+            lp = np.stack([self._fast.log_prob(u, poses, f, prune=prune) for f in inflations])
         else:
             u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
-            lp = self._cond.log_prob(u, self._pose_coords(poses), self._inflation())
+            lp = self._cond.log_prob_widths(u, self._pose_coords(poses), inflations)
         return lp + self.manifold_.dim * np.log(s)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:

@@ -182,3 +182,19 @@ def test_sample_steps_are_the_velocities_of_sample(covariance):
     v = prior.sample_steps(x[:50], np.random.default_rng(7))
     np.testing.assert_allclose(m.exp(v, x[:50]), a, atol=1e-9)
     np.testing.assert_allclose(v, m.log(a, x[:50]), atol=1e-7)
+
+
+@pytest.mark.parametrize("covariance", ["full", "block"])
+def test_log_prob_widths_is_log_prob_at_each_inflation(covariance):
+    """Dense (full) and compiled (block) paths: one call at several widths gives what
+    ``log_prob`` gives with each set as the prior's inflation."""
+    rng = np.random.default_rng(1)
+    m, x, y = two_regime_pairs(rng, 800)
+    prior = GFMMPrior(m, max_components=4, covariance=covariance, random_state=0).fit(x, y)
+    rows = prior.log_prob_widths(x[:60], y[:60], (1.0, 16.0))
+    for row, f in zip(rows, (1.0, 16.0)):
+        prior.inflation = f
+        np.testing.assert_allclose(row, prior.log_prob(x[:60], y[:60]), rtol=1e-12)
+    assert np.all(rows[0] != rows[1])
+    with pytest.raises(ValueError, match="inflation"):
+        prior.log_prob_widths(x[:5], y[:5], (1.0, -2.0))
