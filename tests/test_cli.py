@@ -33,6 +33,17 @@ def test_compare_writes_all_three_outputs(tmp_path):
     assert all(np.isfinite(r["mpjpe_mm"]) for r in res["runs"])
     assert "| gfmm | 40 |" in (out / "results.md").read_text()
     assert (out / "mpjpe_vs_particles.png").stat().st_size > 1000
+    # a later run with --first-seed adds seeds: its seed 1 is the first run's seed 1
+    more = tmp_path / "more"
+    assert main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors", "diffusion",
+                 "--particles", "20", "--scenarios", "monocular", "--seeds", "1", "--first-seed", "1",
+                 "--frames", "12", "--max-test", "1", "--out", str(more)]) == 0
+    [row] = json.loads((more / "results.json").read_text())["runs"]
+    [same] = [r for r in res["runs"] if (r["prior"], r["particles"], r["scenario"], r["seed"])
+              == ("diffusion", 20, "monocular", 1)]
+    assert row["seed"] == 1 and row["mpjpe_mm"] == same["mpjpe_mm"]
+    assert main(["compare", "--train", "synth_00", "--test", "synth_01", "--first-seed", "-1",
+                 "--out", str(more)]) == 2
 
 
 def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):

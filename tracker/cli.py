@@ -363,7 +363,7 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
     run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
              proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
-             moves=args.moves)
+             moves=args.moves, first_seed=args.first_seed)
     config.pop("_root_model", None)
     return write_outputs(rows, out_dir, config)
 
@@ -425,6 +425,8 @@ def cmd_compare(args) -> int:
         raise ValueError(f"--particles: counts must be >= 1, got {args.particles}")
     if args.seeds < 1:
         raise ValueError("--seeds must be at least 1")
+    if args.first_seed < 0:
+        raise ValueError(f"--first-seed must be at least 0, got {args.first_seed}")
     overlap = set(args.train) & set(args.test)
     if overlap:
         raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")
@@ -463,7 +465,7 @@ def cmd_compare(args) -> int:
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
-              "root": args.root, "seeds": args.seeds, "anneal": args.anneal, "proposal": args.proposal,
+              "root": args.root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal, "proposal": args.proposal,
               "moves": args.moves, "tail": args.tail,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
@@ -657,6 +659,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--particles", type=_csv(int), default=[50, 100, 200, 500, 1000])
     cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "monocular", "occluded"])
     cmp_.add_argument("--seeds", type=int, default=3)
+    cmp_.add_argument("--first-seed", type=int, default=0,
+                      help="tracking seeds are FIRST_SEED ... FIRST_SEED + SEEDS - 1 (default 0): "
+                           "more seeds for a finished comparison without repeating its runs")
     cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
     cmp_.add_argument("--max-test", type=int, default=None,
                       help="at most this many recordings of each test (and, by default, validation) subject")

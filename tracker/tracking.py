@@ -226,8 +226,11 @@ def run_grid(
     on_result: Callable[[dict, int, int], None] | None = None,
     inflation: dict | None = None,
     moves: int = 0,
+    first_seed: int = 0,
 ) -> list[dict]:
-    """Track every test recording with every prior, particle count, scenario and seed.
+    """Track every test recording with every prior, particle count, scenario and seed
+    (seeds ``first_seed`` to ``first_seed + seeds - 1``: more seeds later without
+    repeating the first).
 
     ``inflation`` maps ``(prior name, scenario)`` to the inflation that prior runs with
     in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
@@ -242,7 +245,7 @@ def run_grid(
     work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers,
              proposal, (inflation or {}).get((kind, sc)), moves)
             for sc in scenarios for kind, prior in priors.items() for n in particles
-            for seed in range(seeds) for p in tests]
+            for seed in range(first_seed, first_seed + seeds) for p in tests]
     rows: list[dict] = []
     total = len(work)
     try:
