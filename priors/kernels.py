@@ -581,14 +581,20 @@ def log_poses(x, y, scale, reference, basis, src):
 
 @_parallel
 def logsumexp_rows(a):
-    """``log sum_k exp(a[i, k])`` per row of ``a (n, K)``: ``(n,)``."""
+    """``log sum_k exp(a[i, k])`` per row of ``a (n, K)``: ``(n,)``; NaN for a row
+    holding a NaN."""
     n, kk = a.shape
     out = np.empty(n)
     for i in prange(n):
         top = -np.inf
         for k in range(kk):
-            if a[i, k] > top:
+            if a[i, k] > top or a[i, k] != a[i, k]:
                 top = a[i, k]
+                if top != top:
+                    break
+        if top != top:
+            out[i] = np.nan
+            continue
         if top == -np.inf:
             out[i] = -np.inf
             continue

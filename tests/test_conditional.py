@@ -40,3 +40,14 @@ def test_conditional_is_the_joint_over_the_marginal_at_every_width():
     np.testing.assert_allclose(both[1], cond.log_prob(u, l, 16.0), rtol=1e-12)
     # responsibilities are a distribution over the components
     np.testing.assert_allclose(np.exp(cond.log_resp(l)).sum(axis=1), 1.0, rtol=1e-12)
+
+
+def test_a_nan_is_not_dropped():
+    """The compiled log-sum-exp keeps a NaN instead of skipping its term."""
+    rng = np.random.default_rng(2)
+    weights, means, cov = _mixture(rng)
+    cond = ConditionalGaussians(weights, means[:, 2:], cov, 2)
+    x, u = rng.normal(size=(5, 2)), rng.normal(size=(5, 3))
+    u[3, 1] = np.nan
+    lp = cond.log_prob(u, x[None] - means[:, None, :2])
+    assert np.isnan(lp[3]) and np.all(np.isfinite(np.delete(lp, 3)))
