@@ -276,3 +276,14 @@ def test_fit_saves_a_second_order_prior_that_track_reads(tmp_path, sequence, cap
                  str(tmp_path / "s.npz")]) == 2
     assert "--momentum-reset" in capsys.readouterr().err
     assert not (tmp_path / "s.npz").exists()
+
+
+@pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # few components, few EM rounds
+def test_demo_runs_end_to_end_on_a_small_setting(tmp_path):
+    """The README's first command, small: every output written."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--particles", "20", "--frames", "8", "--max-components", "3", "--subsample", "0.3",
+                 "--out", str(out)]) == 0
+    for name in ("loglik.md", "results.json", "results.md", "mpjpe_vs_particles.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert list(out.glob("*.rrd")), "no Rerun recording"

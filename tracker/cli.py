@@ -513,7 +513,7 @@ def cmd_demo(args) -> int:
     (out_dir / "loglik.md").write_text(table + "\n")
     order = {"walk": 0, "run": 1, "turn": 2}
     test = sorted(held, key=lambda p: order.get(p.action, 9))[0]
-    args.scenarios, args.seeds, args.root, args.jobs = ["multiview"], 1, "known", 1
+    args.scenarios, args.seeds, args.first_seed, args.root, args.jobs = ["multiview"], 1, 0, "known", 1
     summary = _run_comparison(priors, [test], args, out_dir,
                               {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
                                "proposal": args.proposal, "moves": args.moves,
