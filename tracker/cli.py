@@ -465,8 +465,8 @@ def cmd_compare(args) -> int:
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
-              "root": args.root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal, "proposal": args.proposal,
-              "moves": args.moves, "tail": args.tail,
+              "root": args.root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal,
+              "proposal": args.proposal, "moves": args.moves, "tail": args.tail,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(getattr(p, "first_", p), "n_components_", None)
