@@ -208,7 +208,11 @@ class HeavyTail:
         return np.flatnonzero(rng.random(n) < w) if w > 0 else np.zeros(0, dtype=int)
 
     @staticmethod
-    def _mix_tail(lp: np.ndarray, wide_lp: np.ndarray, w: float) -> np.ndarray:
-        """A group's log-density: ``lp`` at width ``F`` and ``wide_lp`` at ``F W``, mixed
-        at weight ``w > 0``."""
-        return np.logaddexp(lp + np.log1p(-w), wide_lp + np.log(w))
+    def _tailed(widths, f: float, w: float, wide: float) -> np.ndarray:
+        """A group's log-density from ``widths(inflations)`` (its log-densities at those
+        inflations, one row each): at ``F`` alone for ``w = 0``, else the mixture of ``F``
+        and ``F W`` at weight ``w``."""
+        if w == 0:
+            return widths((f,))[0]
+        narrow, broad = widths((f, wide))
+        return np.logaddexp(narrow + np.log1p(-w), broad + np.log(w))

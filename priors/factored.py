@@ -182,11 +182,8 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
         out = np.zeros(poses.shape[0])
         for g, prior in self.parts_:
             if wanted is None or wanted.intersection(g):
-                prior.inflation = f
-                if w > 0:
-                    out += self._mix_tail(*prior.log_prob_widths(poses[:, g], next_poses[:, g], (f, wide)), w)
-                else:
-                    out += prior.log_prob(poses[:, g], next_poses[:, g])
+                x, y = poses[:, g], next_poses[:, g]
+                out += self._tailed(lambda fs: prior.log_prob_widths(x, y, fs), f, w, wide)
         return out[:, None]
 
     def factor_bones(self, bones) -> np.ndarray:

@@ -588,10 +588,12 @@ def logsumexp_rows(a):
     for i in prange(n):
         top = -np.inf
         for k in range(kk):
-            if a[i, k] > top or a[i, k] != a[i, k]:
-                top = a[i, k]
-                if top != top:
-                    break
+            v = a[i, k]
+            if v != v:                       # NaN: the row's sum is NaN
+                top = v
+                break
+            if v > top:
+                top = v
         if top != top:
             out[i] = np.nan
             continue

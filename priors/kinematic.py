@@ -421,7 +421,7 @@ class GFMMPrior:
         (log-densities some 50 nats or more below the mode), where it is lower.  The
         default evaluates every component.
         """
-        return self.log_prob_widths(poses, next_poses, (self._inflation(),), prune)[0]
+        return self.log_prob_widths(poses, next_poses, (self.inflation,), prune)[0]
 
     def log_prob_widths(self, poses: np.ndarray, next_poses: np.ndarray, inflations,
                         prune: bool = False) -> np.ndarray:

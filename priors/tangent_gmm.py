@@ -137,10 +137,7 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
             g, (mx, cond) = self.groups_[i], self.parts_[i]
             at = np.searchsorted(cols, g)
             v, l = u[:, at], y[None, :, at] - mx[:, None]
-            if w > 0:
-                out += self._mix_tail(*cond.log_prob_widths(v, l, (f, wide)), w)
-            else:
-                out += cond.log_prob(v, l, f)
+            out += self._tailed(lambda fs: cond.log_prob_widths(v, l, fs), f, w, wide)
         return out[:, None]
 
     def _groups_holding(self, bones) -> list[int]:

@@ -151,6 +151,7 @@ SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored")
 # priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
 TAILED = ("factored", "sklearn")                # priors.base.HeavyTail: priors taking --tail
+_TAIL_OWNERS = f"only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
 # The per-bone product of geodesic mixtures as measured in the README: 20 components at
 # the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
 FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
@@ -223,8 +224,7 @@ def _inflate(priors, args) -> None:
                     part.tail_weight = w
                     applied = True
         if not applied:           # a model file of another kind: say so rather than ignore it
-            raise ValueError(f"--tail: only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) "
-                             "have a tail, and no prior here is one")
+            raise ValueError(f"--tail: {_TAIL_OWNERS}, and no prior here is one")
 
 
 def _check_tail(args, names) -> None:
@@ -238,8 +238,7 @@ def _check_tail(args, names) -> None:
     from tracker.experiments import MOMENTUM
 
     if not any(n.removesuffix(MOMENTUM) in TAILED or n.endswith(".npz") for n in names):
-        raise ValueError(f"--tail: only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) "
-                         f"have a tail, not {', '.join(names)}")
+        raise ValueError(f"--tail: {_TAIL_OWNERS}, not {', '.join(names)}")
 
 
 def _gfmm_options(args) -> dict:
