@@ -67,7 +67,7 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--prior", "local+moment"], "+momentum"),
     (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
     (["--prior", "factored", "--tail", "1"], "--tail must be in [0, 1)"),
-    (["--prior", "local", "--tail", "0.1"], "only the per-bone mixtures"),
+    (["--prior", "local", "--tail", "0.1"], "only the products of mixtures"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
     base = ["track", str(sequence), "--prior", "local", "--frames", "5"]

@@ -85,6 +85,26 @@ PARTITION_STAGES: tuple[tuple[str, ...], ...] = (
 )
 
 
+#: Groups of bones that move together: the hips, each leg, the head, each arm with its
+#: clavicle.  The spine has no coordinates of its own (the body frame fixes it) and is in
+#: none.  :class:`priors.factored.FactoredGFMM` fits one geodesic mixture per group, which
+#: keeps the coupling of a limb's bones (an elbow bends with the shoulder's swing) that a
+#: product over single bones cannot hold.
+LIMBS: tuple[tuple[str, ...], ...] = (
+    ("lhip", "rhip"),
+    ("lthigh", "lshin"),
+    ("rthigh", "rshin"),
+    ("head",),
+    ("lclavicle", "lupperarm", "lforearm"),
+    ("rclavicle", "rupperarm", "rforearm"),
+)
+
+
+def limb_groups() -> list[list[int]]:
+    """:data:`LIMBS` as bone indices, for :class:`priors.factored.FactoredGFMM`'s ``groups``."""
+    return [[BONE_INDEX[b] for b in limb] for limb in LIMBS]
+
+
 def descendants(bone: int) -> np.ndarray:
     """The bone and every bone below it in the skeleton tree (indices, sorted)."""
     out, frontier = {bone}, [bone]

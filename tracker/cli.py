@@ -141,35 +141,40 @@ def cmd_loglik(args) -> int:
 
 
 # -- tracking -----------------------------------------------------------------------
-PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "sklearn")
+PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "limbs", "sklearn")
 #: The priors ``kinetrack fit`` can save (the scikit-learn baseline cannot).
-SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored")
+SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored", "limbs")
 # A particle filter proposes from the prior, and a sharper conditional serves it better
 # than the one of best held-out density: on the shared corpus (two held-out subjects, 4
 # cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
 # tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
 # priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
-TAILED = ("factored", "sklearn")                # priors.base.HeavyTail: priors taking --tail
-_TAIL_OWNERS = f"only the per-bone mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
+TAILED = ("factored", "limbs", "sklearn")       # priors.base.HeavyTail: priors taking --tail
+_TAIL_OWNERS = f"only the products of mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
 # The per-bone product of geodesic mixtures as measured in the README: 20 components at
 # the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
 FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
+# One geodesic mixture per limb (tracker.body.LIMBS), otherwise as the per-bone product; a
+# limb's mixture (up to three bones, pose x velocity dimension 12) starts its MML search
+# from 30 components.
+LIMB_PARAMS = dict(max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf")
 TRACKING_REG_COVAR = 1e-6
 
 
 def _named_prior(kind, args):
     """An unfitted prior by name (``sklearn``: the tangent-plane baseline; ``factored``:
-    one geodesic mixture per bone, see :data:`FACTORED_PARAMS`)."""
+    one geodesic mixture per bone, see :data:`FACTORED_PARAMS`; ``limbs``: one per limb,
+    :data:`LIMB_PARAMS`)."""
     from tracker import body
     from tracker.experiments import make_prior
 
-    if kind == "factored":
+    if kind in ("factored", "limbs"):
         from priors.factored import FactoredGFMM
 
-        params = dict(FACTORED_PARAMS)
+        params = dict(FACTORED_PARAMS) if kind == "factored" else dict(LIMB_PARAMS, groups=body.limb_groups())
         if args.max_components is not None:
-            params["max_components"] = args.max_components        # per bone
+            params["max_components"] = args.max_components        # per group
         return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps, **params)
     if kind == "sklearn":
         from priors.tangent_gmm import TangentGMMPrior
@@ -207,7 +212,7 @@ def _fit_named_prior(kind, train, args, log=_info):
 
 def _inflate(priors, args) -> None:
     """Set ``--inflation`` (when given) on every prior, and ``--tail`` on every prior
-    with a heavy tail (the per-bone mixtures, alone or as both components of momentum)."""
+    with a heavy tail (the products of mixtures, alone or as both components of momentum)."""
     from priors.base import checked_inflation
 
     priors = list(priors)
@@ -583,7 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
     common_fit(fit)
     fit.add_argument("--subjects", nargs="+", default=None)
     fit.add_argument("--prior", required=True,
-                     help="gfmm, diffusion, local or factored, each optionally with +momentum "
+                     help="gfmm, diffusion, local, factored (per bone) or limbs (per limb), each optionally with +momentum "
                           "(the second-order prior on it, fitted on pose triples)")
     fit.add_argument("--momentum-reset", default="0.25",
                      help="for NAME+momentum: the weight of the first-order component, in [0, 1] or 'fit'")
@@ -614,7 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "the fitted priors; a saved model keeps its own)")
         q.add_argument("--tail", type=float, default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
-                            "bone's factor of the per-bone mixtures (factored, sklearn, also with "
+                            "factor of the products of mixtures (factored, limbs, sklearn, also with "
                             "+momentum): lost limbs come back (priors.base.HeavyTail); other priors "
                             "are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
@@ -630,7 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
     common_track(tr)
     tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
     tr.add_argument("--prior", required=True,
-                    help="MODEL.npz, or diffusion|local|gfmm|factored|sklearn to fit now; "
+                    help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn to fit now; "
                          "NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
