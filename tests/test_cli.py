@@ -123,8 +123,8 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
 
 
 @pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
-@pytest.mark.parametrize("prior", ["factored", "sklearn"])
-def test_track_with_a_tailed_per_bone_prior(tmp_path, sequence, prior):
+@pytest.mark.parametrize("prior", ["factored", "limbs", "sklearn"])
+def test_track_with_a_tailed_product_prior(tmp_path, sequence, prior):
     runs = {}
     for tail in ("0", "0.2"):
         out = tmp_path / f"f{tail}.json"
@@ -276,6 +276,21 @@ def test_fit_saves_a_second_order_prior_that_track_reads(tmp_path, sequence, cap
                  str(tmp_path / "s.npz")]) == 2
     assert "--momentum-reset" in capsys.readouterr().err
     assert not (tmp_path / "s.npz").exists()
+
+
+@pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
+def test_fit_saves_the_limb_prior_with_its_groups(tmp_path):
+    from priors.persist import load_prior
+    from tracker import body
+
+    model = tmp_path / "limbs.npz"
+    assert main(["fit", "--subjects", "synth_00", "--prior", "limbs", "--max-components", "2",
+                 "--out", str(model)]) == 0
+    prior = load_prior(model, bones=body.BONES)
+    assert [g for g, _ in prior.parts_] == body.limb_groups()
+    arm = [body.BONE_INDEX[b] for b in ("lclavicle", "lupperarm", "lforearm")]
+    assert prior.parts_[4][1].manifold_.dim == 6
+    np.testing.assert_array_equal(prior.factor_bones([body.BONE_INDEX["lforearm"]]), arm)
 
 
 @pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # few components, few EM rounds

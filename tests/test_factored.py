@@ -79,3 +79,36 @@ def test_groups_that_stop_at_the_iteration_limit_warn_once_by_name(pairs, monkey
     conv = [w for w in caught if issubclass(w.category, ConvergenceWarning)]
     assert len(conv) == 1, [str(w.message) for w in caught]
     assert "12 of 12 groups" in str(conv[0].message) and "lhip+rhip" in str(conv[0].message)
+
+
+def test_limb_groups_cover_every_bone_with_coordinates_once():
+    groups = body.limb_groups()
+    flat = sorted(b for g in groups for b in g)
+    assert flat == sorted(b for g in bone_groups(body.pose_manifold()) for b in g)
+    assert [body.BONE_INDEX[b] for b in ("lclavicle", "lupperarm", "lforearm")] in groups
+
+
+def test_a_limb_mixture_keeps_the_coupling_a_product_over_bones_loses():
+    """The forearm turns with the upper arm (its velocity coordinates are the upper arm's,
+    plus a little noise).
+    Flipping the forearm's velocity keeps every bone's marginal, so the per-bone product
+    scores both alike; the limb's mixture knows the two move together."""
+    m = body.pose_manifold()
+    rng = np.random.default_rng(0)
+    n = 3000
+    rest = np.broadcast_to(body.REST_DIRECTIONS, (n,) + body.REST_DIRECTIONS.shape)
+    x = m.exp(0.15 * rng.standard_normal((n, m.dim)), rest)
+    ua, fa = m.coordinates_of([body.BONE_INDEX["lupperarm"]]), m.coordinates_of([body.BONE_INDEX["lforearm"]])
+    v = 0.03 * rng.standard_normal((n, m.dim))
+    v[:, fa] = v[:, ua] + 0.005 * rng.standard_normal((n, fa.size))
+    flipped = v.copy()
+    flipped[:, fa] = -v[:, fa]
+    y, y_flipped = m.exp(v, x), m.exp(flipped, x)
+    fit, test = slice(0, 2000), slice(2000, None)
+    gaps = {}
+    for groups in ("bone", body.limb_groups()):
+        prior = FactoredGFMM(m, groups=groups, max_components=3).fit(x[fit], y[fit])
+        gaps[str(groups)] = prior.score(x[test], y[test]) - prior.score(x[test], y_flipped[test])
+    per_bone, limbs = gaps["bone"], gaps[str(body.limb_groups())]
+    assert abs(per_bone) < 0.5
+    assert limbs > 5.0
