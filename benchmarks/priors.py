@@ -11,7 +11,11 @@ Reads the shared corpus (``../shared/data/mocap`` or ``$KINETRACK_DATA``) at 30 
   several held-out subjects: mean log-likelihood per frame of global diffusion, local
   diffusion, the GFMM prior, and scikit-learn ``GaussianMixture`` on one tangent plane
   per bone (:class:`priors.tangent_gmm.TangentGMMPrior`; per-bone blocks with K = 20,
-  and one full-covariance mixture with K = 50).  Needs the ``bench`` extra.
+  and one full-covariance mixture with K = 50).  Needs the ``bench`` extra.  With
+  ``--products``, also the products of geodesic mixtures the tracker compares
+  (:class:`priors.factored.FactoredGFMM`: one per bone, one per limb, with the settings
+  of ``kinetrack compare``); ``--train`` fits every fold on the subjects named instead of
+  on all the others.
 * **speed** — next poses per second from one conditioned pose (with the rate of drawing
   the standard normals alone, the bound), particle propagation with every particle
   conditioned on its own pose (K >= 100), and ``log_prob`` evaluations per second; for
@@ -70,12 +74,21 @@ def bench_loglik(args) -> dict:
     prepared = load(30.0)
     subjects = sorted({p.subject for p in prepared})
     folds = args.folds or ["cmu_131", "hdm05_bd", "cmu_05"]
+    unknown = sorted(set(args.train or []) - set(subjects))
+    if unknown:
+        raise SystemExit(f"--train: no subject {', '.join(unknown)} in the corpus")
     out = {}
     for held in folds:
         if held not in subjects:
             print(f"skip {held}: not in the corpus", flush=True)
             continue
-        tr, te = pairs_of(prepared, [held], include=False), pairs_of(prepared, [held])
+        if args.train:
+            if held in args.train:
+                raise SystemExit(f"{held} is held out and in --train")
+            tr = pairs_of(prepared, args.train)
+        else:
+            tr = pairs_of(prepared, [held], include=False)
+        te = pairs_of(prepared, [held])
         print(f"\n== held out {held}: {len(tr.poses)} train pairs, {len(te.poses)} test pairs", flush=True)
         row = {}
         from priors.kinematic import GFMMPrior
@@ -87,6 +100,14 @@ def bench_loglik(args) -> dict:
                                               random_state=0),
             "sklearn bone K=20": lambda: TangentGMMPrior(body.fitted_pose_manifold, 20, "bone"),
         }
+        if args.products:
+            from priors.factored import FactoredGFMM
+            from tracker.cli import FACTORED_PARAMS, LIMB_PARAMS
+
+            priors["gfmm per bone"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
+                                                           **FACTORED_PARAMS)
+            priors["gfmm per limb"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
+                                                           **dict(LIMB_PARAMS, groups=body.limb_groups()))
         if held in args.full_folds:
             # one fold shows what full covariances do on held-out subjects
             priors["sklearn full K=50"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 50, "full")
@@ -100,7 +121,7 @@ def bench_loglik(args) -> dict:
             print(f"  {name:<20} train {trn:8.2f}  test {tst:8.2f}  K {k if k else '-':>4}  fit {secs:6.1f} s",
                   flush=True)
         g = row["global diffusion"]["test"]
-        for name in ("gfmm (block)",):
+        for name in ("gfmm (block)", "gfmm per bone", "gfmm per limb")[:3 if args.products else 1]:
             t = row[name]["test"]
             print(f"  {name}: {t - g:+.2f} nats/frame over global diffusion, "
                   f"{t - row['local diffusion']['test']:+.2f} over local, "
@@ -224,6 +245,10 @@ def main() -> None:
     ap.add_argument("--full-folds", nargs="*", default=["cmu_131"],
                     help="folds that also fit scikit-learn's full-covariance K=50 mixture (slow)")
     ap.add_argument("--max-components", type=int, default=40)
+    ap.add_argument("--products", action="store_true",
+                    help="loglik: also the per-bone and per-limb products of geodesic mixtures")
+    ap.add_argument("--train", nargs="+", default=None,
+                    help="loglik: fit every fold on these subjects (default: all but the held-out one)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000, 40000])
     ap.add_argument("--json", default=None)
     ap.add_argument("--fast-blas", action="store_true", help="re-run without OPENBLAS_CORETYPE")
