@@ -14,8 +14,8 @@ Reads the shared corpus (``../shared/data/mocap`` or ``$KINETRACK_DATA``) at 30 
   and one full-covariance mixture with K = 50).  Needs the ``bench`` extra.  With
   ``--products``, also the products of geodesic mixtures the tracker compares
   (:class:`priors.factored.FactoredGFMM`: one per bone, one per limb, with the settings
-  of ``kinetrack compare``); ``--train`` fits every fold on the subjects named instead of
-  on all the others.
+  of ``kinetrack compare``) and scikit-learn's mixtures per limb; ``--train`` fits every
+  fold on the subjects named instead of on all the others.
 * **speed** — next poses per second from one conditioned pose (with the rate of drawing
   the standard normals alone, the bound), particle propagation with every particle
   conditioned on its own pose (K >= 100), and ``log_prob`` evaluations per second; for
@@ -108,6 +108,8 @@ def bench_loglik(args) -> dict:
                                                            **FACTORED_PARAMS)
             priors["gfmm per limb"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
                                                            **dict(LIMB_PARAMS, groups=body.limb_groups()))
+            priors["sklearn limb K=20"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 20,
+                                                                  body.limb_groups())
         if held in args.full_folds:
             # one fold shows what full covariances do on held-out subjects
             priors["sklearn full K=50"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 50, "full")
@@ -246,7 +248,8 @@ def main() -> None:
                     help="folds that also fit scikit-learn's full-covariance K=50 mixture (slow)")
     ap.add_argument("--max-components", type=int, default=40)
     ap.add_argument("--products", action="store_true",
-                    help="loglik: also the per-bone and per-limb products of geodesic mixtures")
+                    help="loglik: also the per-bone and per-limb products of geodesic mixtures, "
+                         "and scikit-learn's mixtures per limb")
     ap.add_argument("--train", nargs="+", default=None,
                     help="loglik: fit every fold on these subjects (default: all but the held-out one)")
     ap.add_argument("--sizes", type=int, nargs="+", default=[5000, 10000, 20000, 40000])

@@ -6,7 +6,8 @@ to a single tangent plane per bone, at the bone's Frechet mean, fit
 velocity), and condition it on the pose exactly as the GFMM prior does
 (:class:`priors.conditional.ConditionalGaussians`).  With ``structure="bone"`` every
 bone gets its own mixture over its pose and velocity coordinates and the conditional is
-the product of the bones' conditionals (the per-bone block model); ``"full"`` fits one
+the product of the bones' conditionals (the per-bone block model); a list of bone lists
+(limbs, :data:`tracker.body.LIMBS`) one mixture per group of bones; ``"full"`` one
 mixture over all coordinates.
 
 scikit-learn is an optional dependency (the ``bench`` extra); only this module needs it.
@@ -34,7 +35,9 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
     manifold : BoneSpheres or callable or None
         The pose manifold (its frames give the velocity coordinates).
     n_components : int
-    structure : {"bone", "full"}
+    structure : "bone", "full" or sequence of sequences of int
+        One mixture per bone, one over every coordinate, or one per group of bones (every
+        bone with coordinates in exactly one group).
     velocity_scale : float
     reg_covar : float
         scikit-learn's covariance regulariser (added to the diagonal).
@@ -67,7 +70,14 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
             return [np.arange(m.dim)]
         if self.structure == "bone":
             return [np.flatnonzero(m.coordinate_bones == b) for b in np.unique(m.coordinate_bones)]
-        raise ValueError(f"structure must be 'bone' or 'full', got {self.structure!r}")
+        if isinstance(self.structure, str):
+            raise ValueError(f"structure must be 'bone', 'full' or a list of bone lists, got {self.structure!r}")
+        groups = [np.flatnonzero(np.isin(m.coordinate_bones, list(map(int, g)))) for g in self.structure]
+        counts = np.bincount(np.concatenate(groups), minlength=m.dim) if groups else np.zeros(m.dim)
+        if np.any(counts != 1) or any(g.size == 0 for g in groups):
+            raise ValueError("structure: every bone with coordinates must be in exactly one group, "
+                             "and every group must hold one")
+        return groups
 
     def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "TangentGMMPrior":
         try:
@@ -139,6 +149,10 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
             v, l = u[:, at], y[None, :, at] - mx[:, None]
             out += self._tailed(lambda fs: cond.log_prob_widths(v, l, fs), f, w, wide)
         return out[:, None]
+
+    def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
+        """Mean ``log p(v | x)`` per pair."""
+        return float(np.mean(self.log_prob(poses, next_poses)))
 
     def _groups_holding(self, bones) -> list[int]:
         """Indices of the groups holding a coordinate of ``bones``."""

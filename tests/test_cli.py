@@ -123,7 +123,7 @@ def test_track_inflation_widens_the_prior(tmp_path, sequence):
 
 
 @pytest.mark.filterwarnings("ignore::priors.gfmm.ConvergenceWarning")   # two components, a few EM rounds
-@pytest.mark.parametrize("prior", ["factored", "limbs", "sklearn"])
+@pytest.mark.parametrize("prior", ["factored", "limbs", "sklearn", "sklearn-limbs"])
 def test_track_with_a_tailed_product_prior(tmp_path, sequence, prior):
     runs = {}
     for tail in ("0", "0.2"):

@@ -88,7 +88,18 @@ def test_limb_groups_cover_every_bone_with_coordinates_once():
     assert [body.BONE_INDEX[b] for b in ("lclavicle", "lupperarm", "lforearm")] in groups
 
 
-def test_a_limb_mixture_keeps_the_coupling_a_product_over_bones_loses():
+def _geodesic(m, groups):
+    return FactoredGFMM(m, groups=groups, max_components=3)
+
+
+def _tangent(m, groups):
+    from priors.tangent_gmm import TangentGMMPrior
+
+    return TangentGMMPrior(m, n_components=3, structure=groups)
+
+
+@pytest.mark.parametrize("make", [_geodesic, _tangent], ids=["geodesic", "tangent-plane"])
+def test_a_limb_mixture_keeps_the_coupling_a_product_over_bones_loses(make):
     """The forearm turns with the upper arm (its velocity coordinates are the upper arm's,
     plus a little noise).
     Flipping the forearm's velocity keeps every bone's marginal, so the per-bone product
@@ -107,8 +118,18 @@ def test_a_limb_mixture_keeps_the_coupling_a_product_over_bones_loses():
     fit, test = slice(0, 2000), slice(2000, None)
     gaps = {}
     for groups in ("bone", body.limb_groups()):
-        prior = FactoredGFMM(m, groups=groups, max_components=3).fit(x[fit], y[fit])
+        prior = make(m, groups).fit(x[fit], y[fit])
         gaps[str(groups)] = prior.score(x[test], y[test]) - prior.score(x[test], y_flipped[test])
     per_bone, limbs = gaps["bone"], gaps[str(body.limb_groups())]
     assert abs(per_bone) < 0.5
     assert limbs > 5.0
+
+
+def test_the_tangent_plane_baseline_refuses_groups_that_miss_or_repeat_a_bone():
+    from priors.tangent_gmm import TangentGMMPrior
+
+    m = body.pose_manifold()
+    x = np.broadcast_to(body.REST_DIRECTIONS, (10,) + body.REST_DIRECTIONS.shape)
+    for bad in (body.limb_groups()[1:], body.limb_groups() + [[body.BONE_INDEX["head"]]], "limbs"):
+        with pytest.raises(ValueError, match="structure"):
+            TangentGMMPrior(m, n_components=2, structure=bad).fit(x, x)

@@ -141,7 +141,7 @@ def cmd_loglik(args) -> int:
 
 
 # -- tracking -----------------------------------------------------------------------
-PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "limbs", "sklearn")
+PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "limbs", "sklearn", "sklearn-limbs")
 #: The priors ``kinetrack fit`` can save (the scikit-learn baseline cannot).
 SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored", "limbs")
 # A particle filter proposes from the prior, and a sharper conditional serves it better
@@ -150,7 +150,7 @@ SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored", "limbs")
 # tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
 # priors.kinematic.GFMMPrior) to 107.2 mm.
 TRACKING_COMMANDS = ("track", "compare", "demo")
-TAILED = ("factored", "limbs", "sklearn")       # priors.base.HeavyTail: priors taking --tail
+TAILED = ("factored", "limbs", "sklearn", "sklearn-limbs")   # priors.base.HeavyTail: taking --tail
 _TAIL_OWNERS = f"only the products of mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
 # The per-bone product of geodesic mixtures as measured in the README: 20 components at
 # the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
@@ -165,7 +165,7 @@ TRACKING_REG_COVAR = 1e-6
 def _named_prior(kind, args):
     """An unfitted prior by name (``sklearn``: the tangent-plane baseline; ``factored``:
     one geodesic mixture per bone, see :data:`FACTORED_PARAMS`; ``limbs``: one per limb,
-    :data:`LIMB_PARAMS`)."""
+    :data:`LIMB_PARAMS`; ``sklearn-limbs``: the baseline with one mixture per limb)."""
     from tracker import body
     from tracker.experiments import make_prior
 
@@ -176,10 +176,11 @@ def _named_prior(kind, args):
         if args.max_components is not None:
             params["max_components"] = args.max_components        # per group
         return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps, **params)
-    if kind == "sklearn":
+    if kind in ("sklearn", "sklearn-limbs"):
         from priors.tangent_gmm import TangentGMMPrior
 
-        return TangentGMMPrior(body.fitted_pose_manifold, n_components=20, structure="bone",
+        return TangentGMMPrior(body.fitted_pose_manifold, n_components=20,
+                               structure="bone" if kind == "sklearn" else body.limb_groups(),
                                random_state=args.seed)
     return make_prior(kind, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
 
@@ -619,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "the fitted priors; a saved model keeps its own)")
         q.add_argument("--tail", type=float, default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
-                            "factor of the products of mixtures (factored, limbs, sklearn, also with "
+                            "factor of the products of mixtures (factored, limbs, sklearn, sklearn-limbs, also with "
                             "+momentum): lost limbs come back (priors.base.HeavyTail); other priors "
                             "are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
@@ -635,7 +636,7 @@ def build_parser() -> argparse.ArgumentParser:
     common_track(tr)
     tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
     tr.add_argument("--prior", required=True,
-                    help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn to fit now; "
+                    help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn|sklearn-limbs to fit now; "
                          "NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
