@@ -71,7 +71,8 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         if self.structure == "bone":
             return [np.flatnonzero(m.coordinate_bones == b) for b in np.unique(m.coordinate_bones)]
         if isinstance(self.structure, str):
-            raise ValueError(f"structure must be 'bone', 'full' or a list of bone lists, got {self.structure!r}")
+            raise ValueError(f"structure must be 'bone', 'full' or a list of bone lists, "
+                             f"got {self.structure!r}")
         groups = [np.flatnonzero(np.isin(m.coordinate_bones, list(map(int, g)))) for g in self.structure]
         counts = np.bincount(np.concatenate(groups), minlength=m.dim) if groups else np.zeros(m.dim)
         if np.any(counts != 1) or any(g.size == 0 for g in groups):

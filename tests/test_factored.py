@@ -109,7 +109,7 @@ def test_a_limb_mixture_keeps_the_coupling_a_product_over_bones_loses(make):
     n = 3000
     rest = np.broadcast_to(body.REST_DIRECTIONS, (n,) + body.REST_DIRECTIONS.shape)
     x = m.exp(0.15 * rng.standard_normal((n, m.dim)), rest)
-    ua, fa = m.coordinates_of([body.BONE_INDEX["lupperarm"]]), m.coordinates_of([body.BONE_INDEX["lforearm"]])
+    ua, fa = (m.coordinates_of([body.BONE_INDEX[b]]) for b in ("lupperarm", "lforearm"))
     v = 0.03 * rng.standard_normal((n, m.dim))
     v[:, fa] = v[:, ua] + 0.005 * rng.standard_normal((n, fa.size))
     flipped = v.copy()

@@ -589,8 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     common_fit(fit)
     fit.add_argument("--subjects", nargs="+", default=None)
     fit.add_argument("--prior", required=True,
-                     help="gfmm, diffusion, local, factored (per bone) or limbs (per limb), each optionally with +momentum "
-                          "(the second-order prior on it, fitted on pose triples)")
+                     help="gfmm, diffusion, local, factored (per bone) or limbs (per limb), each "
+                          "optionally with +momentum (the second-order prior on it, fitted on pose "
+                          "triples)")
     fit.add_argument("--momentum-reset", default="0.25",
                      help="for NAME+momentum: the weight of the first-order component, in [0, 1] or 'fit'")
     fit.add_argument("--out", required=True)
@@ -620,8 +621,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "the fitted priors; a saved model keeps its own)")
         q.add_argument("--tail", type=float, default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
-                            "factor of the products of mixtures (factored, limbs, sklearn, sklearn-limbs, also with "
-                            "+momentum): lost limbs come back (priors.base.HeavyTail); other priors "
+                            "factor of the products of mixtures (factored, limbs, sklearn, "
+                            "sklearn-limbs, also with +momentum): lost limbs come back (priors.base.HeavyTail); other priors "
                             "are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
                        help="for priors named NAME+momentum: the weight of the first-order "
@@ -636,8 +637,8 @@ def build_parser() -> argparse.ArgumentParser:
     common_track(tr)
     tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
     tr.add_argument("--prior", required=True,
-                    help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn|sklearn-limbs to fit now; "
-                         "NAME+momentum fits the second-order prior on NAME (priors.momentum)")
+                    help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn|sklearn-limbs to "
+                         "fit now; NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
