@@ -2,6 +2,8 @@
 
     python benchmarks/priors.py                    # everything (about half an hour)
     python benchmarks/priors.py --only loglik      # leave-one-subject-out folds
+    python benchmarks/priors.py --only loglik --products --train cmu_05 cmu_07 cmu_55 cmu_64 \
+        cmu_87 hdm05_bd hdm05_dg --folds cmu_131 hdm05_bk --full-folds   # the tracking subjects
     python benchmarks/priors.py --only speed       # sampling, propagation, scoring
     python benchmarks/priors.py --only fit         # fit time and peak memory against N
 
@@ -123,7 +125,7 @@ def bench_loglik(args) -> dict:
             print(f"  {name:<20} train {trn:8.2f}  test {tst:8.2f}  K {k if k else '-':>4}  fit {secs:6.1f} s",
                   flush=True)
         g = row["global diffusion"]["test"]
-        for name in ("gfmm (block)", "gfmm per bone", "gfmm per limb")[:3 if args.products else 1]:
+        for name in ["gfmm (block)"] + (["gfmm per bone", "gfmm per limb"] if args.products else []):
             t = row[name]["test"]
             print(f"  {name}: {t - g:+.2f} nats/frame over global diffusion, "
                   f"{t - row['local diffusion']['test']:+.2f} over local, "
