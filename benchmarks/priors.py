@@ -2,8 +2,8 @@
 
     python benchmarks/priors.py                    # everything (about half an hour)
     python benchmarks/priors.py --only loglik      # leave-one-subject-out folds
-    python benchmarks/priors.py --only loglik --products --train cmu_05 cmu_07 cmu_55 cmu_64 \
-        cmu_87 hdm05_bd hdm05_dg --folds cmu_131 hdm05_bk --full-folds   # the tracking subjects
+    python benchmarks/priors.py --only loglik --products --train SUBJ ... --folds SUBJ ...
+                                                   # + per-bone and per-limb products, given subjects
     python benchmarks/priors.py --only speed       # sampling, propagation, scoring
     python benchmarks/priors.py --only fit         # fit time and peak memory against N
 
