@@ -109,7 +109,7 @@ def bench_loglik(args) -> dict:
             priors["gfmm per bone"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
                                                            **FACTORED_PARAMS)
             priors["gfmm per limb"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
-                                                           **dict(LIMB_PARAMS, groups=body.limb_groups()))
+                                                           **LIMB_PARAMS)
             priors["sklearn limb K=20"] = lambda: TangentGMMPrior(body.fitted_pose_manifold, 20,
                                                                   body.limb_groups())
         if held in args.full_folds:

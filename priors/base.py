@@ -46,7 +46,8 @@ import numpy as np
 
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
-__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "default_manifold", "resolve_manifold",
+__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "checked_groups", "default_manifold",
+           "resolve_manifold",
            "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
            "ProductOfFactors", "HeavyTail"]
 
@@ -126,6 +127,25 @@ def check_pairs(manifold: BoneSpheres | None, poses, next_poses, what: str = "po
             if err > 1e-6:
                 raise ValueError(f"{name} must hold unit bone directions (largest |norm - 1| = {err:.3g})")
     return poses, next_poses
+
+
+def checked_groups(m: BoneSpheres, groups, what: str = "groups") -> list[list[int]]:
+    """Groups of bones of a product prior, as sorted lists of bone indices.
+
+    ``ValueError`` (naming ``what``) unless every bone with coordinates of ``m`` is in
+    exactly one group and every group holds one: the groups' coordinates then partition
+    the body's reduced tangent coordinates."""
+    groups = [sorted(map(int, g)) for g in groups]
+    flat = [b for g in groups for b in g]
+    if len(flat) != len(set(flat)):
+        raise ValueError(f"{what}: a bone appears in more than one group")
+    owned = set(np.unique(m.coordinate_bones).tolist())
+    missing = sorted(owned - set(flat))
+    if missing:
+        raise ValueError(f"{what}: bones {missing} with coordinates are in no group")
+    if any(not owned.intersection(g) for g in groups):
+        raise ValueError(f"{what}: every group must hold a bone with coordinates")
+    return groups
 
 
 def manifold_state(m: BoneSpheres) -> dict[str, np.ndarray]:

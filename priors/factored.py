@@ -29,8 +29,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_inflation, manifold_from_state,
-                         manifold_state, resolve_manifold)
+from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
+                         manifold_from_state, manifold_state, resolve_manifold)
 from priors.gfmm import ConvergenceWarning
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
@@ -95,16 +95,12 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
         self.tail_inflation = tail_inflation
 
     def _groups(self, m: BoneSpheres) -> list[list[int]]:
-        groups = bone_groups(m) if isinstance(self.groups, str) else [sorted(map(int, g)) for g in self.groups]
-        if isinstance(self.groups, str) and self.groups != "bone":
-            raise ValueError(f"groups must be 'bone' or a list of bone lists, got {self.groups!r}")
-        flat = [b for g in groups for b in g]
-        if len(flat) != len(set(flat)):
-            raise ValueError("groups: a bone appears in more than one group")
-        missing = sorted(set(np.unique(m.coordinate_bones).tolist()) - set(flat))
-        if missing:
-            raise ValueError(f"groups: bones {missing} with coordinates are in no group")
-        return groups
+        if isinstance(self.groups, str):
+            if self.groups != "bone":
+                raise ValueError(f"groups must be 'bone' or a list of bone lists, "
+                                 f"got {self.groups!r}")
+            return bone_groups(m)
+        return checked_groups(m, self.groups)
 
     def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "FactoredGFMM":
         """Fit one GFMM prior per group on consecutive pose pairs ``(M, B, 3)``.
@@ -118,7 +114,8 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
         ss = np.random.SeedSequence(self.random_state if isinstance(self.random_state, int) else None)
         self.parts_ = []
         unconverged = []
-        for g, seed in zip(self._groups(m), ss.spawn(len(self._groups(m)))):
+        groups = self._groups(m)
+        for g, seed in zip(groups, ss.spawn(len(groups))):
             sub = m.subset(g)
             prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
                               covariance=self.covariance, reg_covar=self.reg_covar, shrinkage=self.shrinkage,

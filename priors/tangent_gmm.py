@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from priors.base import HeavyTail, ProductOfFactors, check_pairs, resolve_manifold
+from priors.base import HeavyTail, ProductOfFactors, check_pairs, checked_groups, resolve_manifold
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
 
@@ -73,12 +73,8 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         if isinstance(self.structure, str):
             raise ValueError(f"structure must be 'bone', 'full' or a list of bone lists, "
                              f"got {self.structure!r}")
-        groups = [np.flatnonzero(np.isin(m.coordinate_bones, list(map(int, g)))) for g in self.structure]
-        counts = np.bincount(np.concatenate(groups), minlength=m.dim) if groups else np.zeros(m.dim)
-        if np.any(counts != 1) or any(g.size == 0 for g in groups):
-            raise ValueError("structure: every bone with coordinates must be in exactly one group, "
-                             "and every group must hold one")
-        return groups
+        groups = checked_groups(m, self.structure, "structure")
+        return [np.flatnonzero(np.isin(m.coordinate_bones, g)) for g in groups]
 
     def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "TangentGMMPrior":
         try:

@@ -63,6 +63,9 @@ def test_bad_groups(pairs):
         FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3], [0, 3]]).fit(pairs.poses, pairs.next_poses)
     with pytest.raises(ValueError, match="in no group"):
         FactoredGFMM(body.fitted_pose_manifold, groups=[[0, 3]]).fit(pairs.poses, pairs.next_poses)
+    spine_alone = bone_groups(body.pose_manifold()) + [[body.BONE_INDEX["spine"]]]
+    with pytest.raises(ValueError, match="must hold a bone with coordinates"):
+        FactoredGFMM(body.fitted_pose_manifold, groups=spine_alone).fit(pairs.poses, pairs.next_poses)
 
 
 def test_groups_that_stop_at_the_iteration_limit_warn_once_by_name(pairs, monkeypatch):

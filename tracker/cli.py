@@ -19,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+from tracker.body import limb_groups
 from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
 
@@ -158,7 +159,7 @@ FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinka
 # One geodesic mixture per limb (tracker.body.LIMBS), otherwise as the per-bone product; a
 # limb's mixture (up to three bones, pose x velocity dimension 12) starts its MML search
 # from 30 components.
-LIMB_PARAMS = dict(max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf")
+LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf")
 TRACKING_REG_COVAR = 1e-6
 
 
@@ -172,7 +173,7 @@ def _named_prior(kind, args):
     if kind in ("factored", "limbs"):
         from priors.factored import FactoredGFMM
 
-        params = dict(FACTORED_PARAMS) if kind == "factored" else dict(LIMB_PARAMS, groups=body.limb_groups())
+        params = dict(FACTORED_PARAMS if kind == "factored" else LIMB_PARAMS)
         if args.max_components is not None:
             params["max_components"] = args.max_components        # per group
         return FactoredGFMM(body.fitted_pose_manifold, random_state=args.seed, fps=args.fps, **params)
@@ -180,7 +181,7 @@ def _named_prior(kind, args):
         from priors.tangent_gmm import TangentGMMPrior
 
         return TangentGMMPrior(body.fitted_pose_manifold, n_components=20,
-                               structure="bone" if kind == "sklearn" else body.limb_groups(),
+                               structure="bone" if kind == "sklearn" else limb_groups(),
                                random_state=args.seed)
     return make_prior(kind, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
 
@@ -622,8 +623,8 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--tail", type=float, default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
                             "factor of the products of mixtures (factored, limbs, sklearn, "
-                            "sklearn-limbs, also with +momentum): lost limbs come back (priors.base.HeavyTail); other priors "
-                            "are unchanged")
+                            "sklearn-limbs, also with +momentum): lost limbs come back "
+                            "(priors.base.HeavyTail); other priors are unchanged")
         q.add_argument("--momentum-reset", default="0.25",
                        help="for priors named NAME+momentum: the weight of the first-order "
                             "component, a number in [0, 1] or 'fit' (default 0.25, see "
