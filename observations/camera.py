@@ -630,14 +630,24 @@ class CameraRig:
             raise ValueError(f"{where}: {exc}") from exc
 
     def save(self, path) -> Path:
-        """Write the rig as human-readable JSON (exact round trip through :meth:`load`)."""
-        path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        return path
+        """Write the rig in the format of ``path``'s suffix, atomically; returns the path.
+
+        ``.json``: kinetrack's human-readable JSON (exact round trip through :meth:`load`);
+        ``.toml``: Anipose / Pose2Sim calibration; ``.yaml``, ``.yml``, ``.xml``: OpenCV
+        FileStorage.  See :mod:`observations.rig_formats`.
+        """
+        from .rig_formats import write_rig
+
+        return write_rig(self, path)
 
     @classmethod
-    def load(cls, path) -> "CameraRig":
-        """Read a rig written by :meth:`save`; errors name the file and the field."""
-        path = Path(path)
-        data = read_json(path, "camera rig")
-        return cls.from_dict(data, where=str(path))
+    def load(cls, path, *, translation_scale: float = 1.0) -> "CameraRig":
+        """Read a rig, the format chosen by the suffix (as :meth:`save`); errors name the file and field.
+
+        ``translation_scale`` (metres per file unit, e.g. ``0.001`` for millimetres)
+        scales the translations of TOML and OpenCV files; see
+        :func:`observations.rig_formats.read_rig`.
+        """
+        from .rig_formats import read_rig
+
+        return read_rig(path, translation_scale=translation_scale)

@@ -1,0 +1,759 @@
+"""Camera rig files in the formats people have.
+
+:meth:`CameraRig.load <observations.camera.CameraRig.load>` and
+:meth:`CameraRig.save <observations.camera.CameraRig.save>` pick the format from the
+file's suffix (case-insensitive):
+
+========================  ================================================================
+suffix                    format
+========================  ================================================================
+``.json``                 kinetrack's own rig (:meth:`CameraRig.to_dict`), metres
+``.toml``                 Anipose / Pose2Sim calibration (``calibration.toml``, ``Calib*.toml``)
+``.yaml``, ``.yml``,      OpenCV ``cv::FileStorage`` (``!!opencv-matrix`` nodes, plain
+``.xml``                  sequences, or ROS-style ``rows``/``cols``/``data`` maps)
+========================  ================================================================
+
+Every format holds OpenCV's convention (``Xc = R X + t``, world -> camera; distortion
+``(k1, k2, p1, p2, k3)``; size ``(width, height)`` in pixels).  Writing goes to a temporary
+file in the target's folder that then replaces the target (:func:`atomic_write_text`), so a
+reader never sees half a file.  JSON and OpenCV (17 significant digits) round trips are
+bit-exact; TOML ones (the rotation stored as a Rodrigues vector) agree to about ``1e-14``.
+
+**Units.**  kinetrack works in metres.  Pose2Sim writes metres; Anipose writes the units of
+its calibration board's square size (often millimetres), and an OpenCV calibration is in
+whatever units its object points had.  ``translation_scale`` (metres per file unit, e.g.
+``0.001`` for millimetres) multiplies the translations read from TOML and OpenCV files;
+writers always write metres.  JSON rigs are metres by definition and refuse a scale.
+
+Anipose / Pose2Sim TOML
+-----------------------
+One table per camera, in file order (Anipose itself sorts the table names, which differs
+from file order only when names sort differently, e.g. ``cam_10`` before ``cam_2``; the
+writer zero-pads its ``cam_<i>`` names so both agree).  Tables named ``metadata`` and tables
+without any camera key are skipped::
+
+    [cam_0]
+    name = "A"                  # optional, default: the table name
+    size = [1280, 1024]         # [width, height]; integral floats (Pose2Sim) accepted
+    matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
+    distortions = [k1, k2, p1, p2]      # 4 or 5 values, padded to 5 with k3 = 0; optional
+    rotation = [rx, ry, rz]     # Rodrigues vector (cv2.Rodrigues) of R
+    translation = [tx, ty, tz]  # file units, times translation_scale -> metres
+    fisheye = false             # true (Anipose's fisheye model) is refused
+
+OpenCV FileStorage (YAML / XML)
+-------------------------------
+Three layouts are recognised, in this order:
+
+1. a top-level ``cameras`` node: a sequence of camera maps (what :func:`write_opencv_rig`
+   writes) or a map of them keyed by camera name;
+2. the top level holds one camera's keys (e.g. ``camera_matrix``, ``R``, ``T``): a rig of
+   that one camera, named by its ``name`` key or else the file's stem;
+3. one top-level map per camera (``cam_0: {K: ..., R: ..., T: ...}``), named by its key
+   unless it holds a ``name``; top-level entries that are not maps with camera keys are
+   ignored.
+
+A top-level sequence of camera maps is read like layout 1.  Matrices may be
+``!!opencv-matrix`` nodes, nested or flat sequences, or ``rows``/``cols``/``data`` maps;
+vectors (``dist``, ``rvec``, ``T``, ``size``) may be ``1 x n``, ``n x 1`` or flat.  A
+rotation is given as a 3 x 3 matrix or a Rodrigues vector; if both are present they must
+agree to 1e-6.  Distortion vectors of 8, 12 or 14 coefficients (OpenCV's rational and
+thin-prism models) are accepted when the coefficients past ``k3`` are zero.  Fisheye
+cameras (``fisheye: 1`` or ``distortion_model: fisheye`` / ``equidistant``) are refused.
+EasyMocap's split ``intri.yml`` / ``extri.yml`` (``K_01``, ``Rot_01``, ...) is not read.
+
+Key aliases
+-----------
+The keys each field is read from (held in :data:`KEY_ALIASES`); the first OpenCV key is
+the one :func:`write_opencv_rig` writes, the TOML key is the only one read from TOML and
+the one written there ("-": not in that format).  Where several aliases are present the
+first in this order wins.
+
+===============  ===============  ===============================================================
+field            TOML key         OpenCV FileStorage keys
+===============  ===============  ===============================================================
+name             name             name, camera_name, cam_name
+size [w, h]      size             size, image_size, imageSize, resolution
+width            \\-               image_width, width, imageWidth
+height           \\-               image_height, height, imageHeight
+K (3 x 3)        matrix           camera_matrix, K, cameraMatrix, intrinsic_matrix, matrix, M, mtx
+dist             distortions      distortion_coefficients, dist, distCoeffs, dist_coeffs,
+                                  distortion, distortions, D
+R (3 x 3)        \\-               R, rotation_matrix, Rot, rmat
+rvec (3)         rotation         rvec, rotation_vector, rotation
+t (3)            translation      T, tvec, t, translation, translation_vector
+fisheye (flag)   fisheye          fisheye
+model (lens)     \\-               distortion_model
+===============  ===============  ===============================================================
+
+The image size is required (``size``, or both ``width`` and ``height``), as are ``K``, a
+rotation and ``t``; ``dist`` defaults to zeros.
+
+Errors
+------
+A missing field, a value of the wrong shape or an unreadable file raises ``ValueError``
+naming the file, the camera and the key, e.g. ``rig.toml: [cam_1].matrix: missing`` or
+``rig.yml: cameras[0].T: expected 3 values, got shape (2,)``; a file that does not exist
+raises ``FileNotFoundError``, an unknown suffix a ``ValueError`` listing :data:`SUFFIXES`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import secrets
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .camera import Camera, CameraRig, read_json
+
+__all__ = [
+    "KEY_ALIASES",
+    "SUFFIXES",
+    "atomic_write_text",
+    "opencv_text",
+    "read_opencv_rig",
+    "read_rig",
+    "read_toml_rig",
+    "toml_text",
+    "write_opencv_rig",
+    "write_rig",
+    "write_toml_rig",
+]
+
+#: Accepted rig file suffixes (compared case-insensitively).
+SUFFIXES = (".json", ".toml", ".yaml", ".yml", ".xml")
+
+#: Per camera field: ``(TOML key or None, OpenCV FileStorage keys)``; the first OpenCV key
+#: is the one written.  The one table of key names (documented in the module docstring).
+KEY_ALIASES: dict[str, tuple[str | None, tuple[str, ...]]] = {
+    "name": ("name", ("name", "camera_name", "cam_name")),
+    "size": ("size", ("size", "image_size", "imageSize", "resolution")),
+    "width": (None, ("image_width", "width", "imageWidth")),
+    "height": (None, ("image_height", "height", "imageHeight")),
+    "K": ("matrix", ("camera_matrix", "K", "cameraMatrix", "intrinsic_matrix", "matrix", "M", "mtx")),
+    "dist": (
+        "distortions",
+        ("distortion_coefficients", "dist", "distCoeffs", "dist_coeffs", "distortion", "distortions", "D"),
+    ),
+    "R": (None, ("R", "rotation_matrix", "Rot", "rmat")),
+    "rvec": ("rotation", ("rvec", "rotation_vector", "rotation")),
+    "t": ("translation", ("T", "tvec", "t", "translation", "translation_vector")),
+    "fisheye": ("fisheye", ("fisheye",)),
+    "model": (None, ("distortion_model",)),
+}
+
+_TOML_KEYS = {field: (toml,) for field, (toml, _) in KEY_ALIASES.items() if toml is not None}
+_OPENCV_KEYS = {field: keys for field, (_, keys) in KEY_ALIASES.items()}
+#: Fields whose presence makes a map a camera.
+_CAMERA_FIELDS = ("K", "dist", "R", "rvec", "t")
+#: ``distortion_model`` values of lens models other than OpenCV's pinhole one.
+_FISHEYE_MODELS = {"fisheye", "equidistant", "equi", "kannala_brandt", "kannala-brandt"}
+_ROTATION_AGREE = 1e-6
+
+
+# -- dispatch ---------------------------------------------------------------------------
+def _suffix(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        raise ValueError(
+            f"{path}: unknown camera rig format (suffix {path.suffix!r}); "
+            f"accepted suffixes: {', '.join(SUFFIXES)}"
+        )
+    return suffix
+
+
+def _check_scale(translation_scale: float) -> float:
+    try:
+        scale = float(translation_scale)
+    except (TypeError, ValueError):
+        scale = math.nan
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise ValueError(
+            f"translation_scale: expected a positive number (metres per file unit), got {translation_scale!r}"
+        )
+    return scale
+
+
+def read_rig(path, *, translation_scale: float = 1.0) -> CameraRig:
+    """Read a camera rig, the format chosen by the file's suffix.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.json`` (kinetrack), ``.toml`` (Anipose / Pose2Sim) or ``.yaml`` / ``.yml`` /
+        ``.xml`` (OpenCV FileStorage) file.
+    translation_scale : float
+        Metres per file unit of the translations, e.g. ``0.001`` for an Anipose
+        calibration made with a board measured in millimetres.  TOML and OpenCV files only:
+        JSON rigs are in metres.
+
+    Returns
+    -------
+    CameraRig
+
+    Raises
+    ------
+    FileNotFoundError
+        The file does not exist.
+    ValueError
+        Unknown suffix, unreadable file, or a camera with a missing or malformed field
+        (the message names the file, the camera and the key).
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    scale = _check_scale(translation_scale)
+    if suffix == ".json":
+        if scale != 1.0:
+            raise ValueError(
+                f"{path}: translation_scale applies to TOML and OpenCV rigs; "
+                "kinetrack JSON rigs are in metres"
+            )
+        return CameraRig.from_dict(read_json(path, "camera rig"), where=str(path))
+    if suffix == ".toml":
+        return read_toml_rig(path, translation_scale=scale)
+    return read_opencv_rig(path, translation_scale=scale)
+
+
+def write_rig(rig: CameraRig, path) -> Path:
+    """Write ``rig`` in the format of ``path``'s suffix (see :data:`SUFFIXES`), atomically.
+
+    Translations are written in metres.  Returns the path.
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    if suffix == ".json":
+        text = json.dumps(rig.to_dict(), indent=2) + "\n"
+    elif suffix == ".toml":
+        text = toml_text(rig)
+    else:
+        text = opencv_text(rig, "xml" if suffix == ".xml" else "yaml")
+    return atomic_write_text(path, text)
+
+
+def atomic_write_text(path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder.
+
+    The temporary file replaces ``path`` with ``os.replace`` once complete, so ``path``
+    holds either its old content or the new one, never a part.  The new file gets the
+    usual permissions (``0o666`` less the umask).
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+# -- one camera from a mapping of keys ----------------------------------------------------
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class _Fields:
+    """One camera's key -> value mapping, looked up by field through a key table.
+
+    ``cam`` labels the camera in messages (``"[cam_1]"``, ``"cameras[0]"``; empty for a
+    file that is one camera), ``keys`` maps a field to the keys it may be stored under.
+    """
+
+    def __init__(self, data: Mapping[str, Any], keys: Mapping[str, tuple[str, ...]], path: Path, cam: str):
+        self.data = data
+        self.keys = keys
+        self.path = path
+        self.cam = cam
+
+    def label(self, key: str) -> str:
+        return f"{self.path}: {self.cam}.{key}" if self.cam else f"{self.path}: {key}"
+
+    def where(self) -> str:
+        return f"{self.path}: {self.cam}" if self.cam else str(self.path)
+
+    def find(self, field: str) -> tuple[str, Any] | None:
+        """``(key, value)`` of the first key of ``field`` present, else ``None``."""
+        for key in self.keys.get(field, ()):
+            if key in self.data and self.data[key] is not None:
+                return key, self.data[key]
+        return None
+
+    def missing(self, field: str, also: str = "") -> ValueError:
+        keys = self.keys[field]
+        looked = f" (looked for {', '.join(keys)}{also})" if len(keys) > 1 or also else ""
+        return ValueError(f"{self.label(keys[0])}: missing{looked}")
+
+    def require(self, field: str) -> tuple[str, Any]:
+        found = self.find(field)
+        if found is None:
+            raise self.missing(field)
+        return found
+
+
+def _numbers(value: Any, label: str) -> np.ndarray:
+    if value is None or isinstance(value, (str, bytes, bool, dict)):
+        raise ValueError(f"{label}: expected numbers, got {_describe(value)}")
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label}: expected numbers, got {_describe(value)}") from exc
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{label}: contains NaN or infinite values")
+    return arr
+
+
+def _matrix3(value: Any, label: str) -> np.ndarray:
+    arr = _numbers(value, label)
+    if arr.shape != (3, 3):
+        raise ValueError(f"{label}: expected a 3 x 3 matrix, got shape {arr.shape}")
+    return arr
+
+
+def _vector(value: Any, label: str, lengths: tuple[int, ...], expected: str = "") -> np.ndarray:
+    """A flat vector from ``(n,)``, ``(1, n)`` or ``(n, 1)`` with ``n`` in ``lengths``.
+
+    The error says ``expected <expected>`` (default: ``"<n> values"``) and the shape found.
+    """
+    arr = _numbers(value, label)
+    if arr.ndim > 2 or (arr.ndim == 2 and min(arr.shape) != 1) or arr.size not in lengths:
+        expected = expected or " or ".join(str(n) for n in lengths) + " values"
+        raise ValueError(f"{label}: expected {expected}, got shape {arr.shape}")
+    return arr.reshape(-1)
+
+
+def _pixels(value: Any, label: str) -> int:
+    """A positive whole number of pixels (an integral float is accepted)."""
+    number = _vector(value, label, (1,))[0]
+    if not number.is_integer() or number <= 0:
+        raise ValueError(f"{label}: expected a positive integer number of pixels, got {_describe(value)}")
+    return int(number)
+
+
+def _size(fields: _Fields) -> tuple[int, int]:
+    found = fields.find("size")
+    if found is not None:
+        key, value = found
+        label = fields.label(key)
+        wh = _vector(value, label, (2,), "2 values [width, height]")
+        if not all(float(v).is_integer() and v > 0 for v in wh):
+            raise ValueError(f"{label}: expected two positive integers [width, height], got {wh.tolist()}")
+        return int(wh[0]), int(wh[1])
+    width, height = fields.find("width"), fields.find("height")
+    if width is None and height is None:
+        if "width" not in fields.keys:
+            raise fields.missing("size")
+        raise fields.missing("size", f", or {fields.keys['width'][0]} and {fields.keys['height'][0]}")
+    if width is None or height is None:
+        raise fields.missing("width" if width is None else "height")
+    (w_key, w_value), (h_key, h_value) = width, height
+    return _pixels(w_value, fields.label(w_key)), _pixels(h_value, fields.label(h_key))
+
+
+def _distortion(fields: _Fields) -> np.ndarray | None:
+    found = fields.find("dist")
+    if found is None:
+        return None
+    key, value = found
+    label = fields.label(key)
+    dist = _vector(value, label, (0, 4, 5, 8, 12, 14), "4 or 5 coefficients (k1, k2, p1, p2[, k3])")
+    if dist.size > 5 and np.any(dist[5:] != 0.0):
+        raise ValueError(
+            f"{label}: only OpenCV's five-coefficient model (k1, k2, p1, p2, k3) is supported; "
+            f"coefficients 6-{dist.size} must be zero, got {dist[5:].tolist()}"
+        )
+    out = np.zeros(5)
+    out[: min(dist.size, 5)] = dist[:5]
+    return out
+
+
+def _check_pinhole(fields: _Fields) -> None:
+    flag = fields.find("fisheye")
+    model = fields.find("model")
+    if flag is not None and flag[1] not in (False, "false", "False", "0", ""):  # 0 == 0.0 == False
+        raise ValueError(
+            f"{fields.label(flag[0])}: fisheye cameras are not supported "
+            "(only OpenCV's pinhole model with distortion k1, k2, p1, p2, k3)"
+        )
+    if model is not None and str(model[1]).strip().lower() in _FISHEYE_MODELS:
+        raise ValueError(
+            f"{fields.label(model[0])}: the {model[1]!r} lens model is not supported "
+            "(only OpenCV's pinhole model with distortion k1, k2, p1, p2, k3)"
+        )
+
+
+def _rotation(fields: _Fields) -> np.ndarray:
+    import cv2
+
+    matrix, rvec = fields.find("R"), fields.find("rvec")
+    if matrix is None and rvec is None:
+        if "R" in fields.keys:
+            raise fields.missing("R", f", or a rotation vector {', '.join(fields.keys['rvec'])}")
+        raise fields.missing("rvec")
+    R = None if matrix is None else _matrix3(matrix[1], fields.label(matrix[0]))
+    if rvec is not None:
+        vec = _vector(rvec[1], fields.label(rvec[0]), (3,), "3 values (a Rodrigues vector)")
+        from_vec, _ = cv2.Rodrigues(vec.reshape(3, 1))
+        if R is None:
+            return from_vec
+        diff = float(np.abs(R - from_vec).max())
+        if diff > _ROTATION_AGREE:
+            raise ValueError(
+                f"{fields.where()}: {matrix[0]} and {rvec[0]} describe different rotations "
+                f"(max difference {diff:.3g}); keep one"
+            )
+    return R
+
+
+def _name(fields: _Fields, default: str) -> str:
+    found = fields.find("name")
+    return default if found is None else _name_of(found[1], fields.label(found[0]))
+
+
+def _name_of(value: Any, label: str) -> str:
+    """A camera name: a string, or a number as a file may hold it (``name: 3``)."""
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise ValueError(f"{label}: expected a string, got {_describe(value)}")
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return str(value)
+
+
+def _camera(fields: _Fields, default_name: str, scale: float) -> Camera:
+    """Build one camera (translation times ``scale``); errors name file, camera and key."""
+    _check_pinhole(fields)
+    K_key, K_value = fields.require("K")
+    K = _matrix3(K_value, fields.label(K_key))
+    R = _rotation(fields)
+    t_key, t_value = fields.require("t")
+    t = _vector(t_value, fields.label(t_key), (3,)) * scale
+    dist = _distortion(fields)
+    size = _size(fields)
+    name = _name(fields, default_name)
+    try:
+        return Camera(K, R, t, dist, size, name)
+    except ValueError as exc:
+        raise ValueError(f"{fields.where()}: {exc}") from exc
+
+
+def _rig(path: Path, cameras: list[Camera]) -> CameraRig:
+    try:
+        return CameraRig(cameras)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def _is_camera(data: Any, keys: Mapping[str, tuple[str, ...]]) -> bool:
+    return isinstance(data, dict) and any(k in data for f in _CAMERA_FIELDS for k in keys.get(f, ()))
+
+
+def _require_file(path: Path) -> None:
+    if not path.is_file():
+        raise FileNotFoundError(f"camera rig file not found: {path}")
+
+
+# -- Anipose / Pose2Sim TOML ----------------------------------------------------------------
+def _tomllib():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    return tomllib
+
+
+def read_toml_rig(path, *, translation_scale: float = 1.0) -> CameraRig:
+    """Read an Anipose / Pose2Sim calibration TOML (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.toml`` file.
+    translation_scale : float
+        Metres per file unit of ``translation``: ``1.0`` for Pose2Sim (metres), the board's
+        unit for Anipose (``0.001`` when its square size was given in millimetres).
+    """
+    path = Path(path)
+    scale = _check_scale(translation_scale)
+    _require_file(path)
+    toml = _tomllib()
+    try:
+        data = toml.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML (not UTF-8: {exc.reason} at byte {exc.start})") from exc
+    except toml.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from exc
+    tables = [
+        (key, table) for key, table in data.items() if key != "metadata" and _is_camera(table, _TOML_KEYS)
+    ]
+    if not tables:
+        raise ValueError(
+            f"{path}: no camera tables found (expected tables such as [cam_0] with "
+            "matrix, distortions, rotation, translation and size)"
+        )
+    cameras = [_camera(_Fields(table, _TOML_KEYS, path, f"[{key}]"), key, scale) for key, table in tables]
+    return _rig(path, cameras)
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string (escapes quote, backslash and control characters)."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_array(values) -> str:
+    """Nested lists of numbers as a TOML array, floats with ``repr`` precision."""
+    if isinstance(values, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_array(v) for v in values) + "]"
+    if isinstance(values, (int, np.integer)) and not isinstance(values, bool):
+        return str(int(values))
+    return repr(float(values))
+
+
+_TOML_HEADER = """\
+# Camera rig written by kinetrack, in Anipose / Pose2Sim calibration form.
+# OpenCV convention: Xc = R X + t (world -> camera); rotation is the Rodrigues vector
+# of R, translation is in metres; distortions = [k1, k2, p1, p2, k3];
+# size = [width, height] and matrix in pixels.
+"""
+
+
+def toml_text(rig: CameraRig) -> str:
+    """The text of :func:`write_toml_rig`: tables ``[cam_0]``, ``[cam_1]``, ... in rig order.
+
+    Table names are zero-padded (``cam_00`` ...) for ten or more cameras so that Anipose,
+    which sorts them, keeps the rig's order.
+    """
+    width = len(str(len(rig) - 1))
+    parts = [_TOML_HEADER]
+    for i, cam in enumerate(rig):
+        rvec, tvec, K, dist = cam.opencv()
+        parts.append(
+            f"\n[cam_{i:0{width}d}]\n"
+            f"name = {_toml_string(cam.name)}\n"
+            f"size = {_toml_array(list(cam.size))}\n"
+            f"matrix = {_toml_array(K.tolist())}\n"
+            f"distortions = {_toml_array(dist.tolist())}\n"
+            f"rotation = {_toml_array(rvec.tolist())}\n"
+            f"translation = {_toml_array(tvec.tolist())}\n"
+            "fisheye = false\n"
+        )
+    return "".join(parts)
+
+
+def write_toml_rig(rig: CameraRig, path) -> Path:
+    """Write ``rig`` as an Anipose / Pose2Sim calibration TOML (metres), atomically.
+
+    Readable by Anipose (``CameraGroup.load``), Pose2Sim and :func:`read_toml_rig`, which
+    gives back the rig to about 1e-14 (the rotation passes through a Rodrigues vector).
+    Returns the path.
+    """
+    return atomic_write_text(path, toml_text(rig))
+
+
+# -- OpenCV FileStorage -----------------------------------------------------------------------
+def _cv_message(exc: BaseException) -> str:
+    """The useful part of an OpenCV parse error: ``'line N: message'`` where it has one."""
+    cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ is not None else exc
+    text = str(cause).strip()
+    inner = re.search(r"in function '(.*)'\s*$", text, re.S)
+    if inner:
+        text = inner.group(1)
+        located = re.match(r".*?\((\d+)\): (.*)$", text, re.S)
+        if located:
+            return f"line {located.group(1)}: {located.group(2)}"
+        return text
+    return text.splitlines()[-1] if text else type(cause).__name__
+
+
+def _node_value(node, label: str) -> Any:
+    """A FileNode as plain Python: None, float, str, list, dict or ndarray (matrices)."""
+    import cv2
+
+    if node.isNone() or node.empty():
+        return None
+    if node.isInt() or node.isReal():
+        return node.real()
+    if node.isString():
+        return node.string()
+    if node.isSeq():
+        return [_node_value(node.at(i), f"{label}[{i}]") for i in range(node.size())]
+    if node.isMap():
+        keys = node.keys()
+        if "dt" in keys and "data" in keys:  # an !!opencv-matrix
+            try:
+                return np.array(node.mat(), dtype=float)
+            except (cv2.error, SystemError) as exc:
+                raise ValueError(f"{label}: not a readable matrix ({_cv_message(exc)})") from exc
+        value = {key: _node_value(node.getNode(key), f"{label}.{key}") for key in keys}
+        if "data" in value and "rows" in value and "cols" in value:  # ROS camera_info style
+            return _rows_cols_data(value, label)
+        return value
+    raise ValueError(f"{label}: unsupported FileStorage node type {node.type()}")
+
+
+def _rows_cols_data(value: dict, label: str) -> np.ndarray:
+    data = _numbers(value["data"], f"{label}.data").reshape(-1)
+    try:
+        rows, cols = int(value["rows"]), int(value["cols"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{label}: rows and cols must be integers") from exc
+    if rows * cols != data.size:
+        raise ValueError(f"{label}: rows x cols = {rows} x {cols} but data has {data.size} values")
+    return data.reshape(rows, cols)
+
+
+def _read_filestorage(path: Path) -> Any:
+    import cv2
+
+    _require_file(path)
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty file (expected an OpenCV FileStorage YAML or XML rig)")
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as exc:
+        raise ValueError(f"{path}: not a readable OpenCV FileStorage file ({_cv_message(exc)})") from exc
+    try:
+        if not fs.isOpened():
+            raise ValueError(f"{path}: OpenCV could not open the file")
+        return _node_value(fs.root(), str(path))
+    finally:
+        fs.release()
+
+
+def _opencv_cameras(path: Path, root: Any) -> list[tuple[str, dict, str]]:
+    """``(label, map, default name)`` per camera, following the module docstring's layouts."""
+    keys = _OPENCV_KEYS
+    if isinstance(root, list):
+        root = {"cameras": root}
+    if not isinstance(root, dict):
+        raise ValueError(f"{path}: expected a map of nodes at the top level")
+    if "cameras" in root:
+        cams = root["cameras"]
+        if isinstance(cams, list):
+            entries = [(f"cameras[{i}]", cam, f"cam{i}") for i, cam in enumerate(cams)]
+        elif isinstance(cams, dict):
+            entries = [(f"cameras.{name}", cam, name) for name, cam in cams.items()]
+        else:
+            raise ValueError(f"{path}: cameras: expected a sequence or map of cameras, got {_describe(cams)}")
+        if not entries:
+            raise ValueError(f"{path}: cameras: expected at least one camera")
+        for label, cam, _ in entries:
+            if not isinstance(cam, dict):
+                raise ValueError(f"{path}: {label}: expected a map of camera keys, got {_describe(cam)}")
+        return entries
+    if any(k in root for k in keys["K"]):
+        return [("", root, path.stem)]
+    entries = [(name, node, name) for name, node in root.items() if _is_camera(node, keys)]
+    if not entries:
+        raise ValueError(
+            f"{path}: no cameras found (expected a 'cameras' sequence, one map per camera, or one "
+            f"camera's {keys['K'][0]}, {keys['R'][0]} and {keys['t'][0]} at the top level)"
+        )
+    return entries
+
+
+def read_opencv_rig(path, *, translation_scale: float = 1.0) -> CameraRig:
+    """Read a rig from an OpenCV FileStorage YAML or XML file (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.yaml`` / ``.yml`` / ``.xml`` file (OpenCV detects YAML or XML from the text).
+    translation_scale : float
+        Metres per file unit of the translations (``0.001`` for millimetres).
+    """
+    path = Path(path)
+    scale = _check_scale(translation_scale)
+    root = _read_filestorage(path)
+    cameras = [
+        _camera(_Fields(data, _OPENCV_KEYS, path, label), default, scale)
+        for label, data, default in _opencv_cameras(path, root)
+    ]
+    return _rig(path, cameras)
+
+
+_OPENCV_COMMENT = (
+    "Camera rig written by kinetrack. OpenCV convention: Xc = R X + T (world to camera), "
+    "T in metres, distortion_coefficients = (k1, k2, p1, p2, k3), camera_matrix in pixels."
+)
+
+
+def opencv_text(rig: CameraRig, fmt: str = "yaml") -> str:
+    """The text of :func:`write_opencv_rig` in ``fmt`` (``"yaml"`` or ``"xml"``).
+
+    Layout: a ``cameras`` sequence of maps with ``name``, ``image_width``,
+    ``image_height``, ``camera_matrix`` (3 x 3), ``distortion_coefficients`` (1 x 5),
+    ``R`` (3 x 3) and ``T`` (3 x 1), matrices as ``!!opencv-matrix`` with 17 significant
+    digits.  Raises ``ValueError`` for a camera name that OpenCV would not read back
+    unchanged (e.g. ``true`` in YAML).
+    """
+    import cv2
+
+    if fmt not in ("yaml", "xml"):
+        raise ValueError(f"fmt: expected 'yaml' or 'xml', got {fmt!r}")
+    k = {field: keys[0] for field, keys in _OPENCV_KEYS.items()}
+    suffix = ".yml" if fmt == "yaml" else ".xml"  # in memory, the name only picks the format
+    fs = cv2.FileStorage(suffix, cv2.FILE_STORAGE_WRITE | cv2.FILE_STORAGE_MEMORY)
+    fs.writeComment(_OPENCV_COMMENT)
+    fs.startWriteStruct("cameras", cv2.FileNode_SEQ)
+    for cam in rig:
+        fs.startWriteStruct("", cv2.FileNode_MAP)
+        fs.write(k["name"], cam.name)
+        fs.write(k["width"], int(cam.size[0]))
+        fs.write(k["height"], int(cam.size[1]))
+        fs.write(k["K"], np.array(cam.K, dtype=np.float64))
+        fs.write(k["dist"], np.array(cam.dist, dtype=np.float64).reshape(1, 5))
+        fs.write(k["R"], np.array(cam.R, dtype=np.float64))
+        fs.write(k["t"], np.array(cam.t, dtype=np.float64).reshape(3, 1))
+        fs.endWriteStruct()
+    fs.endWriteStruct()
+    text = fs.releaseAndGetString()
+    _check_names_survive(rig, text, fmt)
+    return text
+
+
+def _check_names_survive(rig: CameraRig, text: str, fmt: str) -> None:
+    import cv2
+
+    try:
+        fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
+        node = fs.getNode("cameras")
+        back = [_name_of(_node_value(node.at(i).getNode("name"), "name"), "name") for i in range(node.size())]
+        fs.release()
+    except (cv2.error, SystemError, ValueError) as exc:
+        raise ValueError(f"camera rig: OpenCV cannot read back its own {fmt.upper()} ({exc})") from exc
+    for cam, name in zip(rig, back):
+        if name != cam.name:
+            raise ValueError(
+                f"camera {cam.name!r}: OpenCV {fmt.upper()} would read this name back as {name!r}; "
+                "rename the camera"
+            )
+
+
+def write_opencv_rig(rig: CameraRig, path) -> Path:
+    """Write ``rig`` as OpenCV FileStorage YAML (``.yaml``/``.yml``) or XML (``.xml``), atomically.
+
+    See :func:`opencv_text` for the layout.  Returns the path.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".yaml", ".yml", ".xml"):
+        raise ValueError(f"{path}: an OpenCV rig file needs the suffix .yaml, .yml or .xml")
+    return atomic_write_text(path, opencv_text(rig, "xml" if suffix == ".xml" else "yaml"))
+
