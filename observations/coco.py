@@ -41,16 +41,50 @@ precise than the shoulders (0.079); ankles (0.089) are in between.
 
 The image (frame) id is the frame number.  When an image holds several people, the one
 with the highest ``score`` (``bbox_score``; without one, the highest mean keypoint
-confidence) is kept: the tracker follows one person.  Scores are clipped to ``[0, 1]``;
-NaN scores count as 0.
+confidence) is kept: the tracker follows one person.  Keypoint confidences are clipped to
+``[0, 1]`` (``clip_confidence=False`` refuses values outside it instead, naming the file and
+the entry); NaN confidences count as 0, and keypoints with NaN or infinite pixels are not
+seen.  Frame ids must be integers that fit in 64 bits.
+
+**Several cameras in one file.**  Entries (a results item, an annotation, or an
+``instance_info`` frame) may carry a ``"camera"`` (or ``"camera_name"``) field, a string
+(an integer is taken as its decimal string).  :func:`read_coco_cameras` splits such a file
+per camera; either every entry of a file has the field or none has.  :func:`read_coco_json`
+reads one camera and refuses a file that holds several.
+
+**Writing** (:func:`write_coco_json`, :func:`joints_to_coco17`).  The 15 joints are written
+as a COCO results list, the confidence as the third value of each keypoint triple (1 for a
+visible keypoint without confidences; an unseen keypoint is ``0, 0, 0``) and ``score`` the
+mean confidence of the written keypoints (0 when none; the reader only uses it to choose
+between people, and a written file has one person per image).  Every frame is written, also
+one with nothing visible (all triples zero), so the frame ids survive.  The inverse of the
+reader's rules, and what a write -> read round trip gives back:
+
+* the 12 joints that are COCO keypoints: exactly (pixels and confidence);
+* ``head`` is written as the *nose*, with eyes and ears unseen, so the reader's face
+  centroid is the head again: the same pixels to rounding (``c * x / c``, one unit in the
+  last place) and the same confidence.  A COCO consumer other than this reader therefore
+  sees a nose at the head joint;
+* ``pelvis`` and ``neck`` have no COCO keypoint and are *not written*; the reader rebuilds
+  them from the hips and the shoulders, so they come back exactly when they are the
+  midpoint ``0.5 * (left + right)`` of the two, both seen, with the smaller of their
+  confidences (the body model's pelvis is the hip midpoint; its neck usually is not the
+  shoulder midpoint), and not at all when a hip (shoulder) is unseen;
+* a visible keypoint with confidence 0 comes back unseen (the reader takes 0 as missing),
+  and so does a visible keypoint with NaN pixels or NaN confidence.
+
+The file is written to a temporary file in the same folder and moved into place with
+:func:`os.replace`, so a reader never sees half a file.
 """
 from __future__ import annotations
 
+import json
+import os
+import tempfile
 from pathlib import Path
+from typing import Iterator, NamedTuple, Sequence
 
 import numpy as np
-
-from .camera import read_json
 
 __all__ = [
     "COCO17_NAMES",
@@ -58,9 +92,19 @@ __all__ = [
     "JOINT_NAMES",
     "SIGMAS_15",
     "LEFT_RIGHT_PAIRS",
+    "MAX_FRAMES",
     "coco17_to_joints",
+    "coco_results",
+    "joints_to_coco17",
+    "read_coco_cameras",
     "read_coco_json",
+    "write_coco_json",
 ]
+
+#: Largest frame count a reader allocates for a contiguous range of frame ids (one camera's
+#: arrays of 10**6 frames take about 375 MB).
+MAX_FRAMES = 1_000_000
+_INT64 = 2**63
 
 COCO17_NAMES: tuple[str, ...] = (
     "nose", "left_eye", "right_eye", "left_ear", "right_ear",
@@ -147,25 +191,117 @@ def coco17_to_joints(
     return uv, out_conf
 
 
+def read_json_file(path, what: str = "keypoint"):
+    """Parse a UTF-8 JSON file; ``FileNotFoundError`` or ``ValueError`` naming the file.
+
+    A file with NUL bytes or bytes that are not UTF-8 is refused as "not a UTF-8 JSON file";
+    a JSON syntax error gives its line and column.  A UTF-8 byte-order mark is accepted.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file not found: {path}")
+    raw = path.read_bytes()
+    if b"\x00" in raw:
+        raise ValueError(f"{path}: not a UTF-8 JSON file (binary data)")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 JSON file (byte {exc.start} is not UTF-8)") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+    except (ValueError, RecursionError) as exc:  # e.g. an integer of more than 4300 digits
+        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+
+
+def atomic_write_text(path, text: str, *, fsync: bool = True) -> Path:
+    """Write ``text`` (UTF-8) to a temporary file next to ``path``, then ``os.replace`` it.
+
+    A reader sees the old file or the whole new one, never a part.  ``fsync`` also flushes
+    the data to the disk before the rename (safe against a crash, slower for many files).
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
 def _number_list(value, n: int, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
         got = f"{len(value)} values" if isinstance(value, list) else type(value).__name__
         raise ValueError(f"{where}: expected a list of {n} numbers, got {got}")
     try:
         arr = np.array([np.nan if v is None else v for v in value], dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{where}: expected numbers") from exc
     return arr
 
 
 def _frame_id(value, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
-        raise ValueError(f"{where}: expected an integer frame number, got {value!r}")
+    ok = not isinstance(value, bool) and isinstance(value, (int, float))
+    if ok and isinstance(value, float):
+        ok = value.is_integer()  # False for NaN and infinities
+    if ok:
+        ok = -_INT64 <= int(value) < _INT64
+    if not ok:
+        shown = repr(value)[:40]
+        raise ValueError(f"{where}: expected an integer frame number (64 bits), got {shown}")
     return int(value)
 
 
-def _entries(data, path: Path):
-    """Yield ``(frame, xy (17, 2), conf (17,), score)`` for every person in the file."""
+def _score(value) -> float | None:
+    """A person's ranking score, or None when it is missing or not a finite number."""
+    if isinstance(value, list):  # some MMPose versions wrap the bbox score
+        value = value[0] if value else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        value = float(value)
+    except OverflowError:
+        return None
+    return value if np.isfinite(value) else None
+
+
+def _camera_field(item: dict, where: str) -> str | None:
+    """The entry's ``"camera"`` / ``"camera_name"`` as a string, or None without one."""
+    names = []
+    for key in ("camera", "camera_name"):
+        if key in item:
+            value = item[key]
+            if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "":
+                raise ValueError(f"{where}.{key}: expected a camera name (a string), got {repr(value)[:40]}")
+            names.append(str(value))
+    if len(set(names)) > 1:
+        raise ValueError(f"{where}: 'camera' {names[0]!r} and 'camera_name' {names[1]!r} differ")
+    return names[0] if names else None
+
+
+class _Entry(NamedTuple):
+    frame: int
+    xy: np.ndarray  # (17, 2)
+    conf: np.ndarray  # (17,), raw
+    score: float | None
+    camera: str | None
+    where: str  # the entry, for messages
+    conf_where: str  # the field holding the confidences
+
+
+def _entries(data, path: Path) -> Iterator[_Entry]:
+    """Every person in the file (layouts in the module docstring)."""
     if isinstance(data, list):
         layout, items, flags = "results", data, False
     elif isinstance(data, dict) and "annotations" in data:
@@ -184,6 +320,7 @@ def _entries(data, path: Path):
         where = f"{path}: {layout}[{i}]" if layout != "results" else f"{path}: [{i}]"
         if not isinstance(item, dict):
             raise ValueError(f"{where}: expected an object")
+        camera = _camera_field(item, where)
         if layout == "instance_info":
             if "frame_id" not in item:
                 raise ValueError(f"{where}: missing field 'frame_id'")
@@ -202,10 +339,8 @@ def _entries(data, path: Path):
                 if "keypoint_scores" not in inst:
                     raise ValueError(f"{iw}: missing field 'keypoint_scores'")
                 conf = _number_list(inst["keypoint_scores"], 17, f"{iw}.keypoint_scores")
-                score = inst.get("bbox_score")
-                if isinstance(score, list):  # some MMPose versions wrap it
-                    score = score[0] if score else None
-                yield frame, xy, conf, score
+                yield _Entry(frame, xy, conf, _score(inst.get("bbox_score")), camera, where,
+                             f"{iw}.keypoint_scores")
             continue
         for key in ("image_id", "keypoints"):
             if key not in item:
@@ -214,11 +349,86 @@ def _entries(data, path: Path):
         triples = _number_list(item["keypoints"], 51, f"{where}.keypoints").reshape(17, 3)
         xy, third = triples[:, :2], triples[:, 2]
         conf = (third > 0).astype(float) if flags else third
-        yield frame, xy, conf, item.get("score")
+        yield _Entry(frame, xy, conf, _score(item.get("score")), camera, where, f"{where}.keypoints")
 
 
-def read_coco_json(path, min_confidence: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _checked_confidence(conf: np.ndarray, where: str, clip: bool, names: Sequence[str]) -> np.ndarray:
+    """NaN -> 0; values outside [0, 1] clipped, or refused naming the keypoint."""
+    if not clip:
+        bad = ~(np.isnan(conf) | ((conf >= 0.0) & (conf <= 1.0)))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{where}: confidence {conf[k]} of keypoint {k} ({names[k]}) is outside [0, 1]")
+    return np.clip(np.nan_to_num(conf, nan=0.0), 0.0, 1.0)
+
+
+def _empty_camera() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.zeros(0, dtype=np.int64), np.zeros((0, N_JOINTS, 2)), np.zeros((0, N_JOINTS))
+
+
+def _best_to_joints(best: dict, min_confidence: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``{frame: (rank, xy17, conf17)}`` -> sorted frames and their 15 joints."""
+    if not best:
+        return _empty_camera()
+    frames = np.array(sorted(best), dtype=np.int64)
+    xy17 = np.stack([best[f][1] for f in frames])
+    conf17 = np.stack([best[f][2] for f in frames])
+    uv, conf = coco17_to_joints(xy17, conf17, min_confidence)
+    return frames, uv, conf
+
+
+def read_coco_cameras(
+    path, min_confidence: float = 0.0, *, clip_confidence: bool = True
+) -> dict[str | None, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Read a COCO-17 keypoint file and split it per camera (the ``"camera"`` field).
+
+    Parameters
+    ----------
+    path : path-like
+        A file in one of the layouts of the module docstring.
+    min_confidence : float
+        Keypoints of at most this confidence are not seen.
+    clip_confidence : bool
+        Clip keypoint confidences to ``[0, 1]`` (default); ``False`` refuses a value
+        outside it with a ``ValueError`` naming the file, the entry and the keypoint.
+
+    Returns
+    -------
+    dict
+        ``{camera: (frames, uv, confidence)}`` in the order the cameras first appear, each
+        as :func:`read_coco_json` returns it.  A file whose entries have no camera field
+        gives the single key ``None`` (also an empty file).
+    """
+    path = Path(path)
+    data = read_json_file(path, "keypoint")
+    best: dict[str | None, dict[int, tuple[float, np.ndarray, np.ndarray]]] = {}
+    named: bool | None = None
+    for e in _entries(data, path):
+        if named is None:
+            named = e.camera is not None
+        elif named != (e.camera is not None):
+            has = "has a" if e.camera is not None else "has no"
+            raise ValueError(
+                f"{e.where}: {has} 'camera' field, unlike the entries before it "
+                "(either every entry names its camera or none does)"
+            )
+        conf = _checked_confidence(e.conf, e.conf_where, clip_confidence, COCO17_NAMES)
+        rank = e.score if e.score is not None else float(conf.mean())
+        frames = best.setdefault(e.camera, {})
+        if e.frame not in frames or rank > frames[e.frame][0]:
+            frames[e.frame] = (rank, e.xy, conf)
+    if not best:
+        return {None: _empty_camera()}
+    return {camera: _best_to_joints(frames, min_confidence) for camera, frames in best.items()}
+
+
+def read_coco_json(
+    path, min_confidence: float = 0.0, *, clip_confidence: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read one camera's COCO-17 detections (layouts in the module docstring).
+
+    A file whose ``"camera"`` field names several cameras is refused (see
+    :func:`read_coco_cameras`); ``clip_confidence`` as there.
 
     Returns
     -------
@@ -229,18 +439,147 @@ def read_coco_json(path, min_confidence: float = 0.0) -> tuple[np.ndarray, np.nd
     confidence : ndarray, shape (F, 15)
         Joint confidences in [0, 1], 0 where not seen.
     """
-    path = Path(path)
-    data = read_json(path, "keypoint")
-    best: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
-    for frame, xy, conf, score in _entries(data, path):
-        conf = np.clip(np.nan_to_num(conf, nan=0.0), 0.0, 1.0)
-        rank = float(score) if isinstance(score, (int, float)) and np.isfinite(score) else float(conf.mean())
-        if frame not in best or rank > best[frame][0]:
-            best[frame] = (rank, xy, conf)
-    frames = np.array(sorted(best), dtype=int)
-    if frames.size == 0:
-        return frames, np.zeros((0, N_JOINTS, 2)), np.zeros((0, N_JOINTS))
-    xy17 = np.stack([best[f][1] for f in frames])
-    conf17 = np.stack([best[f][2] for f in frames])
-    uv, conf = coco17_to_joints(xy17, conf17, min_confidence)
-    return frames, uv, conf
+    cameras = read_coco_cameras(path, min_confidence, clip_confidence=clip_confidence)
+    if len(cameras) > 1:
+        raise ValueError(
+            f"{path}: holds the detections of {len(cameras)} cameras ({', '.join(map(str, cameras))}) "
+            "in its 'camera' field; read it with read_coco_cameras or observations.detections.load_detections"
+        )
+    return next(iter(cameras.values()))
+
+
+# -- writing ----------------------------------------------------------------------------
+
+
+def _joint_arrays(uv, visible, confidence) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked ``(uv, seen, conf)`` of ``(..., 15)`` joints: zeros where not seen.
+
+    A joint is seen when it is visible with finite pixels and a non-NaN confidence;
+    without confidences a seen joint has confidence 1.
+    """
+    uv = np.asarray(uv, dtype=float)
+    if uv.ndim < 2 or uv.shape[-2:] != (N_JOINTS, 2):
+        raise ValueError(f"uv: expected shape (..., {N_JOINTS}, 2), got {uv.shape}")
+    visible = np.asarray(visible)
+    if visible.shape != uv.shape[:-1] or visible.dtype != bool:
+        raise ValueError(f"visible: expected booleans of shape {uv.shape[:-1]}, got {visible.dtype} {visible.shape}")
+    seen = visible & np.isfinite(uv).all(axis=-1)
+    if confidence is None:
+        conf = seen.astype(float)
+    else:
+        conf = np.asarray(confidence, dtype=float)
+        if conf.shape != visible.shape:
+            raise ValueError(f"confidence: expected shape {visible.shape}, got {conf.shape}")
+        seen &= ~np.isnan(conf)
+        if np.any(seen & ~((conf >= 0.0) & (conf <= 1.0))):
+            raise ValueError("confidence: values of visible keypoints must be in [0, 1]")
+        conf = np.where(seen, conf, 0.0)
+    return np.where(seen[..., None], uv, 0.0), seen, conf
+
+
+def joints_to_coco17(uv, visible, confidence=None) -> tuple[np.ndarray, np.ndarray]:
+    """The COCO-17 keypoints that :func:`coco17_to_joints` maps back to these joints.
+
+    Parameters
+    ----------
+    uv : array_like, shape (..., 15, 2)
+    visible : array_like of bool, shape (..., 15)
+    confidence : array_like, shape (..., 15), optional
+        In [0, 1] where visible; default 1 for every visible joint.
+
+    Returns
+    -------
+    xy : ndarray, shape (..., 17, 2)
+        Keypoint pixels, 0 where not seen.
+    confidence : ndarray, shape (..., 17)
+        0 where not seen.  The head goes to the nose; pelvis and neck are not written
+        (what round-trips: module docstring).
+    """
+    uv, _, conf = _joint_arrays(uv, visible, confidence)
+    lead = uv.shape[:-2]
+    xy = np.zeros(lead + (17, 2))
+    out = np.zeros(lead + (17,))
+    direct = np.flatnonzero(_DIRECT >= 0)
+    xy[..., _DIRECT[direct], :] = uv[..., direct, :]
+    out[..., _DIRECT[direct]] = conf[..., direct]
+    xy[..., 0, :] = uv[..., 8, :]  # head -> nose
+    out[..., 0] = conf[..., 8]
+    return xy, out
+
+
+def _image_ids(image_ids, T: int) -> np.ndarray:
+    if image_ids is None:
+        return np.arange(T, dtype=np.int64)
+    ids = np.asarray(image_ids)
+    if ids.shape != (T,) or ids.dtype.kind not in "iu":
+        raise ValueError(f"image_ids: expected {T} integers, got {ids.dtype} {ids.shape}")
+    if np.unique(ids).size != T:
+        raise ValueError("image_ids: must be distinct (one entry per image)")
+    return ids.astype(np.int64)
+
+
+def coco_results(uv, visible, confidence=None, *, image_ids=None, camera=None) -> list[dict]:
+    """COCO results entries of one camera ``(T, 15, ...)`` or of several ``(C, T, 15, ...)``.
+
+    ``camera`` is ``None`` or a name for one camera (written as the ``"camera"`` field of
+    every entry), a sequence of ``C`` names for several.  One entry per camera and frame,
+    cameras first; the rules are those of :func:`write_coco_json`.
+    """
+    uv = np.asarray(uv, dtype=float)
+    visible = np.asarray(visible)
+    if uv.ndim == 3:
+        if camera is not None and not isinstance(camera, str):
+            raise ValueError(f"camera: expected one name for uv of shape {uv.shape}, got {camera!r}")
+        cameras = [camera]
+        uv, visible = uv[None], visible[None]
+        confidence = None if confidence is None else np.asarray(confidence, dtype=float)[None]
+    elif uv.ndim == 4:
+        if camera is None or isinstance(camera, str) or len(camera) != uv.shape[0]:
+            raise ValueError(f"camera: expected {uv.shape[0]} names for uv of shape {uv.shape}, got {camera!r}")
+        cameras = [str(c) for c in camera]
+    else:
+        raise ValueError(f"uv: expected shape (T, {N_JOINTS}, 2) or (C, T, {N_JOINTS}, 2), got {uv.shape}")
+    xy, conf = joints_to_coco17(uv, visible, confidence)
+    ids = _image_ids(image_ids, uv.shape[1]).tolist()
+    n_seen = (conf > 0).sum(axis=-1)
+    scores = np.where(n_seen > 0, conf.sum(axis=-1) / np.maximum(n_seen, 1), 0.0).tolist()
+    triples = np.concatenate([xy, conf[..., None]], axis=-1).reshape(xy.shape[:2] + (51,)).tolist()
+    entries = []
+    for name, kps, score in zip(cameras, triples, scores):
+        extra = {} if name is None else {"camera": name}
+        entries += [
+            {"image_id": i, "category_id": 1, "keypoints": k, "score": s, **extra}
+            for i, k, s in zip(ids, kps, score)
+        ]
+    return entries
+
+
+def write_coco_json(
+    path, uv, visible, confidence=None, *, image_ids=None, camera=None
+) -> Path:
+    """Write detections of the 15 joints as a COCO-17 results file (atomically).
+
+    Parameters
+    ----------
+    path : path-like
+        The file; its folder must exist.
+    uv : array_like, shape (T, 15, 2), or (C, T, 15, 2) with ``camera`` naming the C cameras
+        Pixels; NaN or invisible joints are written unseen (``0, 0, 0``).
+    visible : array_like of bool, shape (T, 15) (or (C, T, 15))
+    confidence : array_like, shape (T, 15) (or (C, T, 15)), optional
+        In [0, 1] where visible; written as the third value of each keypoint.  Default 1.
+    image_ids : array_like of int, shape (T,), optional
+        Distinct image (frame) id of each frame; default ``0 .. T - 1``.
+    camera : str or sequence of str, optional
+        Written as the ``"camera"`` field of each entry (see :func:`read_coco_cameras`).
+
+    Returns
+    -------
+    Path
+        ``path``.  What a round trip through :func:`read_coco_json` gives back is listed in
+        the module docstring (pelvis and neck are rebuilt from hips and shoulders; the head
+        is written as the nose).
+    """
+    entries = coco_results(uv, visible, confidence, image_ids=image_ids, camera=camera)
+    text = "[\n" + ",\n".join(json.dumps(e, allow_nan=False) for e in entries) + "\n]\n" if entries else "[]\n"
+    return atomic_write_text(path, text)
