@@ -15,9 +15,10 @@
 :class:`~observations.camera.CameraRig` is accepted too) by file stem, subfolder name or
 ``"camera"`` field, and put in that order; without names they are taken in sorted order.
 A single camera without a name (a COCO file without camera field, a lone OpenPose folder)
-takes the rig's name when the rig has one camera, else its stem.  The names on disk must be
-exactly the rig's: a missing or an extra camera is refused, listing both, before any file
-is parsed.  An ``.npz`` with camera names is reordered to the rig's; one without must have
+takes the rig's name when the rig has one camera, else its stem.  The names in a file must
+be exactly the rig's: a missing or an extra camera is refused, listing both, before any
+file is parsed.  In a folder, a rig camera without a source is refused the same way, and
+other files (a ``rig.json`` beside the detections, say) are left alone.  An ``.npz`` with camera names is reordered to the rig's; one without must have
 the rig's camera count.
 
 **Frames.**  All cameras share one frame axis built from the union of their frame (image)
@@ -93,11 +94,13 @@ def _camera_names(camera_names) -> tuple[str, ...] | None:
     return names
 
 
-def _match(found: Sequence[str], wanted: tuple[str, ...] | None, where: Path, what: str) -> list[str]:
-    """``found`` in rig order (sorted without a rig); a clear error when the sets differ."""
+def _match(found: Sequence[str], wanted: tuple[str, ...] | None, where: Path, what: str,
+           allow_extra: bool = False) -> list[str]:
+    """``found`` in rig order (sorted without a rig); a clear error when the sets differ
+    (with ``allow_extra``, only when a rig camera is missing)."""
     if wanted is None:
         return sorted(found)
-    if set(found) != set(wanted):
+    if set(found) != set(wanted) and not (allow_extra and set(wanted) <= set(found)):
         missing = [n for n in wanted if n not in found]
         extra = sorted(set(found) - set(wanted))
         raise ValueError(
@@ -141,7 +144,7 @@ def _folder_sources(folder: Path, wanted) -> list[tuple[str, str, Path]]:
             if name in sources:
                 raise ValueError(f"{folder}: camera {name!r} is both {sources[name][1].name} and {p.name}")
             sources[name] = (fmt, p)
-    order = _match(list(sources), wanted, folder, "the cameras on disk")
+    order = _match(list(sources), wanted, folder, "the cameras on disk", allow_extra=True)
     return [(name, *sources[name]) for name in order]
 
 

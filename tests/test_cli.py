@@ -23,27 +23,41 @@ def sequence(tmp_path_factory):
 def test_compare_writes_all_three_outputs(tmp_path):
     out = tmp_path / "cmp"
     rc = main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors",
-               "diffusion,gfmm", "--particles", "20,40", "--scenarios", "multiview,monocular",
+               "diffusion,gfmm", "--particles", "20,40", "--scenarios", "multiview,twoview",
                "--seeds", "2", "--frames", "12", "--max-test", "1", "--max-components", "3",
                "--out", str(out)])
     assert rc == 0
     res = json.loads((out / "results.json").read_text())
     assert len(res["runs"]) == 2 * 2 * 2 * 2
-    assert set(res["summary"]) == {"multiview", "monocular"}
+    assert set(res["summary"]) == {"multiview", "twoview"}
+    assert res["config"]["oracle_root"] is False and not any(r["oracle_root"] for r in res["runs"])
     assert all(np.isfinite(r["mpjpe_mm"]) for r in res["runs"])
     assert "| gfmm | 40 |" in (out / "results.md").read_text()
     assert (out / "mpjpe_vs_particles.png").stat().st_size > 1000
     # a later run with --first-seed adds seeds: its seed 1 is the first run's seed 1
     more = tmp_path / "more"
     assert main(["compare", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors", "diffusion",
-                 "--particles", "20", "--scenarios", "monocular", "--seeds", "1", "--first-seed", "1",
+                 "--particles", "20", "--scenarios", "twoview", "--seeds", "1", "--first-seed", "1",
                  "--frames", "12", "--max-test", "1", "--out", str(more)]) == 0
     [row] = json.loads((more / "results.json").read_text())["runs"]
     [same] = [r for r in res["runs"] if (r["prior"], r["particles"], r["scenario"], r["seed"])
-              == ("diffusion", 20, "monocular", 1)]
+              == ("diffusion", 20, "twoview", 1)]
     assert row["seed"] == 1 and row["mpjpe_mm"] == same["mpjpe_mm"]
     assert main(["compare", "--train", "synth_00", "--test", "synth_01", "--first-seed", "-1",
                  "--out", str(more)]) == 2
+
+
+def test_compare_reports_the_oracle_root_apart(tmp_path, capsys):
+    """One camera's detections alone are refused (naming the option); with --oracle-root
+    the rows carry the ablation's label, so they are never read as tracking results."""
+    base = ["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "diffusion", "--particles",
+            "20", "--scenarios", "monocular", "--seeds", "1", "--frames", "6", "--max-test", "1"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 2
+    assert "--scenarios monocular" in capsys.readouterr().err
+    assert main(base + ["--oracle-root", "--out", str(tmp_path / "b")]) == 0
+    res = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert [r["prior"] for r in res["runs"]] == ["diffusion (oracle root)"]
+    assert res["runs"][0]["oracle_root"] is True and res["config"]["oracle_root"] is True
 
 
 def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):

@@ -19,6 +19,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from tracker.body import limb_groups
 from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
@@ -286,41 +288,87 @@ def _scenario_from_args(args):
     return Scenario("custom", args.cameras, args.noise_px, args.dropout, args.outlier_rate, args.swap_rate)
 
 
+def _track_inputs(args):
+    """The detections and rig of ``--keypoints`` / ``--rig``, checked before any work."""
+    from observations.camera import CameraRig
+    from observations.detections import load_detections
+
+    if not (args.keypoints and args.rig):
+        raise ValueError("--keypoints and --rig go together")
+    rig = CameraRig.load(args.rig)
+    keypoints = load_detections(args.keypoints, camera_names=rig.names)
+    if args.frames is not None:
+        if args.frames < 2:
+            raise ValueError(f"--frames: a track needs at least 2 frames, got {args.frames}")
+        conf = keypoints.confidence
+        keypoints = type(keypoints)(keypoints.uv[:, :args.frames], keypoints.visible[:, :args.frames],
+                                    None if conf is None else conf[:, :args.frames],
+                                    keypoints.settings, keypoints.camera_names)
+    return rig, keypoints
+
+
+def _write_track(args, out, fps: float, meta: dict) -> list[Path]:
+    """``--estimates`` (.npz or .csv), ``--bvh`` and ``--trc`` of a finished track."""
+    from tracker.estimates import TrackEstimates
+
+    if not (args.estimates or args.bvh or args.trc):
+        return []
+    res = out.result
+    est = TrackEstimates(joints=res.estimates, spread=res.spread, root_rotation=out.rotation,
+                         root_translation=out.translation, directions=out.directions, ess=res.ess,
+                         degenerate=res.degenerate, reseeded=np.zeros(len(res.ess), dtype=bool), fps=fps,
+                         lengths=out.lengths, meta=meta)
+    written = []
+    if args.estimates:
+        written.append(est.save(args.estimates))
+    if args.bvh:
+        written.append(est.write_bvh(args.bvh))
+    if args.trc:
+        written.append(est.write_trc(args.trc))
+    return written
+
+
 def cmd_track(args) -> int:
+    """Track a person: from ``--keypoints`` and ``--rig`` (the recording, ``--truth``, only
+    scores), or from detections simulated from a recording (``sequence``), which then
+    only scores too, unless ``--oracle-root`` hands its root to the filter."""
+    from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px, simulate
     from tracker import body
     from tracker.dataset import prepare
     from tracker.io import load_sequence
-    from tracker.tracking import fit_root_model, track_prepared
+    from tracker.pipeline import track_detections
+    from tracker.tracking import centred, detector_noise, fit_root_model, run_summary, track_prepared
 
     if args.particles < 1:
         raise ValueError(f"--particles must be at least 1, got {args.particles}")
     _check_tail(args, [args.prior])
-    rrd = _check_writable(args.rrd, "--rrd")
-    json_out = _check_writable(args.json, "--json")
-    seq = load_sequence(args.sequence, fps=args.seq_fps)
-    prep = prepare(seq, args.fps)
-    n_frames = len(prep.positions) if args.frames is None else min(args.frames, len(prep.positions))
-    if n_frames < 2:
-        raise ValueError(f"{args.sequence}: a sequence to track needs at least 2 frames, has {n_frames}")
+    real = bool(args.keypoints or args.rig)
+    if real and args.sequence:
+        raise ValueError("give a recording to simulate detections from, or --keypoints and --rig, not both "
+                         "(a recording to score real detections against is --truth)")
+    if not real and not args.sequence:
+        raise ValueError("nothing to track: give --keypoints DETS --rig RIG, or a recording to simulate from")
+    if args.truth and not real:
+        raise ValueError("--truth scores real detections (--keypoints); a simulated recording is its own truth")
+    if args.oracle_root and real and not args.truth:
+        raise ValueError("--oracle-root needs the true root: a recording (--truth) beside --keypoints")
+    outputs = {name: _check_writable(getattr(args, name), f"--{name}")
+               for name in ("rrd", "json", "estimates", "bvh", "trc")}
+    if outputs["estimates"] is not None and outputs["estimates"].suffix.lower() not in (".npz", ".csv"):
+        raise ValueError(f"--estimates {args.estimates}: expected a .npz or .csv file")
     rig = keypoints = None
-    if args.keypoints or args.rig:
-        if not (args.keypoints and args.rig):
-            raise ValueError("--keypoints and --rig go together")
-        from observations.camera import CameraRig
-        from observations.keypoints import Keypoints2D
-
-        rig = CameraRig.load(args.rig)
-        keypoints = Keypoints2D.load(args.keypoints)
-        if keypoints.n_cameras != len(rig):
-            raise ValueError(f"{args.keypoints}: {keypoints.n_cameras} cameras, {args.rig} has {len(rig)}")
+    if real:
+        rig, keypoints = _track_inputs(args)
+    truth_path = args.truth or args.sequence
+    prep = prepare(load_sequence(truth_path, fps=args.seq_fps), args.fps) if truth_path else None
     model_file = args.prior.endswith(".npz")
     if not model_file:
         _check_prior_name(args.prior, "--prior")
     train = None
-    if not model_file or args.root == "model":
+    if not model_file or args.train or args.data:
         seqs = load_recordings(args.data, args.train, args.fps)
-        if args.train is None:
-            seqs = [s for s in seqs if s.subject != seq.subject or not seq.subject]
+        if args.train is None and prep is not None and prep.subject:
+            seqs = [s for s in seqs if s.subject != prep.subject]
         if not seqs:
             raise ValueError("no training recordings left (all belong to the tracked subject)")
         train = _prepared(seqs, args.fps)
@@ -331,27 +379,99 @@ def cmd_track(args) -> int:
     else:
         prior = _fit_named_prior(args.prior, train, args)
     _inflate([prior], args)
-    root_model = fit_root_model(train) if args.root == "model" else None
-    res, summary = track_prepared(
-        prep, prior, _scenario_from_args(args), args.particles, seed=args.seed, root=args.root,
-        root_model=root_model, anneal_layers=args.anneal, max_frames=n_frames, rig=rig,
-        keypoints=keypoints, rrd=rrd, log_particles=args.log_particles, proposal=args.proposal,
-        moves=args.moves, progress=_progress_bar(f"tracking {prep.name}"))
-    print(f"{prep.name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}")
-    print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
+    root_model = fit_root_model(train) if train else None
+    bar = _progress_bar("tracking " + (prep.name if prep is not None else Path(args.keypoints).name))
+    settings = dict(n_particles=args.particles, proposal=args.proposal, moves=args.moves,
+                    anneal_layers=args.anneal, rrd=outputs["rrd"], log_particles=args.log_particles, progress=bar)
+    scenario = _scenario_from_args(args)
+    out = None
+    if real:
+        noise = DetectorNoise(coco_sigma_px() * (args.noise_px / coco_sigma_px().mean()))
+        likelihood = KeypointLikelihood(rig, noise.sigma_px, max(args.outlier_rate, 0.01))
+        truth = None
+        if prep is not None:
+            if len(prep.positions) < keypoints.n_frames:
+                raise ValueError(f"--truth {args.truth}: {len(prep.positions)} frames at {args.fps:g} fps, "
+                                 f"the detections {keypoints.n_frames}")
+            truth = prep.positions[:keypoints.n_frames]
+        if args.oracle_root:
+            _, summary = track_prepared(prep, prior, scenario, args.particles, seed=args.seed, oracle_root=True,
+                                        max_frames=keypoints.n_frames, rig=rig, keypoints=keypoints,
+                                          rrd=outputs["rrd"], log_particles=args.log_particles,
+                                          proposal=args.proposal, moves=args.moves, progress=bar)
+        else:
+            out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
+                                   root_model=root_model, seed=args.seed, fps=args.fps, truth=truth, **settings)
+            summary = run_summary(out.result, truth, False, args.moves)
+        name = Path(args.keypoints).name
+    else:
+        n_frames = len(prep.positions) if args.frames is None else min(args.frames, len(prep.positions))
+        if n_frames < 2:
+            raise ValueError(f"{args.sequence}: a sequence to track needs at least 2 frames, has {n_frames}")
+        if args.oracle_root:
+            _, summary = track_prepared(prep, prior, scenario, args.particles, seed=args.seed, oracle_root=True,
+                                        max_frames=n_frames, rrd=outputs["rrd"], log_particles=args.log_particles,
+                                          proposal=args.proposal, moves=args.moves, progress=bar)
+        else:
+            from tracker.tracking import capture_rig
+
+            prep = centred(prep, n_frames)
+            truth = prep.positions[:n_frames]
+            obs_seq, pf_seq = np.random.SeedSequence(args.seed).spawn(2)
+            rig = capture_rig(scenario.cameras)
+            noise = detector_noise(scenario)
+            keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
+            out = track_detections(keypoints, rig, prior, likelihood=KeypointLikelihood.from_noise(rig, noise),
+                                   sigma_px=noise.sigma_px, root_model=root_model, seed=pf_seq, fps=prep.fps,
+                                   truth=truth, **settings)
+            summary = run_summary(out.result, truth, False, args.moves)
+        name = prep.name
+    how = "oracle root (the prior-only ablation)" if args.oracle_root else "root tracked from the detections"
+    print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}, {how}")
+    if "mpjpe_mm" in summary:
+        print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
     per = " per group of bones" if args.proposal == "partitioned" else ""
     print(f"  ESS{per} mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
           f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
     if args.moves:
         print(f"  moves: {args.moves} sweeps per frame, acceptance {summary['move_acceptance']:.2f}")
     print(f"  speed {summary['fps']:.1f} frames/s")
-    if rrd:
-        print(f"wrote {rrd}")
-    if json_out:
-        json_out.write_text(json.dumps({"sequence": args.sequence, "prior": args.prior,
-                                        "particles": args.particles, "seed": args.seed,
-                                        "root": args.root, **summary}, indent=2))
-        print(f"wrote {json_out}")
+    if out is not None:
+        meta = {"prior": args.prior, "particles": args.particles, "seed": args.seed,
+                "source": args.keypoints or args.sequence}
+        for path in _write_track(args, out, args.fps, meta):
+            print(f"wrote {path}")
+    elif args.estimates or args.bvh or args.trc:
+        _info("--estimates, --bvh and --trc are written for tracked roots only, not with --oracle-root")
+    if outputs["rrd"]:
+        print(f"wrote {outputs['rrd']}")
+    if outputs["json"]:
+        outputs["json"].write_text(json.dumps({"sequence": args.sequence, "keypoints": args.keypoints,
+                                               "prior": args.prior, "particles": args.particles,
+                                               "seed": args.seed, **summary}, indent=2))
+        print(f"wrote {outputs['json']}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    """Detections simulated from a recording, written as a user's files (tracker.simulation)."""
+    from tracker.dataset import prepare
+    from tracker.io import load_sequence
+    from tracker.simulation import write_simulation
+    from tracker.tracking import SCENARIOS
+
+    if args.scenario not in SCENARIOS:
+        raise ValueError(f"--scenario: unknown scenario {args.scenario!r}; choose from {sorted(SCENARIOS)}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be at least 0, got {args.seed}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {args.out}: exists and is not a folder")
+    prep = prepare(load_sequence(args.sequence, fps=args.seq_fps), args.fps)
+    paths = write_simulation(prep, SCENARIOS[args.scenario], args.seed, out, args.frames)
+    print(f"{prep.name}: {args.scenario}, seed {args.seed}: wrote {', '.join(sorted(paths))} to {out}/")
+    print(f"track them with: kinetrack track --keypoints {out} --rig {out / 'rig.toml'} "
+          f"--truth {out / 'truth.npz'} --prior MODEL")
     return 0
 
 
@@ -366,7 +486,7 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
         bar(done, total)
         write_outputs(rows, out_dir, config)  # progress is on disk: Ctrl-C loses nothing
 
-    run_grid(priors, tests, args.scenarios, args.particles, args.seeds, root=args.root,
+    run_grid(priors, tests, args.scenarios, args.particles, args.seeds, oracle_root=args.oracle_root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
              proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
              moves=args.moves, first_seed=args.first_seed)
@@ -403,7 +523,7 @@ def _tune(priors, validation, grid, args, config) -> dict:
         bar(done[0], total)
 
     chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
-                                  seeds=args.tune_seeds, root=args.root, root_model=config.get("_root_model"),
+                                  seeds=args.tune_seeds, oracle_root=args.oracle_root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
                                   moves=args.moves, jobs=args.jobs, on_result=tick)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
@@ -427,6 +547,9 @@ def cmd_compare(args) -> int:
     for sc in args.scenarios:
         if sc not in SCENARIOS:
             raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
+        if SCENARIOS[sc].cameras < 2 and not args.oracle_root:
+            raise ValueError(f"--scenarios {sc}: tracking one camera's detections alone is not built yet "
+                             "(the first pose needs two views); add --oracle-root for the prior-only ablation")
     if any(n < 1 for n in args.particles):
         raise ValueError(f"--particles: counts must be >= 1, got {args.particles}")
     if args.seeds < 1:
@@ -471,14 +594,14 @@ def cmd_compare(args) -> int:
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
-              "root": args.root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal,
+              "oracle_root": args.oracle_root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal,
               "proposal": args.proposal, "moves": args.moves, "tail": args.tail,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
               "n_components": {k: getattr(getattr(p, "first_", p), "n_components_", None)
                                for k, p in priors.items()},
               "momentum_reset": {k: p.reset_ for k, p in priors.items() if hasattr(p, "reset_")}}
-    if args.root == "model":
+    if not args.oracle_root:
         config["_root_model"] = fit_root_model(train)
     chosen = None
     if grid is not None:
@@ -519,17 +642,18 @@ def cmd_demo(args) -> int:
     (out_dir / "loglik.md").write_text(table + "\n")
     order = {"walk": 0, "run": 1, "turn": 2}
     test = sorted(held, key=lambda p: order.get(p.action, 9))[0]
-    args.scenarios, args.seeds, args.first_seed, args.root, args.jobs = ["multiview"], 1, 0, "known", 1
+    args.scenarios, args.seeds, args.first_seed, args.oracle_root, args.jobs = ["multiview"], 1, 0, True, 1
     summary = _run_comparison(priors, [test], args, out_dir,
                               {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
                                "proposal": args.proposal, "moves": args.moves,
                                "scenario": SCENARIOS["multiview"].__dict__})
-    print(f"Tracking {test.name} ({args.frames} frames, 4 cameras, known root), MPJPE in mm:\n"
+    print(f"Tracking {test.name} ({args.frames} frames, 4 cameras, oracle root: the prior-only "
+          "ablation), MPJPE in mm:\n"
           + markdown_table(summary) + "\n")
     rrd = out_dir / "gfmm_tracking.rrd"
     n_rrd = max(args.particles)
     _, s = track_prepared(test, priors["gfmm"], SCENARIOS["multiview"], n_rrd, seed=args.seed,
-                          max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal,
+                          oracle_root=True, max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal,
                           moves=args.moves)
     print(f"GFMM with {n_rrd} particles: MPJPE {s['mpjpe_mm']:.1f} mm, {s['fps']:.0f} frames/s")
     print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}")
@@ -629,33 +753,55 @@ def build_parser() -> argparse.ArgumentParser:
                        help="for priors named NAME+momentum: the weight of the first-order "
                             "component, a number in [0, 1] or 'fit' (default 0.25, see "
                             "priors.momentum)")
-        q.add_argument("--root", choices=["known", "model"], default="known",
-                       help="known: the true root each frame (isolates the pose prior); "
-                            "model: a constant-velocity root model fitted on the training data")
+        q.add_argument("--oracle-root", action="store_true",
+                       help="ABLATION: hand the true root, first pose and skeleton to the filter "
+                            "every frame (isolates the pose prior; not a tracking result)")
 
-    tr = sub.add_parser("track", help="track one recording against simulated or given 2D keypoints")
+    tr = sub.add_parser("track", help="track a person from 2D detections (--keypoints, --rig), or from "
+                                      "detections simulated from a recording")
     common_fit(tr)
     common_track(tr)
-    tr.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
+    tr.add_argument("sequence", nargs="?", default=None,
+                    help="a recording (.amc, .bvh, .cdf, .npz) to simulate detections from; it only scores "
+                         "the track (without --oracle-root)")
     tr.add_argument("--prior", required=True,
                     help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn|sklearn-limbs to "
                          "fit now; NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
-    tr.add_argument("--particles", type=int, default=500)
-    tr.add_argument("--cameras", type=int, default=4)
-    tr.add_argument("--noise-px", type=float, default=5.0)
-    tr.add_argument("--dropout", type=float, default=0.1)
-    tr.add_argument("--outlier-rate", type=float, default=0.05)
-    tr.add_argument("--swap-rate", type=float, default=0.0)
+    tr.add_argument("--particles", type=int, default=500, help="particles (default 500)")
+    tr.add_argument("--cameras", type=int, default=4, help="simulated cameras (default 4)")
+    tr.add_argument("--noise-px", type=float, default=5.0, help="detector noise, mean pixels (default 5)")
+    tr.add_argument("--dropout", type=float, default=0.1, help="simulated missed detections (default 0.1)")
+    tr.add_argument("--outlier-rate", type=float, default=0.05,
+                    help="detections that are wrong (simulated, and the likelihood's; default 0.05)")
+    tr.add_argument("--swap-rate", type=float, default=0.0, help="simulated left-right swaps (default 0)")
     tr.add_argument("--frames", type=int, default=None, help="track only the first N frames")
-    tr.add_argument("--keypoints", default=None, help="real detections (Keypoints2D .npz)")
-    tr.add_argument("--rig", default=None, help="camera rig JSON for --keypoints")
+    tr.add_argument("--keypoints", default=None,
+                    help="detections: a folder with one COCO JSON or OpenPose folder per camera (named as the "
+                         "rig's cameras), one COCO file, or a Keypoints2D .npz")
+    tr.add_argument("--rig", default=None, help="the cameras of --keypoints: .json, .toml (Anipose, "
+                                                "Pose2Sim), .yaml/.yml/.xml (OpenCV)")
+    tr.add_argument("--truth", default=None, help="a recording in the rig's frame that scores --keypoints' track")
+    tr.add_argument("--estimates", default=None, help="write per-frame joints, spread, root, ESS (.npz or .csv)")
+    tr.add_argument("--bvh", default=None, help="write the track as BVH (opens in Blender)")
+    tr.add_argument("--trc", default=None, help="write the track as OpenSim TRC")
     tr.add_argument("--rrd", default=None, help="write a Rerun recording")
-    tr.add_argument("--log-particles", type=int, default=100)
-    tr.add_argument("--json", default=None)
+    tr.add_argument("--log-particles", type=int, default=100, help="particles drawn per frame in --rrd")
+    tr.add_argument("--json", default=None, help="write the run's summary as JSON")
     tr.set_defaults(func=cmd_track)
+
+    sim = sub.add_parser("simulate", help="simulate a rig's detections of a recording, written as COCO "
+                                          "JSON per camera, rig.json, rig.toml and truth.npz")
+    sim.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
+    sim.add_argument("--scenario", default="multiview", help="multiview, occluded, twoview or monocular")
+    sim.add_argument("--seed", type=int, default=0, help="the detections' seed (as in track and compare)")
+    sim.add_argument("--frames", type=int, default=None, help="the first N frames (default all)")
+    sim.add_argument("--fps", type=float, default=30.0, help="frame rate of the detections (default 30)")
+    sim.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
+    sim.add_argument("--out", required=True, help="folder to write into")
+    sim.set_defaults(func=cmd_simulate)
 
     cmp_ = sub.add_parser("compare", help="priors x particle counts x scenarios x seeds")
     common_fit(cmp_)
@@ -664,7 +810,8 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--test", nargs="+", required=True)
     cmp_.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"])
     cmp_.add_argument("--particles", type=_csv(int), default=[50, 100, 200, 500, 1000])
-    cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "monocular", "occluded"])
+    cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "occluded", "twoview"],
+                      help="multiview, occluded, twoview, monocular (monocular: with --oracle-root only)")
     cmp_.add_argument("--seeds", type=int, default=3)
     cmp_.add_argument("--first-seed", type=int, default=0,
                       help="tracking seeds are FIRST_SEED ... FIRST_SEED + SEEDS - 1 (default 0): "

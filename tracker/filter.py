@@ -98,12 +98,12 @@ class InitialState:
     @classmethod
     def from_decomposition(cls, rotation, translation, directions, frame: int = 0) -> "InitialState":
         """The state at ``frame`` of a decomposed recording, velocities from the next frame."""
-        from tracker.root import _rotvec_between
+        from tracker.root import rotvec_between
 
         r, t, d = np.asarray(rotation), np.asarray(translation), np.asarray(directions)
         j = min(frame + 1, len(t) - 1)
         vel = (t[j] - t[frame]) if j > frame else np.zeros(3)
-        om = _rotvec_between(r[frame:frame + 1], r[j:j + 1])[0] if j > frame else np.zeros(3)
+        om = rotvec_between(r[frame:frame + 1], r[j:j + 1])[0] if j > frame else np.zeros(3)
         return cls(r[frame], t[frame], d[frame], vel, om)
 
 
@@ -124,6 +124,10 @@ class TrackResult:
     n_particles : int
     acceptance : (T, moves) acceptance rate of every bone's move per frame (NaN at frame
         0, which is not moved; no columns without moves)
+    root_observed : (T,) bool, frames whose root proposal drew on a root seen in the
+        detections (:mod:`tracker.root_proposal`)
+    spread : (T, 15) metres, each joint's spread in the particle cloud the estimate is the
+        mean of: the square root of the weighted mean squared distance to the estimate
     """
 
     estimates: np.ndarray
@@ -135,6 +139,8 @@ class TrackResult:
     n_resamples: int
     n_particles: int
     acceptance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    root_observed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    spread: np.ndarray = field(default_factory=lambda: np.zeros((0, 15)))
 
     @property
     def fps(self) -> float:
@@ -181,6 +187,10 @@ class ParticleFilter:
     move_acceptance : float
         Acceptance rate the random-walk step of every bone is adapted to, frame by frame
         (the steps start at ``anneal_sigma``).
+    root_proposal : DetectionRootProposal or None
+        Draws the next root from a mixture of ``root_model`` and the root observed in the
+        detections (:mod:`tracker.root_proposal`), with ``p / q`` in the weights; None:
+        the root model alone proposes.  Its root model is the filter's.
     """
 
     def __init__(
@@ -199,6 +209,7 @@ class ParticleFilter:
         proposal: str = "bootstrap",
         moves: int = 0,
         move_acceptance: float = 0.3,
+        root_proposal=None,
     ) -> None:
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be at least 1, got {n_particles}")
@@ -241,6 +252,13 @@ class ParticleFilter:
         self.proposal = proposal
         self.moves = int(moves)
         self.move_acceptance = float(move_acceptance)
+        if root_proposal is not None:
+            if root_model is None:
+                root_model = root_proposal.root_model
+            elif root_proposal.root_model is not root_model:
+                raise ValueError("the root proposal must use the filter's root model")
+            self.root_model = root_model
+        self.root_proposal = root_proposal
         self._stages = partition_stages()
 
     # -- pieces -------------------------------------------------------------------
@@ -278,7 +296,8 @@ class ParticleFilter:
                 hi = mid
         return max(lo, 1e-12)
 
-    def _bootstrap(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, fixed_root, prev_est):
+    def _bootstrap(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, fixed_root, prev_est,
+                   corr=None):
         """One frame of whole-body weighting, after any annealing layers; resampling when
         the ESS falls below the threshold.
 
@@ -287,11 +306,15 @@ class ParticleFilter:
         particle's bone directions of the two frames before, ``(N, B, 6)``, and is
         resampled with it (an
         annealing layer's re-diffusion moves ``dirs`` only, so it counts as part of the
-        step).  Returns ``root``, ``dirs``, ``last``, ``logw`` and a dict like
+        step).  ``corr`` (``(N,)`` or None) is the log ``p / q`` of a root proposal
+        (:mod:`tracker.root_proposal`): it multiplies the weights, and the log-evidence
+        increment is ``log sum_i W_i (p_i / q_i) l_i`` with the normalised previous weights
+        ``W``.  Returns ``root``, ``dirs``, ``last``, ``logw`` and a dict like
         :meth:`_partitioned`'s, whose ``joints`` and ``weights`` are the scored particles
         before resampling.
         """
         n = len(dirs)
+        corr = np.zeros(n) if corr is None else corr
         joints, ll = self._score(root, dirs, uv, vis, conf)
         for layer in range(self.anneal_layers):
             if not np.any(np.isfinite(ll)):
@@ -299,7 +322,8 @@ class ParticleFilter:
             beta = self._beta(np.where(np.isfinite(ll), ll, -np.inf), self.anneal_target)
             if beta >= 1.0 and layer > 0:
                 break
-            w, _ = resampling.normalise_log_weights(beta * ll)
+            w, _ = resampling.normalise_log_weights(beta * ll + corr)
+            corr = np.zeros(n)
             idx = resampling.resample(w, rng, self.resampling)
             root, dirs, last = root.take(idx), dirs[idx], last[idx]
             shrink = self.anneal_decay ** layer
@@ -308,11 +332,12 @@ class ParticleFilter:
                 root = fixed_root
             logw = np.full(n, -np.log(n))
             joints, ll = self._score(root, dirs, uv, vis, conf)
-        new = logw + ll
+        base = logw + corr
+        new = base + ll
         degenerate = resampling.is_degenerate(new)
         log_ev = 0.0
         if degenerate:
-            w, _ = resampling.normalise_log_weights(logw)
+            w, _ = resampling.normalise_log_weights(base)
         else:
             log_ev = float(logsumexp(new) - logsumexp(logw))
             w, _ = resampling.normalise_log_weights(new)
@@ -329,17 +354,20 @@ class ParticleFilter:
             logw = np.full(n, -np.log(n))
         return root, dirs, last, logw, f
 
-    def _partitioned(self, root: RootState, dirs, last, logw, uv, vis, conf, rng):
+    def _partitioned(self, root: RootState, dirs, last, logw, uv, vis, conf, rng, corr=None):
         """One frame of partitioned weighting and resampling (module docstring).
 
         ``last`` holds every particle's bone directions of the two frames before,
-        ``(N, B, 6)``; they move with the particle's bones.  Returns the resampled
+        ``(N, B, 6)``; they move with the particle's bones.  ``corr`` is a root
+        proposal's log ``p / q`` (as in :meth:`_bootstrap`): it enters the torso stage,
+        the stage that resamples whole particles.  Returns the resampled
         ``root``, ``dirs`` and ``last``, and a dict with ``estimate``, ``best``, ``ess``,
         ``log_evidence``, ``degenerate``, and the proposals ``joints`` with their
         whole-body ``weights`` (for logging).
         """
         n = len(dirs)
         uniform = np.full(n, -np.log(n))
+        base = logw if corr is None else logw + corr
         est = np.empty((self.body.lengths.size + 1, 3))
         best_dirs = np.empty(dirs.shape[1:])
         group_ess, log_ev, seen = [], 0.0, False
@@ -347,15 +375,16 @@ class ParticleFilter:
             if k == 0:
                 joints = self.body.joints(root.rotation, root.translation, dirs)
                 terms = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf).sum(axis=1)
-                whole = logw + terms.sum(axis=1)
-                whole = logw if resampling.is_degenerate(whole) else whole
+                whole = base + terms.sum(axis=1)
+                whole = base if resampling.is_degenerate(whole) else whole
                 proposals = joints, resampling.normalise_log_weights(whole)[0]
             elif k > 1:  # the first stage moved whole particles: the second's scores stay valid
                 joints = self.body.joints(root.rotation, root.translation, dirs)
                 js = np.concatenate([j for _, _, j in stage])
                 terms[:, js] = self.likelihood.per_keypoint(joints, uv, vis, confidence=conf,
                                                             select=js).sum(axis=1)
-            prev = logw if k == 0 else uniform
+            prev = base if k == 0 else uniform
+            norm = logw if k == 0 else uniform    # the previous weights the evidence is relative to
             moved, moved_last = (dirs.copy(), last.copy()) if k else (dirs, last)
             for _, bones, js in stage:
                 part = terms[:, js].sum(axis=1)
@@ -363,7 +392,7 @@ class ParticleFilter:
                 usable = not resampling.is_degenerate(new)
                 seen |= usable and bool(np.any(part != 0))
                 if usable:
-                    log_ev += float(logsumexp(new) - logsumexp(prev))
+                    log_ev += float(logsumexp(new) - logsumexp(norm))
                     w, _ = resampling.normalise_log_weights(new)
                     group_ess.append(1.0 / float(np.sum(w * w)))
                 else:                         # a NaN or -inf everywhere: keep the weights
@@ -426,7 +455,7 @@ class ParticleFilter:
 
         return log_prob_parts(self.prior, last[..., :3], dirs, bones, previous=last[..., 3:])
 
-    def _move(self, root: RootState, dirs, last, uv, vis, conf, rng, steps):
+    def _move(self, root: RootState, dirs, last, uv, vis, conf, rng, steps, fixed_root=False):
         """Metropolis-Hastings moves of the bone directions (resample-move; Gilks and
         Berzuini, JRSS B 2001).
 
@@ -444,14 +473,16 @@ class ParticleFilter:
         directions are kept from move to move when no other move's bones enter them,
         else recomputed); any other prior is evaluated whole, so the kernel is exact for
         every prior.  The directions are the filter's own, so the prior does not
-        re-validate them (:func:`priors.manifold.assume_valid`).  The root stays fixed.
+        re-validate them (:func:`priors.manifold.assume_valid`).  A tracked root (not
+        ``fixed_root``, with a root model) is moved first in every sweep
+        (:meth:`_move_root`); a given root stays fixed.
         ``steps`` (one per move, radians; :attr:`anneal_sigma` at the first frame) is
         adapted in place after the frame towards :attr:`move_acceptance`, multiplied by
         ``exp(rate - target)``: the kernel is fixed within a frame and chosen from
         earlier frames only.
 
-        Returns the moved ``dirs``, their joints, their whole-body log-likelihoods and
-        the acceptance rate of every move.
+        Returns the moved ``root`` and ``dirs``, their joints, their whole-body
+        log-likelihoods and the acceptance rate of every bone's move.
         """
         n = len(dirs)
         joints = self.body.joints(root.rotation, root.translation, dirs)
@@ -463,9 +494,14 @@ class ParticleFilter:
         lp = combine_parts(self.prior, parts)
         dirs = dirs.copy()
         accepted = np.zeros(len(self._blocks))
+        move_root = self.root_model is not None and root.previous is not None and not fixed_root
+        root_accepted = 0.0
         with assume_valid():            # every direction here is made unit length by the filter
             own = [self._prior_parts(dirs, last, b) for b, *_ in self._blocks] if self._own else None
             for _ in range(self.moves):
+                if move_root:
+                    root, joints, terms, ok = self._move_root(root, joints, terms, uv, vis, conf, rng)
+                    root_accepted += np.mean(ok)
                 for i, (bones, cols, js, sub) in enumerate(self._blocks):
                     cand = dirs.copy()
                     cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
@@ -487,7 +523,46 @@ class ParticleFilter:
         rate = accepted / self.moves
         steps *= np.exp(rate - self.move_acceptance)
         np.clip(steps, 1e-4, 0.5, out=steps)
-        return dirs, joints, terms.sum(axis=1), rate
+        if move_root:
+            self._root_step *= np.exp(root_accepted / self.moves - self.move_acceptance)
+            self._root_step = float(np.clip(self._root_step, 1e-2, 1e2))
+        return root, dirs, joints, terms.sum(axis=1), rate
+
+    def _move_root(self, root: RootState, joints, terms, uv, vis, conf, rng):
+        """One Metropolis-Hastings move of every particle's root, the bone directions kept.
+
+        A random walk on the root model's own variables, the translation and the
+        per-frame rotation vector ``omega`` (the rotation is ``Exp(omega) R_{t-1}``, the
+        velocity ``t - t_{t-1}``), of ``_root_step`` times the model's noise, accepted by
+        the whole-body likelihood times the root model's transition density
+        (:meth:`tracker.root.ConstantVelocityRoot.log_transition`) from the particle's
+        own previous root: the target the weights stand for is left invariant.  Every
+        keypoint depends on the root, so all are rescored.  Returns the moved root,
+        joints, per-keypoint terms and the accepted mask.
+        """
+        from scipy.spatial.transform import Rotation
+
+        n = len(joints)
+        rm, prev = self.root_model, root.previous
+        s = self._root_step
+        dt = s * rm.sigma_translation_ * rng.standard_normal((n, 3))
+        om = root.omega + s * rm.sigma_rotation_ * rng.standard_normal((n, 3))
+        rot = Rotation.from_rotvec(om).as_matrix() @ prev.rotation
+        cand = RootState(rot, root.translation + dt, om, root.velocity + dt, prev)
+        # joints move rigidly with the root: x' = R' R^T (x - t) + t'
+        rel = np.einsum("nij,nkj->nik", rot, root.rotation)
+        cj = np.einsum("nij,nkj->nki", rel, joints - root.translation[:, None]) + cand.translation[:, None]
+        ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf).sum(axis=1)
+        log_a = (ct.sum(axis=1) - terms.sum(axis=1) + rm.log_transition(prev, cand)
+                 - rm.log_transition(prev, root))
+        ok = np.log(rng.random(n)) < np.nan_to_num(log_a, nan=-np.inf)
+        new = RootState(np.where(ok[:, None, None], cand.rotation, root.rotation),
+                        np.where(ok[:, None], cand.translation, root.translation),
+                        np.where(ok[:, None], cand.omega, root.omega),
+                        np.where(ok[:, None], cand.velocity, root.velocity), prev)
+        joints = np.where(ok[:, None, None], cj, joints)
+        terms = np.where(ok[:, None], ct, terms)
+        return new, joints, terms, ok
 
     # -- the run ------------------------------------------------------------------
     def run(
@@ -548,6 +623,7 @@ class ParticleFilter:
         if self.moves:
             self._prepare_moves()
             steps = np.full(len(self._blocks), self.anneal_sigma)
+            self._root_step = 1.0
         second_order = getattr(self.prior, "order", 1) == 2
         logw = np.full(n, -np.log(n))
         out = dict(
@@ -555,6 +631,7 @@ class ParticleFilter:
             ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
             degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
             acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
+            root_observed=np.zeros(n_frames, dtype=bool), spread=np.empty((n_frames, 15)),
         )
         n_resamples = 0
         prev_est = None
@@ -564,24 +641,37 @@ class ParticleFilter:
                 new = (self.prior.sample(dirs, rng, previous=last[..., :3]) if second_order
                        else self.prior.sample(dirs, rng))
                 last, dirs = np.concatenate([dirs, last[..., :3]], axis=-1), new
-                root = self.root_model.sample(root, rng) if self.root_model is not None else root
+            c = None if conf is None else conf[:, k]
+            corr = None
             if root_truth is not None:
                 root = RootState.repeat(rt_rot[k], rt_trans[k], n)
-            c = None if conf is None else conf[:, k]
+            elif k > 0 and self.root_proposal is not None:
+                root, corr, out["root_observed"][k] = self.root_proposal.propose(
+                    root, rng, uv[:, k], vis[:, k], c, dirs, self.body.lengths)
+            elif k > 0 and self.root_model is not None:
+                root = self.root_model.sample(root, rng)
             if self.proposal == "partitioned":
-                root, dirs, last, f = self._partitioned(root, dirs, last, logw, uv[:, k], vis[:, k], c, rng)
+                root, dirs, last, f = self._partitioned(root, dirs, last, logw, uv[:, k], vis[:, k], c, rng,
+                                                        corr)
                 logw = np.full(n, -np.log(n))
             else:
                 fixed = root if root_truth is not None else None
                 root, dirs, last, logw, f = self._bootstrap(root, dirs, last, logw, uv[:, k], vis[:, k],
-                                                            c, rng, fixed, prev_est)
+                                                            c, rng, fixed, prev_est, corr)
             if self.moves and k > 0:
-                dirs, joints, ll, out["acceptance"][k] = self._move(root, dirs, last, uv[:, k], vis[:, k], c,
-                                                                   rng, steps)
+                root, dirs, joints, ll, out["acceptance"][k] = self._move(
+                    root, dirs, last, uv[:, k], vis[:, k], c, rng, steps, fixed_root=root_truth is not None)
                 w, _ = resampling.normalise_log_weights(logw)
                 f["estimate"] = np.einsum("n,njd->jd", w, joints)
                 post = np.where(np.isfinite(ll), logw + ll, -np.inf)
                 f["best"] = joints[int(np.argmax(post))]
+            if self.moves and k > 0:
+                cloud, cw = joints, w
+            elif self.proposal == "partitioned":
+                cloud, cw = self.body.joints(root.rotation, root.translation, dirs), np.full(n, 1.0 / n)
+            else:
+                cloud, cw = f["joints"], f["weights"]
+            out["spread"][k] = _spread(cloud, cw, f["estimate"])
             n_resamples += int(f["resampled"])
             for key in ("best", "ess", "log_evidence", "degenerate"):
                 out[key][k] = f[key]
@@ -594,6 +684,13 @@ class ParticleFilter:
             if progress is not None:
                 progress(k + 1, n_frames)
         return TrackResult(n_resamples=n_resamples, n_particles=n, **out)
+
+
+def _spread(joints: np.ndarray, weights: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+    """Per-joint spread ``(15,)``: ``sqrt(sum_i w_i |x_ij - estimate_j|^2)`` (metres)."""
+    d = joints - estimate[None]
+    s = np.einsum("n,nj->j", weights, np.einsum("njd,njd->nj", d, d))
+    return np.sqrt(np.where(np.isfinite(s), s, np.nan))
 
 
 def resampling_schemes() -> dict:

@@ -20,22 +20,33 @@ from typing import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["RootState", "ConstantVelocityRoot"]
+__all__ = ["RootState", "ConstantVelocityRoot", "rotvec_between", "gaussian_logpdf"]
 
 
 @dataclass
 class RootState:
     """Root of every particle: rotation ``(N, 3, 3)``, translation ``(N, 3)`` (metres) and
     their per-frame velocities ``omega (N, 3)`` (rotation vector, radians per frame) and
-    ``velocity (N, 3)`` (metres per frame)."""
+    ``velocity (N, 3)`` (metres per frame).
+
+    ``previous`` is the state one frame before (with no ``previous`` of its own), kept by
+    :meth:`ConstantVelocityRoot.sample` so that the transition density of a moved root can
+    be evaluated (:meth:`ConstantVelocityRoot.log_transition`); :meth:`take` selects it
+    with the particles.
+    """
 
     rotation: np.ndarray
     translation: np.ndarray
     omega: np.ndarray
     velocity: np.ndarray
+    previous: "RootState | None" = None
 
     def take(self, idx: np.ndarray) -> "RootState":
-        return RootState(self.rotation[idx], self.translation[idx], self.omega[idx], self.velocity[idx])
+        prev = None if self.previous is None else self.previous.take(idx)
+        return RootState(self.rotation[idx], self.translation[idx], self.omega[idx], self.velocity[idx], prev)
+
+    def without_previous(self) -> "RootState":
+        return RootState(self.rotation, self.translation, self.omega, self.velocity)
 
     @classmethod
     def repeat(cls, rotation, translation, n, omega=None, velocity=None) -> "RootState":
@@ -48,10 +59,21 @@ class RootState:
         )
 
 
-def _rotvec_between(r_prev: np.ndarray, r_next: np.ndarray) -> np.ndarray:
+def rotvec_between(r_prev: np.ndarray, r_next: np.ndarray) -> np.ndarray:
     """Rotation vectors of ``r_next r_prev^T`` for stacked matrices ``(T, 3, 3)``."""
     rel = np.einsum("tij,tkj->tik", r_next, r_prev)
     return Rotation.from_matrix(rel).as_rotvec()
+
+
+
+def gaussian_logpdf(x: np.ndarray, sigma) -> np.ndarray:
+    """Log-density of independent zero-mean Gaussians, summed over the last axis.
+
+    ``x (..., d)``; ``sigma`` a scalar or ``(d,)``.
+    """
+    sigma = np.broadcast_to(np.asarray(sigma, float), x.shape[-1:])
+    z = x / sigma
+    return -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(sigma)) - 0.5 * x.shape[-1] * np.log(2 * np.pi)
 
 
 class ConstantVelocityRoot:
@@ -91,7 +113,7 @@ class ConstantVelocityRoot:
             if len(trans) < 3:
                 continue
             acc_t.append(np.diff(trans, n=2, axis=0))
-            w = _rotvec_between(rot[:-1], rot[1:])
+            w = rotvec_between(rot[:-1], rot[1:])
             acc_w.append(np.diff(w, axis=0))
         if not acc_t:
             raise ValueError("root model: no recording with at least 3 frames to fit on")
@@ -115,7 +137,23 @@ class ConstantVelocityRoot:
         vel = state.velocity + scale * self.sigma_translation_ * rng.standard_normal((n, 3))
         om = state.omega + scale * self.sigma_rotation_ * rng.standard_normal((n, 3))
         rot = Rotation.from_rotvec(om).as_matrix() @ state.rotation
-        return RootState(rot, state.translation + vel, om, vel)
+        return RootState(rot, state.translation + vel, om, vel, state.without_previous())
+
+    def log_transition(self, state: RootState, new: RootState) -> np.ndarray:
+        """Log-density of ``new`` given ``state`` under the model, per particle ``(N,)``.
+
+        The model's random variables are the next translation and the next per-frame
+        rotation vector ``omega`` (the next rotation is ``Exp(omega) R``, the next
+        velocity ``t_next - t``), so this is the density of ``(new.translation,
+        new.omega)`` (Lebesgue measure on both): ``N(t_next; t + v, sigma_t^2)
+        N(omega_next; omega, sigma_w^2 I)``.  A proposal that draws the same two variables
+        (:class:`tracker.root_proposal.DetectionRootProposal`) divides by its own density
+        in the same coordinates, so no Jacobian enters the importance weights.
+        """
+        self._check()
+        dt = new.translation - state.translation - state.velocity
+        dw = new.omega - state.omega
+        return gaussian_logpdf(dt, self.sigma_translation_) + gaussian_logpdf(dw, self.sigma_rotation_)
 
     def jitter(self, state: RootState, rng: np.random.Generator, scale: float) -> RootState:
         """Perturb positions and orientations without touching velocities (annealing)."""
@@ -124,4 +162,4 @@ class ConstantVelocityRoot:
         dt = scale * self.sigma_translation_ * rng.standard_normal((n, 3))
         dw = scale * self.sigma_rotation_ * rng.standard_normal((n, 3))
         rot = Rotation.from_rotvec(dw).as_matrix() @ state.rotation
-        return RootState(rot, state.translation + dt, state.omega + dw, state.velocity + dt)
+        return RootState(rot, state.translation + dt, state.omega + dw, state.velocity + dt, state.previous)

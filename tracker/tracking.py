@@ -8,6 +8,8 @@ name          cameras  noise (px)  dropout  outliers  swaps  meaning
 multiview     4        5           0.05     0.02      0.00   a calibrated studio
 monocular     1        5           0.05     0.02      0.00   one view: depth is ambiguous
 occluded      4        8           0.30     0.10      0.03   heavy occlusion and clutter
+twoview       2        5           0.05     0.02      0.00   two of the studio's cameras,
+                                                           90 degrees apart
 ============  =======  ==========  =======  ========  =====  ==========================
 
 "noise" is the mean per-axis pixel noise; per joint it follows the proportions of COCO's
@@ -19,10 +21,11 @@ anywhere within 3 m of the centre is seen whole), and a recording is first shift
 horizontally so that the middle of its tracked root path is the centre of the volume.
 The shift moves nothing a pose prior sees.  Real detections (``keypoints`` with their
 ``rig``) are used as they are.  The likelihood is matched to the simulated
-detector (:meth:`observations.keypoints.KeypointLikelihood.from_noise`).  Tracking starts
-from the true first pose; with ``root="known"`` the true root is given every frame, which
-isolates the pose prior (the default of the comparison), with ``root="model"`` a
-constant-velocity root model fitted on the training recordings moves it.
+detector (:meth:`observations.keypoints.KeypointLikelihood.from_noise`).  The recording
+is the ground truth only: the skeleton, the first pose and the root are found from the
+detections and tracked (:func:`tracker.pipeline.track_detections`).  With
+``oracle_root=True`` the true skeleton, first pose and root of every frame are handed to
+the filter instead, which isolates the pose prior: an ablation, not a tracking result.
 
 Random streams: the detections and the filter draw from independent children of
 ``numpy.random.SeedSequence(seed)``, so a seed fixes a run and the detections do not
@@ -61,12 +64,14 @@ class Scenario:
     dropout: float = 0.05
     outlier_rate: float = 0.02
     swap_rate: float = 0.0
+    ring: int | None = None     # the cameras are the first ``cameras`` of a ring of this many
 
 
 SCENARIOS = {
     "multiview": Scenario("multiview", 4, 5.0, 0.05, 0.02, 0.0),
     "monocular": Scenario("monocular", 1, 5.0, 0.05, 0.02, 0.0),
     "occluded": Scenario("occluded", 4, 8.0, 0.30, 0.10, 0.03),
+    "twoview": Scenario("twoview", 2, 5.0, 0.05, 0.02, 0.0, ring=4),
 }
 
 
@@ -76,16 +81,20 @@ def detector_noise(sc: Scenario) -> DetectorNoise:
     return DetectorNoise(base * (sc.noise_px / base.mean()), sc.dropout, sc.outlier_rate, sc.swap_rate)
 
 
-_RIGS: dict[int, CameraRig] = {}
+_RIGS: dict[tuple[int, int], CameraRig] = {}
 
 
-def capture_rig(n_cameras: int) -> CameraRig:
-    """The simulation rig with ``n_cameras`` covering a 3 m capture volume (cached)."""
-    if n_cameras < 1:
-        raise ValueError(f"cameras must be at least 1, got {n_cameras}")
-    if n_cameras not in _RIGS:
-        _RIGS[n_cameras] = CameraRig.covering(3.0, n=n_cameras, min_views=min(2, n_cameras))
-    return _RIGS[n_cameras]
+def capture_rig(n_cameras: int, ring: int | None = None) -> CameraRig:
+    """The simulation rig with ``n_cameras`` covering a 3 m capture volume (cached): the
+    first ``n_cameras`` of a ring of ``ring`` (default ``n_cameras``) placed by
+    :meth:`observations.camera.CameraRig.covering`."""
+    ring = n_cameras if ring is None else int(ring)
+    if n_cameras < 1 or ring < n_cameras:
+        raise ValueError(f"cameras must be between 1 and the ring's {ring}, got {n_cameras}")
+    if (n_cameras, ring) not in _RIGS:
+        full = CameraRig.covering(3.0, n=ring, min_views=min(2, ring))
+        _RIGS[n_cameras, ring] = full if ring == n_cameras else CameraRig(list(full)[:n_cameras])
+    return _RIGS[n_cameras, ring]
 
 
 def centred(prep: Prepared, n_frames: int | None = None) -> Prepared:
@@ -108,7 +117,7 @@ def track_prepared(
     scenario: Scenario,
     n_particles: int,
     seed: int = 0,
-    root: str = "known",
+    oracle_root: bool = False,
     root_model: ConstantVelocityRoot | None = None,
     anneal_layers: int = 0,
     max_frames: int | None = None,
@@ -120,21 +129,24 @@ def track_prepared(
     progress: Callable[[int, int], None] | None = None,
     proposal: str = "bootstrap",
     moves: int = 0,
+    root_weight: float = 0.5,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
+
+    Without ``oracle_root`` the recording is the ground truth only: the detections are
+    simulated from it (or given), and the skeleton, the first pose and the root are
+    found from the detections and tracked (:func:`tracker.pipeline.track_detections`);
+    the recording scores the estimate.  With ``oracle_root`` (the prior-only ablation)
+    the true bone lengths, first pose and root of every frame are handed to the filter.
 
     Returns
     -------
     result : TrackResult
     summary : dict
         ``mpjpe_mm``, ``mpjpe_root_aligned_mm``, ``ess_mean``, ``ess_min``, ``fps``,
-        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``, and with
-        ``moves`` the mean ``move_acceptance``.
+        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``,
+        ``oracle_root``, and with ``moves`` the mean ``move_acceptance``.
     """
-    if root not in ("known", "model"):
-        raise ValueError(f"root must be 'known' or 'model', got {root!r}")
-    if root == "model" and root_model is None:
-        raise ValueError("root='model' needs a fitted root model")
     t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
     if t < 2:
         raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
@@ -142,7 +154,7 @@ def track_prepared(
         prep = centred(prep, t)
     truth = prep.positions[:t]
     obs_seq, pf_seq = np.random.SeedSequence(seed).spawn(2)
-    rig = rig if rig is not None else capture_rig(scenario.cameras)
+    rig = rig if rig is not None else capture_rig(scenario.cameras, scenario.ring)
     noise = detector_noise(scenario)
     if keypoints is None:
         keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
@@ -157,9 +169,45 @@ def track_prepared(
             keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
                                         None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
+    if oracle_root:
+        res = _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal,
+                            moves, pf_seq, rrd, log_particles, init_noise, truth, progress)
+    else:
+        from tracker.pipeline import track_detections
+
+        res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
+                               root_model=root_model, n_particles=n_particles, seed=pf_seq, proposal=proposal,
+                               moves=moves, anneal_layers=anneal_layers, root_weight=root_weight, rrd=rrd,
+                               log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress).result
+    return res, run_summary(res, truth, oracle_root, moves)
+
+
+def run_summary(res: TrackResult, truth: np.ndarray | None, oracle_root: bool, moves: int) -> dict:
+    """``frames``, ``oracle_root``, ``mpjpe_mm`` and ``mpjpe_root_aligned_mm`` (with a
+    truth), ``ess_mean``, ``ess_min``, ``fps``, ``n_resamples``, ``degenerate_frames``,
+    ``log_evidence``, and with ``moves`` the mean ``move_acceptance`` of a run."""
+    summary = {"frames": int(len(res.estimates)), "oracle_root": bool(oracle_root)}
+    if truth is not None:
+        summary["mpjpe_mm"] = mpjpe(res.estimates, truth)
+        summary["mpjpe_root_aligned_mm"] = mpjpe(res.estimates, truth, root_aligned=True)
+    summary.update({
+        "ess_mean": float(np.mean(res.ess)),
+        "ess_min": float(np.min(res.ess)),
+        "fps": res.fps,
+        "n_resamples": int(res.n_resamples),
+        "degenerate_frames": int(np.sum(res.degenerate)),
+        "log_evidence": float(np.sum(res.log_evidence)),
+    })
+    if moves:
+        summary["move_acceptance"] = float(np.nanmean(res.acceptance))
+    return summary
+
+
+def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal, moves,
+                  pf_seq, rrd, log_particles, init_noise, truth, progress) -> TrackResult:
+    """The prior-only ablation: true skeleton, first pose and root every frame."""
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
-                        anneal_layers=anneal_layers, root_model=root_model if root == "model" else None,
-                        proposal=proposal, moves=moves)
+                        anneal_layers=anneal_layers, proposal=proposal, moves=moves)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
     logger = None
     if rrd is not None:
@@ -168,37 +216,27 @@ def track_prepared(
         logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=prep.fps)
         logger.set_keypoints(keypoints.uv, keypoints.visible)
     try:
-        res = pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
-                     root_truth=(prep.rotation[:t], prep.translation[:t]) if root == "known" else None,
-                     truth=truth, progress=progress)
+        return pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
+                      root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)
     finally:
         if logger is not None:
             logger.close()
-    summary = {
-        "frames": int(t),
-        "mpjpe_mm": mpjpe(res.estimates, truth),
-        "mpjpe_root_aligned_mm": mpjpe(res.estimates, truth, root_aligned=True),
-        "ess_mean": float(np.mean(res.ess)),
-        "ess_min": float(np.min(res.ess)),
-        "fps": res.fps,
-        "n_resamples": int(res.n_resamples),
-        "degenerate_frames": int(np.sum(res.degenerate)),
-        "log_evidence": float(np.sum(res.log_evidence)),
-    }
-    if moves:
-        summary["move_acceptance"] = float(np.nanmean(res.acceptance))
-    return res, summary
 
 
 # -- the comparison grid ----------------------------------------------------------------
+#: Appended to a prior's name in the rows of a comparison run with the true root, so that
+#: the prior-only ablation is never read as a tracking result.
+ORACLE_LABEL = " (oracle root)"
+
+
 def _job(args):
-    prep, kind, prior, scenario, n, seed, root, root_model, max_frames, anneal, proposal, inflation, moves = args
+    prep, kind, prior, scenario, n, seed, oracle, root_model, max_frames, anneal, proposal, inflation, moves = args
     if inflation is not None:       # a shallow copy: the fitted state is shared, not copied
         prior = copy.copy(prior)
         prior.inflation = inflation
-    _, s = track_prepared(prep, prior, scenario, n, seed, root, root_model, anneal, max_frames,
+    _, s = track_prepared(prep, prior, scenario, n, seed, oracle, root_model, anneal, max_frames,
                           proposal=proposal, moves=moves)
-    return {"prior": kind, "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
+    return {"prior": kind + (ORACLE_LABEL if oracle else ""), "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
             "particles": n, "seed": seed, "inflation": float(getattr(prior, "inflation", 1.0)), **s}
 
 
@@ -217,7 +255,7 @@ def run_grid(
     scenarios: Seq[str],
     particles: Seq[int],
     seeds: int,
-    root: str = "known",
+    oracle_root: bool = False,
     root_model: ConstantVelocityRoot | None = None,
     max_frames: int | None = 150,
     anneal_layers: int = 0,
@@ -242,7 +280,7 @@ def run_grid(
             raise ValueError(f"unknown scenario {name!r}; choose from {sorted(SCENARIOS)}")
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
-    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, root, root_model, max_frames, anneal_layers,
+    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, oracle_root, root_model, max_frames, anneal_layers,
              proposal, (inflation or {}).get((kind, sc)), moves)
             for sc in scenarios for kind, prior in priors.items() for n in particles
             for seed in range(first_seed, first_seed + seeds) for p in tests]
@@ -315,7 +353,7 @@ def tune_inflation(
         if len(got) < len(priors) * len(scenarios) * len(validation) * seeds:
             raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
         rows += got
-    errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"] == kind
+    errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"].removesuffix(ORACLE_LABEL) == kind
                                               and r["scenario"] == sc and r["inflation"] == f]))
                            for f in grid}
               for kind in priors for sc in scenarios}
@@ -396,6 +434,7 @@ def write_outputs(rows: Seq[dict], out_dir: Path, config: dict) -> dict:
     """``results.json``, ``results.md`` and ``mpjpe_vs_particles.png`` in ``out_dir``."""
     out_dir = Path(out_dir)
     summary = summarise(rows)
+    config = {k: v for k, v in config.items() if not k.startswith("_")}    # "_": objects, not settings
     (out_dir / "results.json").write_text(json.dumps(
         {"config": config, "runs": list(rows), "summary": summary}, indent=2, default=float))
     md = markdown_table(summary) if rows else "(no finished runs)"

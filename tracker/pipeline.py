@@ -1,0 +1,149 @@
+"""Track a person from 2D detections and a calibrated rig, with nothing else.
+
+:func:`track_detections` is the whole path a user's own detections take:
+
+1. the skeleton, the first pose and the root are found from the detections
+   (:mod:`tracker.initialise`), unless given;
+2. a particle filter (:class:`tracker.filter.ParticleFilter`) tracks the bone directions
+   with the motion prior and the root with the root model, the root proposed from a
+   mixture of the model and the torso triangulated in each frame
+   (:mod:`tracker.root_proposal`), its density in the weights;
+3. the per-frame output holds the joints, each joint's spread in the particle cloud, the
+   root and bone directions of the estimate, the ESS, and the degenerate frames.
+
+A ground truth (``truth``) is only passed through to the Rerun log: nothing of it reaches
+the filter.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from tracker.body import BodyModel, decompose, recentre_pelvis
+from tracker.filter import InitialState, ParticleFilter, TrackResult
+from tracker.root import ConstantVelocityRoot
+
+__all__ = ["TrackOutput", "track_detections", "DEFAULT_ROOT_SIGMAS"]
+
+#: Root model noise at 30 frames/s when no training recordings are given: the
+#: maximum-likelihood constant-velocity residuals (metres per frame per axis, radians per
+#: frame) of all the CMU and HDM05 recordings of ``../shared/data/mocap`` resampled
+#: to 30 frames/s (world axes x, y up, z).
+DEFAULT_ROOT_SIGMAS = (np.array([0.0022, 0.0043, 0.0026]), 0.0099)
+
+
+@dataclass
+class TrackOutput:
+    """What :func:`track_detections` produced.
+
+    Attributes
+    ----------
+    result : TrackResult
+        The filter's per-frame record (estimates, spread, ESS, evidence, ...).
+    lengths : (14,) the skeleton tracked with (metres)
+    init : InitialState
+        Where the track started.
+    rotation, translation, directions : the root ``(T, 3, 3)``, ``(T, 3)`` and the bone
+        directions ``(T, 14, 3)`` of the estimated joints (their body-frame decomposition)
+    """
+
+    result: TrackResult
+    lengths: np.ndarray
+    init: InitialState
+    rotation: np.ndarray
+    translation: np.ndarray
+    directions: np.ndarray
+
+
+def default_root_model() -> ConstantVelocityRoot:
+    """The root model of :data:`DEFAULT_ROOT_SIGMAS` (for 30 frames/s)."""
+    st, sw = DEFAULT_ROOT_SIGMAS
+    return ConstantVelocityRoot(st, sw)
+
+
+def track_detections(
+    keypoints,
+    rig,
+    prior,
+    *,
+    likelihood,
+    sigma_px,
+    root_model: ConstantVelocityRoot | None = None,
+    n_particles: int = 100,
+    seed: int | np.random.SeedSequence = 0,
+    proposal: str = "partitioned",
+    moves: int = 0,
+    anneal_layers: int = 0,
+    lengths: np.ndarray | None = None,
+    init: InitialState | None = None,
+    root_weight: float = 0.5,
+    rrd: str | Path | None = None,
+    log_particles: int = 100,
+    fps: float = 30.0,
+    truth: np.ndarray | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> TrackOutput:
+    """Track the person of ``keypoints`` seen by ``rig`` (module docstring).
+
+    Parameters
+    ----------
+    keypoints : Keypoints2D
+    rig : CameraRig
+    prior : fitted motion prior
+    likelihood : KeypointLikelihood
+        The observation model of the detections.
+    sigma_px : float or (15,)
+        Detector noise in pixels: the inlier threshold of the triangulations.
+    root_model : ConstantVelocityRoot, optional
+        Default: :func:`default_root_model`.
+    n_particles, proposal, moves, anneal_layers
+        Filter settings (:class:`tracker.filter.ParticleFilter`).
+    seed : int or SeedSequence
+        Fixes the filter's random stream.
+    lengths, init : optional
+        The skeleton and the first state; found from the detections when not given
+        (:func:`tracker.initialise.initialise_multiview`, two cameras or more).
+    root_weight : float
+        Share of root hypotheses drawn around the triangulated torso (``alpha`` of
+        :class:`tracker.root_proposal.DetectionRootProposal`; 0: the root model alone).
+    rrd : path, optional
+        Write a Rerun recording.
+    truth : (T, 15, 3), optional
+        Logged beside the estimate in the Rerun recording; never used by the filter.
+    """
+    from tracker.initialise import detection_threshold_px, initialise_multiview
+    from tracker.root_proposal import DetectionRootProposal
+
+    if keypoints.n_cameras != len(rig):
+        raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
+    root_model = default_root_model() if root_model is None else root_model
+    if lengths is None or init is None:
+        if len(rig) < 2:
+            raise ValueError("one camera: give the skeleton and the first pose (lengths and init)")
+        start = initialise_multiview(keypoints, rig, sigma_px)
+        lengths = start.lengths if lengths is None else lengths
+        init = start.state if init is None else init
+    threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
+    root_proposal = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
+                     if root_weight > 0 and len(rig) >= 2 else None)
+    pf = ParticleFilter(prior, likelihood, BodyModel(lengths), n_particles, anneal_layers=anneal_layers,
+                        root_model=root_model, proposal=proposal, moves=moves, root_proposal=root_proposal)
+    seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    logger = None
+    if rrd is not None:
+        from tracker.rerun_log import RerunLogger
+
+        logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=fps)
+        logger.set_keypoints(keypoints.uv, keypoints.visible)
+    try:
+        res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress)
+    finally:
+        if logger is not None:
+            logger.close()
+    # the partitioned proposal's joints are means under their stages' weights: the pelvis
+    # is then off the mean hips by rounding-sized amounts, which decompose refuses
+    rot, trans, dirs, _ = decompose(recentre_pelvis(res.estimates), "the estimated joints")
+    return TrackOutput(res, np.asarray(lengths, float), init, rot, trans, dirs)
