@@ -60,9 +60,8 @@ around the cameras' convergence point: for the 4-camera capture rig at 5 px abou
 (the measured per-axis error of the RANSAC triangulations of the training subjects,
 ``1.4826 * median |error|``, is 16.5 mm; their median 3D error 26 mm).  On the same four
 training recordings, scaling ``sigma_acc`` by 0.5 or 2 and ``sigma_meas`` by 0.5 to 3
-found no lower RTS error than these defaults in ``multiview``, ``occluded`` and two
-cameras, and Kalman errors lower by at most 1 mm (``multiview``, ``occluded``) and 10 %
-(two cameras, which prefer more smoothing).  A
+found no lower RTS error than these defaults in ``multiview``, ``occluded`` and
+``twoview``, and Kalman errors lower by at most 1 mm.  A
 :class:`~tracker.smoothing.ConstantVelocityNoise` passed as ``noise`` overrides both, and
 ``sigma_acc`` / ``sigma_meas`` of :func:`run_baseline` either one.
 """

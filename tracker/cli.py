@@ -833,6 +833,10 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
 
+    from tracker import app_triangulate
+
+    app_triangulate.add_parser(sub)
+
     demo = sub.add_parser("demo", help="the whole pipeline on built-in motions (or --data)")
     common_fit(demo)
     demo.add_argument("--out", default="kinetrack-demo")
