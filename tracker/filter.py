@@ -73,7 +73,7 @@ from scipy.special import logsumexp
 
 from priors.manifold import assume_valid
 from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
-from tracker.root import ConstantVelocityRoot, RootState
+from tracker.root import ConstantVelocityRoot, RootState, rotvec_between
 from tracker import resampling
 
 __all__ = ["ParticleFilter", "TrackResult", "InitialState", "PROPOSALS"]
@@ -260,6 +260,11 @@ class ParticleFilter:
             self.root_model = root_model
         self.root_proposal = root_proposal
         self._stages = partition_stages()
+        from tracker.body import JOINT_INDEX
+
+        #: the joints a swivel of the body frame moves: the hips and the legs
+        self._swivel_joints = np.array([JOINT_INDEX[j] for j in
+                                        ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")])
 
     # -- pieces -------------------------------------------------------------------
     def _score(self, root: RootState, dirs, uv, vis, conf, temperature=1.0):
@@ -495,13 +500,20 @@ class ParticleFilter:
         dirs = dirs.copy()
         accepted = np.zeros(len(self._blocks))
         move_root = self.root_model is not None and root.previous is not None and not fixed_root
-        root_accepted = 0.0
+        root_accepted = np.zeros(3)
         with assume_valid():            # every direction here is made unit length by the filter
             own = [self._prior_parts(dirs, last, b) for b, *_ in self._blocks] if self._own else None
             for _ in range(self.moves):
                 if move_root:
-                    root, joints, terms, ok = self._move_root(root, joints, terms, uv, vis, conf, rng)
-                    root_accepted += np.mean(ok)
+                    for part in (0, 1):
+                        root, joints, terms, ok = self._move_root(root, joints, terms, uv, vis, conf, rng, part)
+                        root_accepted[part] += np.mean(ok)
+                    root, dirs, joints, terms, lp, parts, ok = self._move_swivel(
+                        root, dirs, last, joints, terms, lp, parts, uv, vis, conf, rng)
+                    root_accepted[2] += np.mean(ok)
+                    if own and ok.any():
+                        for i, (b, *_) in enumerate(self._blocks):
+                            own[i][ok] = self._prior_parts(dirs[ok], last[ok], b)
                 for i, (bones, cols, js, sub) in enumerate(self._blocks):
                     cand = dirs.copy()
                     cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
@@ -525,18 +537,78 @@ class ParticleFilter:
         np.clip(steps, 1e-4, 0.5, out=steps)
         if move_root:
             self._root_step *= np.exp(root_accepted / self.moves - self.move_acceptance)
-            self._root_step = float(np.clip(self._root_step, 1e-2, 1e2))
+            np.clip(self._root_step, 1e-2, 1e2, out=self._root_step)
         return root, dirs, joints, terms.sum(axis=1), rate
 
-    def _move_root(self, root: RootState, joints, terms, uv, vis, conf, rng):
+    def _move_swivel(self, root: RootState, dirs, last, joints, terms, lp, parts, uv, vis, conf, rng):
+        """One Metropolis-Hastings move that turns every particle's body frame about its
+        spine and turns its bones back, so that only the hips swing.
+
+        The body frame is fixed by the hips and the neck; the hips are the loosest
+        keypoints, so the turn of the frame about the spine is the least certain part of
+        the root, and a frame turned by ``theta`` with every bone direction turned back by
+        ``-theta`` (all but the hips and the spine, which the frame fixes) leaves every
+        joint in place but the hips and the legs hanging from them.  The plain root move
+        turns the whole body and is refused by the limbs' keypoints; this one moves along
+        the ridge of the likelihood, where the prior (the limbs' directions in the body
+        frame and their velocities) decides.  ``theta ~ N(0, s^2)``, ``s =
+        _root_step[2] * sigma_rotation`` of the root model.  The map is its own inverse at
+        ``-theta`` and preserves the measure of the bone directions (rotations of each
+        sphere) and the Haar measure of the rotation; in the rotation-vector coordinates
+        ``omega`` of the root model the Jacobian is ``h(omega) / h(omega')`` with the Haar
+        density ``h(w) = 2 (1 - cos|w|) / |w|^2``, which enters the acceptance.
+        """
+        from scipy.spatial.transform import Rotation
+
+        from tracker.body import BONE_INDEX
+
+        n = len(dirs)
+        rm, prev = self.root_model, root.previous
+        theta = self._root_step[2] * rm.sigma_rotation_ * rng.standard_normal(n)
+        c, s_ = np.cos(theta), np.sin(theta)
+        turn = np.zeros((n, 3, 3))
+        turn[:, 0, 0], turn[:, 0, 2], turn[:, 1, 1], turn[:, 2, 0], turn[:, 2, 2] = c, s_, 1.0, -s_, c
+        rot = np.einsum("nij,njk->nik", root.rotation, turn)               # R' = R Ry(theta)
+        om = rotvec_between(prev.rotation, rot)
+        cand = RootState(rot, root.translation, om, root.velocity, prev)
+        keep = [BONE_INDEX["lhip"], BONE_INDEX["rhip"], BONE_INDEX["spine"]]
+        cdirs = np.einsum("nji,nbj->nbi", turn, dirs)                      # Ry(theta)^T d
+        cdirs[:, keep] = dirs[:, keep]
+        cj = self.body.joints(rot, root.translation, cdirs)
+        js = self._swivel_joints
+        ct = self.likelihood.per_keypoint(cj, uv, vis, confidence=conf, select=js).sum(axis=1)
+        from priors.base import combine_parts
+
+        cparts = self._prior_parts(cdirs, last)
+        clp = combine_parts(self.prior, cparts)
+
+        def log_haar(w):
+            a = np.linalg.norm(w, axis=-1)
+            return np.log(np.where(a > 1e-8, 2.0 * (1.0 - np.cos(a)) / np.maximum(a, 1e-8) ** 2, 1.0))
+
+        log_a = (ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp + rm.log_transition(prev, cand)
+                 - rm.log_transition(prev, root) + log_haar(root.omega) - log_haar(om))
+        ok = np.log(rng.random(n)) < np.nan_to_num(log_a, nan=-np.inf)
+        new = RootState(np.where(ok[:, None, None], rot, root.rotation), root.translation,
+                        np.where(ok[:, None], om, root.omega), root.velocity, prev)
+        dirs = np.where(ok[:, None, None], cdirs, dirs)
+        joints = np.where(ok[:, None, None], cj, joints)
+        terms = terms.copy()
+        terms[np.ix_(ok, js)] = ct[ok]
+        return (new, dirs, joints, terms, np.where(ok, clp, lp), np.where(ok[:, None], cparts, parts), ok)
+
+    def _move_root(self, root: RootState, joints, terms, uv, vis, conf, rng, part: int):
         """One Metropolis-Hastings move of every particle's root, the bone directions kept.
 
-        A random walk on the root model's own variables, the translation and the
-        per-frame rotation vector ``omega`` (the rotation is ``Exp(omega) R_{t-1}``, the
-        velocity ``t - t_{t-1}``), of ``_root_step`` times the model's noise, accepted by
-        the whole-body likelihood times the root model's transition density
+        A random walk on one of the root model's own variables (``part`` 0: the
+        translation; 1: the per-frame rotation vector ``omega``, the rotation being
+        ``Exp(omega) R_{t-1}``; the velocity follows as ``t - t_{t-1}``), of
+        ``_root_step[part]`` times the model's noise, accepted by the whole-body
+        likelihood times the root model's transition density
         (:meth:`tracker.root.ConstantVelocityRoot.log_transition`) from the particle's
-        own previous root: the target the weights stand for is left invariant.  Every
+        own previous root: the target the weights stand for is left invariant.  The two
+        parts are moved in turn with steps adapted on their own (a translation and a
+        turn of the body are constrained by the keypoints very differently).  Every
         keypoint depends on the root, so all are rescored.  Returns the moved root,
         joints, per-keypoint terms and the accepted mask.
         """
@@ -544,9 +616,11 @@ class ParticleFilter:
 
         n = len(joints)
         rm, prev = self.root_model, root.previous
-        s = self._root_step
-        dt = s * rm.sigma_translation_ * rng.standard_normal((n, 3))
-        om = root.omega + s * rm.sigma_rotation_ * rng.standard_normal((n, 3))
+        s = self._root_step[part]
+        if part == 0:
+            dt, om = s * rm.sigma_translation_ * rng.standard_normal((n, 3)), root.omega
+        else:
+            dt, om = np.zeros((n, 3)), root.omega + s * rm.sigma_rotation_ * rng.standard_normal((n, 3))
         rot = Rotation.from_rotvec(om).as_matrix() @ prev.rotation
         cand = RootState(rot, root.translation + dt, om, root.velocity + dt, prev)
         # joints move rigidly with the root: x' = R' R^T (x - t) + t'
@@ -623,7 +697,7 @@ class ParticleFilter:
         if self.moves:
             self._prepare_moves()
             steps = np.full(len(self._blocks), self.anneal_sigma)
-            self._root_step = 1.0
+            self._root_step = np.array([1.0, 1.0, 5.0])
         second_order = getattr(self.prior, "order", 1) == 2
         logw = np.full(n, -np.log(n))
         out = dict(

@@ -5,6 +5,8 @@
 confidence-weighted refit).  The pelvis is the midpoint of the triangulated hips (the
 body model's convention), whatever a detector says of it.
 
+- Wrong triangulations are dropped first: a joint all of whose bones are more than 40 %
+  off their median length over the window (:func:`tracker.baseline.bone_gate`).
 - Bone lengths: for each bone the median of its triangulated length over the frames
   where both of its joints were triangulated (:func:`skeleton_from_points`); the median
   is what a few wrong triangulations do not move.
@@ -160,7 +162,14 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     tri = triangulate(rig, keypoints.uv[:, :t], keypoints.visible[:, :t],
                       None if conf is None else conf[:, :t],
                       threshold_px=detection_threshold_px(np.broadcast_to(sigma_px, (len(JOINTS),))))
+    from tracker.baseline import bone_gate
+
     points = _with_pelvis(tri.points)
+    # wrong triangulations (an outlier agreed on by two views, a left-right swap) break
+    # their bones' lengths: drop them before they measure the skeleton or start the pose
+    drop = bone_gate(points, window=len(points))
+    points[drop] = np.nan
+    points = _with_pelvis(points)
     lengths = skeleton_from_points(points)
     pose = first_pose(points)
     rot, trans, dirs, _ = decompose(pose[None], "the first triangulated pose")

@@ -65,7 +65,6 @@ def rotvec_between(r_prev: np.ndarray, r_next: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(rel).as_rotvec()
 
 
-
 def gaussian_logpdf(x: np.ndarray, sigma) -> np.ndarray:
     """Log-density of independent zero-mean Gaussians, summed over the last axis.
 
@@ -87,6 +86,16 @@ class ConstantVelocityRoot:
         Radians per frame; overrides the fitted value.
     min_sigma : float
         Lower bound of the fitted values.
+    tail_weight : float
+        Weight in [0, 1) of a wide component: the translation noise and, independently,
+        the rotation noise are each a mixture ``(1 - w) N(0, sigma^2) + w N(0, (s
+        sigma)^2)`` with ``s = tail_scale``.  The fitted Gaussian is the motion of most
+        frames; people also start, stop and turn faster than it allows, and a tracker
+        whose model has no room for that lags behind and then loses the person.  The
+        tail gives such frames a density, so root hypotheses drawn from the detections
+        (:mod:`tracker.root_proposal`) keep real weight when the body accelerates.
+    tail_scale : float
+        Standard-deviation multiplier of the wide component (> 1).
 
     Attributes
     ----------
@@ -94,10 +103,17 @@ class ConstantVelocityRoot:
     sigma_rotation_ : float
     """
 
-    def __init__(self, sigma_translation=None, sigma_rotation=None, min_sigma: float = 1e-4):
+    def __init__(self, sigma_translation=None, sigma_rotation=None, min_sigma: float = 1e-4,
+                 tail_weight: float = 0.0, tail_scale: float = 8.0):
+        if not 0.0 <= float(tail_weight) < 1.0:
+            raise ValueError(f"root model tail_weight must be in [0, 1), got {tail_weight}")
+        if not (np.isfinite(tail_scale) and tail_scale > 1.0):
+            raise ValueError(f"root model tail_scale must be above 1, got {tail_scale}")
         self.sigma_translation = sigma_translation
         self.sigma_rotation = sigma_rotation
         self.min_sigma = min_sigma
+        self.tail_weight = float(tail_weight)
+        self.tail_scale = float(tail_scale)
         if sigma_translation is not None and sigma_rotation is not None:
             self.sigma_translation_ = np.broadcast_to(np.asarray(sigma_translation, float), (3,)).copy()
             self.sigma_rotation_ = float(sigma_rotation)
@@ -130,12 +146,28 @@ class ConstantVelocityRoot:
         if not hasattr(self, "sigma_translation_"):
             raise ValueError("root model is not fitted; call fit or give both sigmas")
 
+    def _widths(self, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per-particle noise multipliers ``(N, 1)`` of translation and rotation: 1, or
+        ``tail_scale`` with probability ``tail_weight`` (drawn only with a tail)."""
+        if self.tail_weight == 0.0:
+            return np.ones((n, 1)), np.ones((n, 1))
+        wide = rng.random((2, n, 1)) < self.tail_weight
+        return np.where(wide[0], self.tail_scale, 1.0), np.where(wide[1], self.tail_scale, 1.0)
+
+    def _mixture_logpdf(self, x: np.ndarray, sigma) -> np.ndarray:
+        narrow = gaussian_logpdf(x, sigma)
+        if self.tail_weight == 0.0:
+            return narrow
+        wide = gaussian_logpdf(x, self.tail_scale * np.asarray(sigma, float))
+        return np.logaddexp(np.log1p(-self.tail_weight) + narrow, np.log(self.tail_weight) + wide)
+
     def sample(self, state: RootState, rng: np.random.Generator, scale: float = 1.0) -> RootState:
         """Propagate every particle's root one frame; ``scale`` multiplies the noise."""
         self._check()
         n = state.translation.shape[0]
-        vel = state.velocity + scale * self.sigma_translation_ * rng.standard_normal((n, 3))
-        om = state.omega + scale * self.sigma_rotation_ * rng.standard_normal((n, 3))
+        wt, ww = self._widths(rng, n)
+        vel = state.velocity + scale * wt * self.sigma_translation_ * rng.standard_normal((n, 3))
+        om = state.omega + scale * ww * self.sigma_rotation_ * rng.standard_normal((n, 3))
         rot = Rotation.from_rotvec(om).as_matrix() @ state.rotation
         return RootState(rot, state.translation + vel, om, vel, state.without_previous())
 
@@ -146,14 +178,15 @@ class ConstantVelocityRoot:
         rotation vector ``omega`` (the next rotation is ``Exp(omega) R``, the next
         velocity ``t_next - t``), so this is the density of ``(new.translation,
         new.omega)`` (Lebesgue measure on both): ``N(t_next; t + v, sigma_t^2)
-        N(omega_next; omega, sigma_w^2 I)``.  A proposal that draws the same two variables
+        N(omega_next; omega, sigma_w^2 I)`` (each factor a two-width mixture with a
+        ``tail_weight``).  A proposal that draws the same two variables
         (:class:`tracker.root_proposal.DetectionRootProposal`) divides by its own density
         in the same coordinates, so no Jacobian enters the importance weights.
         """
         self._check()
         dt = new.translation - state.translation - state.velocity
         dw = new.omega - state.omega
-        return gaussian_logpdf(dt, self.sigma_translation_) + gaussian_logpdf(dw, self.sigma_rotation_)
+        return self._mixture_logpdf(dt, self.sigma_translation_) + self._mixture_logpdf(dw, self.sigma_rotation_)
 
     def jitter(self, state: RootState, rng: np.random.Generator, scale: float) -> RootState:
         """Perturb positions and orientations without touching velocities (annealing)."""
