@@ -474,30 +474,9 @@ def triangulation_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, meth
 
 
 def simulated_detections(prep, scenario, seed: int = 0, max_frames: int | None = None):
-    """The truth and detections :func:`tracker.tracking.track_prepared` tracks (simulated).
+    """``(truth (T, 15, 3), keypoints, rig, sigma_px (15,))`` of
+    :func:`tracker.tracking.simulated_detections`: the tracker's detections for a seed."""
+    from tracker.tracking import simulated_detections as simulate_scenario
 
-    The recording is cut to ``max_frames``, centred (:func:`tracker.tracking.centred`) and
-    seen by ``capture_rig(scenario.cameras, scenario.ring)`` through
-    ``detector_noise(scenario)``, with the
-    generator of the first child of ``numpy.random.SeedSequence(seed).spawn(2)``: exactly
-    the detections the tracker sees for the same seed.
-
-    Returns
-    -------
-    truth : ndarray, shape (T, 15, 3)
-    keypoints : Keypoints2D
-    rig : CameraRig
-    sigma_px : ndarray, shape (15,)
-    """
-    from observations.keypoints import simulate
-    from tracker.tracking import capture_rig, centred, detector_noise
-
-    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
-    if t < 2:
-        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
-    truth = centred(prep, t).positions[:t]
-    obs_seq, _ = np.random.SeedSequence(seed).spawn(2)
-    rig = capture_rig(scenario.cameras, getattr(scenario, "ring", None))
-    noise = detector_noise(scenario)
-    keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
-    return truth, keypoints, rig, noise.sigma_px
+    prep, keypoints, rig, noise = simulate_scenario(prep, scenario, seed, max_frames)
+    return prep.positions[:keypoints.n_frames], keypoints, rig, noise.sigma_px

@@ -332,12 +332,12 @@ def cmd_track(args) -> int:
     """Track a person: from ``--keypoints`` and ``--rig`` (the recording, ``--truth``, only
     scores), or from detections simulated from a recording (``sequence``), which then
     only scores too, unless ``--oracle-root`` hands its root to the filter."""
-    from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px, simulate
+    from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px
     from tracker import body
     from tracker.dataset import prepare
     from tracker.io import load_sequence
     from tracker.pipeline import track_detections
-    from tracker.tracking import centred, detector_noise, fit_root_model, run_summary, track_prepared
+    from tracker.tracking import fit_root_model, run_summary, track_prepared
 
     if args.particles < 1:
         raise ValueError(f"--particles must be at least 1, got {args.particles}")
@@ -413,14 +413,11 @@ def cmd_track(args) -> int:
                                         max_frames=n_frames, rrd=outputs["rrd"], log_particles=args.log_particles,
                                           proposal=args.proposal, moves=args.moves, progress=bar)
         else:
-            from tracker.tracking import capture_rig
+            from tracker.tracking import simulated_detections
 
-            prep = centred(prep, n_frames)
+            prep, keypoints, rig, noise = simulated_detections(prep, scenario, args.seed, n_frames)
             truth = prep.positions[:n_frames]
-            obs_seq, pf_seq = np.random.SeedSequence(args.seed).spawn(2)
-            rig = capture_rig(scenario.cameras)
-            noise = detector_noise(scenario)
-            keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
+            _, pf_seq = np.random.SeedSequence(args.seed).spawn(2)
             out = track_detections(keypoints, rig, prior, likelihood=KeypointLikelihood.from_noise(rig, noise),
                                    sigma_px=noise.sigma_px, root_model=root_model, seed=pf_seq, fps=prep.fps,
                                    truth=truth, **settings)
@@ -475,10 +472,12 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation: dict | None = None) -> dict:
+def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation: dict | None = None,
+                    extra=()) -> dict:
+    """Run the grid, saving after every run; ``extra`` rows (the baselines) come first."""
     from tracker.tracking import run_grid, write_outputs
 
-    rows: list[dict] = []
+    rows: list[dict] = list(extra)
     bar = _progress_bar("tracking")
 
     def on_result(row, done, total):
@@ -594,7 +593,7 @@ def cmd_compare(args) -> int:
     _inflate(priors.values(), args)
     config = {"data": args.data or "synthetic", "train": args.train, "test": args.test,
               "tests": [t.name for t in tests], "fps": args.fps, "frames": args.frames,
-              "oracle_root": args.oracle_root, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal,
+              "oracle_root": args.oracle_root, "baselines": args.baselines, "seeds": args.seeds, "first_seed": args.first_seed, "anneal": args.anneal,
               "proposal": args.proposal, "moves": args.moves, "tail": args.tail,
               "inflation": 1.0 if args.inflation is None else args.inflation,
               "scenarios": {s: SCENARIOS[s].__dict__ for s in args.scenarios},
@@ -606,7 +605,13 @@ def cmd_compare(args) -> int:
     chosen = None
     if grid is not None:
         chosen = _tune(priors, validation, grid, args, config)
-    summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen)
+    baseline_rows = []
+    if args.baselines:
+        from tracker.tracking import run_baselines
+
+        baseline_rows = run_baselines(tests, args.scenarios, args.seeds, args.baselines, args.frames,
+                                      args.first_seed)
+    summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen, extra=baseline_rows)
     print(markdown_table(summary))
     print(f"wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}, {out_dir / 'mpjpe_vs_particles.png'}")
     return 0
@@ -667,6 +672,19 @@ def _csv(kind):
     def parse(text):
         return [kind(x) for x in text.split(",") if x]
     return parse
+
+
+def _baselines(text):
+    from tracker.baseline import BASELINE_METHODS
+
+    names = [x for x in text.split(",") if x]
+    if names == ["triangulation"]:
+        return list(BASELINE_METHODS)
+    bad = [x for x in names if x not in BASELINE_METHODS]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown baseline(s) {bad}; choose 'triangulation' or from "
+                                         f"{list(BASELINE_METHODS)}")
+    return names
 
 
 def _reset(text):
@@ -812,7 +830,11 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--particles", type=_csv(int), default=[50, 100, 200, 500, 1000])
     cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "occluded", "twoview"],
                       help="multiview, occluded, twoview, monocular (monocular: with --oracle-root only)")
-    cmp_.add_argument("--seeds", type=int, default=3)
+    cmp_.add_argument("--seeds", type=int, default=3, help="tracking seeds per setting (default 3)")
+    cmp_.add_argument("--baselines", type=_baselines, default=[],
+                      help="'triangulation' (RANSAC, +Kalman, +RTS, +Savitzky-Golay) or a comma list of "
+                           "ransac, ransac+kalman, ransac+rts, ransac+savgol: rows beside the priors, on the "
+                           "same detections")
     cmp_.add_argument("--first-seed", type=int, default=0,
                       help="tracking seeds are FIRST_SEED ... FIRST_SEED + SEEDS - 1 (default 0): "
                            "more seeds for a finished comparison without repeating its runs")

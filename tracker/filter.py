@@ -558,8 +558,6 @@ class ParticleFilter:
         ``omega`` of the root model the Jacobian is ``h(omega) / h(omega')`` with the Haar
         density ``h(w) = 2 (1 - cos|w|) / |w|^2``, which enters the acceptance.
         """
-        from scipy.spatial.transform import Rotation
-
         from tracker.body import BONE_INDEX
 
         n = len(dirs)

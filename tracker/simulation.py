@@ -33,21 +33,17 @@ def write_simulation(prep: Prepared, scenario, seed: int, out_dir, frames: int |
     """Simulate ``scenario``'s detections of ``prep`` with ``seed`` and write them to
     ``out_dir`` (module docstring).  Returns the written paths by role."""
     from observations.coco import write_coco_json
-    from observations.keypoints import simulate
     from tracker.io import npz
     from tracker.io.atomic import atomic_save_npz
-    from tracker.tracking import capture_rig, centred, detector_noise
+    from tracker.tracking import simulated_detections
 
     t = len(prep.positions) if frames is None else min(int(frames), len(prep.positions))
     if t < 2:
         raise ValueError(f"--frames: at least 2 frames to simulate, got {t}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    prep = centred(prep, t)
+    prep, kp, rig, _ = simulated_detections(prep, scenario, seed, t)
     truth = prep.positions[:t]
-    obs_seq, _ = np.random.SeedSequence(seed).spawn(2)
-    rig = capture_rig(scenario.cameras, scenario.ring)
-    kp = simulate(truth, rig, detector_noise(scenario), np.random.default_rng(obs_seq))
     paths = {"rig.json": rig.save(out / "rig.json"), "rig.toml": rig.save(out / "rig.toml")}
     for c, name in enumerate(rig.names):
         conf = kp.visible[c].astype(float)

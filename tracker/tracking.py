@@ -50,7 +50,7 @@ from tracker.filter import InitialState, ParticleFilter, TrackResult
 from tracker.metrics import mpjpe
 from tracker.root import ConstantVelocityRoot
 
-__all__ = ["Scenario", "SCENARIOS", "detector_noise", "track_prepared", "fit_root_model", "run_grid",
+__all__ = ["Scenario", "SCENARIOS", "detector_noise", "simulated_detections", "track_prepared", "run_baselines", "fit_root_model", "run_grid",
            "tune_inflation", "summarise", "write_outputs"]
 
 
@@ -106,6 +106,33 @@ def centred(prep: Prepared, n_frames: int | None = None) -> Prepared:
     return replace(prep, positions=prep.positions - shift, translation=prep.translation - shift)
 
 
+def simulated_detections(prep: Prepared, scenario: Scenario, seed: int = 0, max_frames: int | None = None):
+    """The detections a seed gives in a scenario, as every command simulates them.
+
+    The recording is cut to ``max_frames``, centred (:func:`centred`) and seen by
+    ``capture_rig(scenario.cameras, scenario.ring)`` through ``detector_noise(scenario)``
+    with the generator of the first child of ``numpy.random.SeedSequence(seed).spawn(2)``
+    (the filter draws from the second): the tracker, the triangulation baseline and
+    ``kinetrack simulate`` see the same detections for the same seed.
+
+    Returns
+    -------
+    prep : Prepared, centred
+    keypoints : Keypoints2D
+    rig : CameraRig
+    noise : DetectorNoise
+    """
+    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
+    if t < 2:
+        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
+    prep = centred(prep, t)
+    obs_seq, _ = np.random.SeedSequence(seed).spawn(2)
+    rig = capture_rig(scenario.cameras, scenario.ring)
+    noise = detector_noise(scenario)
+    keypoints = simulate(prep.positions[:t], rig, noise, np.random.default_rng(obs_seq))
+    return prep, keypoints, rig, noise
+
+
 def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
     """Root noise fitted on training recordings (at their working rate)."""
     return ConstantVelocityRoot().fit((p.rotation, p.translation) for p in prepared)
@@ -150,14 +177,10 @@ def track_prepared(
     t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
     if t < 2:
         raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
-    if keypoints is None:
-        prep = centred(prep, t)
-    truth = prep.positions[:t]
-    obs_seq, pf_seq = np.random.SeedSequence(seed).spawn(2)
-    rig = rig if rig is not None else capture_rig(scenario.cameras, scenario.ring)
+    _, pf_seq = np.random.SeedSequence(seed).spawn(2)
     noise = detector_noise(scenario)
     if keypoints is None:
-        keypoints = simulate(truth, rig, noise, np.random.default_rng(obs_seq))
+        prep, keypoints, rig, noise = simulated_detections(prep, scenario, seed, t)
         likelihood = KeypointLikelihood.from_noise(rig, noise)
     else:
         if keypoints.n_cameras != len(rig):
@@ -169,6 +192,7 @@ def track_prepared(
             keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
                                         None if conf is None else conf[:, :t])
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
+    truth = prep.positions[:t]
     if oracle_root:
         res = _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal,
                             moves, pf_seq, rrd, log_particles, init_noise, truth, progress)
@@ -309,6 +333,50 @@ def run_grid(
     return rows
 
 
+def run_baselines(
+    tests: Seq[Prepared],
+    scenarios: Seq[str],
+    seeds: int,
+    methods: Seq[str],
+    max_frames: int | None = 150,
+    first_seed: int = 0,
+    sigma_acc: float | None = None,
+) -> list[dict]:
+    """The triangulation baseline (:mod:`tracker.baseline`) on the detections every
+    prior of :func:`run_grid` sees for the same recordings, scenarios and seeds: rows like
+    :func:`run_grid`'s, with ``prior`` the method's name and ``particles`` 0.  Scenarios
+    of one camera have nothing to triangulate and give no rows.  ``sigma_acc`` (m/s^2) is
+    the Kalman model's acceleration noise (default: the mocap value at the rate)."""
+    import time
+
+    from tracker.baseline import BASELINE_METHODS, run_baseline
+
+    for m in methods:
+        if m not in BASELINE_METHODS:
+            raise ValueError(f"unknown baseline {m!r}; choose from {list(BASELINE_METHODS)}")
+    rows = []
+    for sc in scenarios:
+        scenario = SCENARIOS[sc]
+        if scenario.cameras < 2:
+            continue
+        for seed in range(first_seed, first_seed + seeds):
+            for prep in tests:
+                p, kp, rig, noise = simulated_detections(prep, scenario, seed, max_frames)
+                truth = p.positions[:kp.n_frames]
+                for m in methods:
+                    t0 = time.perf_counter()
+                    est = run_baseline(kp, rig, noise.sigma_px, p.fps, m, sigma_acc=sigma_acc).joints
+                    secs = time.perf_counter() - t0
+                    rows.append({"prior": m, "sequence": p.name, "subject": p.subject, "scenario": sc,
+                                 "particles": 0, "seed": seed, "inflation": 1.0, "frames": int(kp.n_frames),
+                                 "oracle_root": False, "baseline": True,
+                                 "mpjpe_mm": mpjpe(est, truth),
+                                 "mpjpe_root_aligned_mm": mpjpe(est, truth, root_aligned=True),
+                                 "ess_mean": 0.0, "ess_min": 0.0, "fps": kp.n_frames / max(secs, 1e-9),
+                                 "n_resamples": 0, "degenerate_frames": 0, "log_evidence": 0.0})
+    return rows
+
+
 def tune_inflation(
     priors: dict,
     validation: Seq[Prepared],
@@ -397,7 +465,9 @@ def markdown_table(summary: dict) -> str:
             for s in scen:
                 c = summary[s].get(k, {}).get(n)
                 cells.append("-" if c is None else f"{c['mean']:.1f} ± {c['std']:.1f}")
-            lines.append(f"| {k} | {n} | " + " | ".join(cells) + " |")
+            if all(c == "-" for c in cells):
+                continue
+            lines.append(f"| {k} | {n if n else '-'} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -412,11 +482,15 @@ def plot_summary(summary: dict, path: Path) -> Path:
     fig, axes = plt.subplots(1, len(scen), figsize=(4.5 * len(scen), 3.8), squeeze=False)
     for ax, s in zip(axes[0], scen):
         for kind, cells in sorted(summary[s].items()):
-            ns = sorted(cells)
-            ax.errorbar(ns, [cells[n]["mean"] for n in ns], yerr=[cells[n]["std"] for n in ns],
-                        marker="o", capsize=3, label=kind)
+            ns = sorted(n for n in cells if n > 0)
+            if 0 in cells:         # a baseline: no particles, a horizontal line across the panel
+                ax.axhline(cells[0]["mean"], linestyle="--", linewidth=1.2, label=kind,
+                           color=f"C{len(ax.lines) % 10}")
+            if ns:
+                ax.errorbar(ns, [cells[n]["mean"] for n in ns], yerr=[cells[n]["std"] for n in ns],
+                            marker="o", capsize=3, label=kind)
         ax.set_xscale("log")
-        ticks = sorted({n for cells in summary[s].values() for n in cells})
+        ticks = sorted({n for cells in summary[s].values() for n in cells if n > 0})
         ax.set_xticks(ticks, [str(n) for n in ticks])
         ax.minorticks_off()
         ax.set_xlabel("particles")
