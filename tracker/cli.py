@@ -313,9 +313,16 @@ def _write_track(args, out, fps: float, meta: dict) -> list[Path]:
 
     if not (args.estimates or args.bvh or args.trc):
         return []
+    from tracker.body import decompose, recentre_pelvis
+
     res = out.result
-    est = TrackEstimates(joints=res.estimates, spread=res.spread, root_rotation=out.rotation,
-                         root_translation=out.translation, directions=out.directions, ess=res.ess,
+    joints, spread, rot, trans, dirs = res.estimates, res.spread, out.rotation, out.translation, out.directions
+    if res.smoothed is not None:       # the offline track replaces the causal one
+        joints, spread = res.smoothed, res.smoothed_spread
+        rot, trans, dirs, _ = decompose(recentre_pelvis(joints), "the smoothed joints")
+        meta = dict(meta, smoothed=args.smooth)
+    est = TrackEstimates(joints=joints, spread=spread, root_rotation=rot,
+                         root_translation=trans, directions=dirs, ess=res.ess,
                          degenerate=res.degenerate, reseeded=np.zeros(len(res.ess), dtype=bool), fps=fps,
                          lengths=out.lengths, meta=meta)
     written = []
@@ -382,7 +389,8 @@ def cmd_track(args) -> int:
     root_model = fit_root_model(train) if train else None
     bar = _progress_bar("tracking " + (prep.name if prep is not None else Path(args.keypoints).name))
     settings = dict(n_particles=args.particles, proposal=args.proposal, moves=args.moves,
-                    anneal_layers=args.anneal, rrd=outputs["rrd"], log_particles=args.log_particles, progress=bar)
+                    anneal_layers=args.anneal, rrd=outputs["rrd"], log_particles=args.log_particles, progress=bar,
+                    smooth=args.smooth)
     scenario = _scenario_from_args(args)
     out = None
     if real:
@@ -427,6 +435,9 @@ def cmd_track(args) -> int:
     print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}, {how}")
     if "mpjpe_mm" in summary:
         print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
+    if "smoothed_mpjpe_mm" in summary:
+        print(f"  smoothed ({args.smooth}): MPJPE {summary['smoothed_mpjpe_mm']:.1f} mm "
+              f"(root-aligned {summary['smoothed_mpjpe_root_aligned_mm']:.1f} mm)")
     per = " per group of bones" if args.proposal == "partitioned" else ""
     print(f"  ESS{per} mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
           f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
@@ -488,7 +499,7 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
     run_grid(priors, tests, args.scenarios, args.particles, args.seeds, oracle_root=args.oracle_root,
              root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
              proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
-             moves=args.moves, first_seed=args.first_seed)
+             moves=args.moves, first_seed=args.first_seed, smooth=args.smooth)
     config.pop("_root_model", None)
     return write_outputs(rows, out_dir, config)
 
@@ -648,6 +659,7 @@ def cmd_demo(args) -> int:
     order = {"walk": 0, "run": 1, "turn": 2}
     test = sorted(held, key=lambda p: order.get(p.action, 9))[0]
     args.scenarios, args.seeds, args.first_seed, args.oracle_root, args.jobs = ["multiview"], 1, 0, True, 1
+    args.smooth = None
     summary = _run_comparison(priors, [test], args, out_dir,
                               {"data": args.data or "synthetic", "test": test.name, "frames": args.frames,
                                "proposal": args.proposal, "moves": args.moves,
@@ -771,6 +783,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="for priors named NAME+momentum: the weight of the first-order "
                             "component, a number in [0, 1] or 'fit' (default 0.25, see "
                             "priors.momentum)")
+        q.add_argument("--smooth", choices=["rts", "particles"], default=None,
+                       help="also smooth offline: rts (Rauch-Tung-Striebel over the filter's estimates) or "
+                            "particles (the marginal particle smoother with the prior's transition density); "
+                            "track writes the smoothed track to --estimates, --bvh and --trc")
         q.add_argument("--oracle-root", action="store_true",
                        help="ABLATION: hand the true root, first pose and skeleton to the filter "
                             "every frame (isolates the pose prior; not a tracking result)")

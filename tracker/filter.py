@@ -76,7 +76,7 @@ from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState, rotvec_between
 from tracker import resampling
 
-__all__ = ["ParticleFilter", "TrackResult", "InitialState", "PROPOSALS"]
+__all__ = ["ParticleFilter", "TrackResult", "InitialState", "ParticleHistory", "PROPOSALS"]
 
 PROPOSALS = ("bootstrap", "partitioned")
 
@@ -128,6 +128,10 @@ class TrackResult:
         detections (:mod:`tracker.root_proposal`)
     spread : (T, 15) metres, each joint's spread in the particle cloud the estimate is the
         mean of: the square root of the weighted mean squared distance to the estimate
+    history : ParticleHistory or None
+        Every frame's final particles (``run(..., keep_history=True)``)
+    smoothed, smoothed_spread : (T, 15, 3) and (T, 15), or None: the offline estimate of a
+        smoother (:func:`tracker.smoother.smooth_marginal`) and its spread
     """
 
     estimates: np.ndarray
@@ -141,12 +145,43 @@ class TrackResult:
     acceptance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     root_observed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     spread: np.ndarray = field(default_factory=lambda: np.zeros((0, 15)))
+    history: "ParticleHistory | None" = None
+    smoothed: np.ndarray | None = None
+    smoothed_spread: np.ndarray | None = None
 
     @property
     def fps(self) -> float:
         """Frames per second of the run (excluding the first, unpropagated frame)."""
         s = self.seconds[1:] if len(self.seconds) > 1 else self.seconds
         return float(len(s) / max(np.sum(s), 1e-12))
+
+
+@dataclass
+class ParticleHistory:
+    """The particles at the end of every frame, the cloud the frame's estimate is the
+    mean of, for a smoother: roots (rotation, translation, omega, velocity), bone
+    directions and those of the frame before, joints and normalised weights."""
+
+    rotation: np.ndarray        # (T, N, 3, 3)
+    translation: np.ndarray     # (T, N, 3)
+    omega: np.ndarray           # (T, N, 3)
+    velocity: np.ndarray        # (T, N, 3)
+    directions: np.ndarray      # (T, N, 14, 3)
+    previous: np.ndarray        # (T, N, 14, 3)
+    joints: np.ndarray          # (T, N, 15, 3)
+    weights: np.ndarray         # (T, N)
+
+    @classmethod
+    def empty(cls, n_frames: int, n: int, n_bones: int) -> "ParticleHistory":
+        z = np.zeros
+        return cls(z((n_frames, n, 3, 3)), z((n_frames, n, 3)), z((n_frames, n, 3)), z((n_frames, n, 3)),
+                   z((n_frames, n, n_bones, 3)), z((n_frames, n, n_bones, 3)), z((n_frames, n, 15, 3)),
+                   z((n_frames, n)))
+
+    def record(self, k: int, root: RootState, dirs, previous, joints, weights) -> None:
+        self.rotation[k], self.translation[k] = root.rotation, root.translation
+        self.omega[k], self.velocity[k] = root.omega, root.velocity
+        self.directions[k], self.previous[k], self.joints[k], self.weights[k] = dirs, previous, joints, weights
 
 
 class ParticleFilter:
@@ -647,6 +682,7 @@ class ParticleFilter:
         root_truth: tuple[np.ndarray, np.ndarray] | None = None,
         truth: np.ndarray | None = None,
         progress: Callable[[int, int], None] | None = None,
+        keep_history: bool = False,
     ) -> TrackResult:
         """Track a sequence of 2D keypoints.
 
@@ -669,6 +705,9 @@ class ParticleFilter:
             Passed through to ``log`` only.
         progress : callable, optional
             ``progress(frame, n_frames)``.
+        keep_history : bool
+            Keep every frame's final particles (``TrackResult.history``, a
+            :class:`ParticleHistory`) for a smoother (:mod:`tracker.smoother`).
         """
         uv = np.asarray(keypoints.uv, dtype=float)
         vis = np.asarray(keypoints.visible, dtype=bool)
@@ -707,6 +746,7 @@ class ParticleFilter:
         )
         n_resamples = 0
         prev_est = None
+        history = ParticleHistory.empty(n_frames, n, dirs.shape[1]) if keep_history else None
         for k in range(n_frames):
             t0 = time.perf_counter()
             if k > 0:
@@ -744,6 +784,9 @@ class ParticleFilter:
             else:
                 cloud, cw = f["joints"], f["weights"]
             out["spread"][k] = _spread(cloud, cw, f["estimate"])
+            if history is not None:      # the state after the frame (resampled, moved) and its weights
+                final = joints if self.moves and k > 0 else self.body.joints(root.rotation, root.translation, dirs)
+                history.record(k, root, dirs, last[..., :3], final, resampling.normalise_log_weights(logw)[0])
             n_resamples += int(f["resampled"])
             for key in ("best", "ess", "log_evidence", "degenerate"):
                 out[key][k] = f[key]
@@ -755,7 +798,7 @@ class ParticleFilter:
             out["seconds"][k] = time.perf_counter() - t0
             if progress is not None:
                 progress(k + 1, n_frames)
-        return TrackResult(n_resamples=n_resamples, n_particles=n, **out)
+        return TrackResult(n_resamples=n_resamples, n_particles=n, history=history, **out)
 
 
 def _spread(joints: np.ndarray, weights: np.ndarray, estimate: np.ndarray) -> np.ndarray:

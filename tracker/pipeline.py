@@ -26,7 +26,10 @@ from tracker.body import BodyModel, decompose, recentre_pelvis
 from tracker.filter import InitialState, ParticleFilter, TrackResult
 from tracker.root import ConstantVelocityRoot
 
-__all__ = ["TrackOutput", "track_detections", "DEFAULT_ROOT_SIGMAS"]
+__all__ = ["TrackOutput", "track_detections", "DEFAULT_ROOT_SIGMAS", "SMOOTHERS"]
+
+#: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
+SMOOTHERS = (None, "rts", "particles")
 
 #: Root model noise at 30 frames/s when no training recordings are given: the
 #: maximum-likelihood constant-velocity residuals (metres per frame per axis, radians per
@@ -85,6 +88,7 @@ def track_detections(
     fps: float = 30.0,
     truth: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
+    smooth: str | None = None,
 ) -> TrackOutput:
     """Track the person of ``keypoints`` seen by ``rig`` (module docstring).
 
@@ -113,12 +117,21 @@ def track_detections(
         Write a Rerun recording.
     truth : (T, 15, 3), optional
         Logged beside the estimate in the Rerun recording; never used by the filter.
+    smooth : {None, "rts", "particles"}
+        Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
+        (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
+        the filter's estimates, constant velocity, the measurement noise the median of
+        the cloud's spread (:func:`tracker.smoothing.rts`); ``"particles"``, the
+        marginal particle smoother with the prior's transition density
+        (:func:`tracker.smoother.smooth_marginal`).
     """
     from tracker.initialise import detection_threshold_px, initialise_multiview
     from tracker.root_proposal import DetectionRootProposal
 
     if keypoints.n_cameras != len(rig):
         raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
+    if smooth not in SMOOTHERS:
+        raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
     root_model = default_root_model() if root_model is None else root_model
     if lengths is None or init is None:
         if len(rig) < 2:
@@ -139,11 +152,25 @@ def track_detections(
         logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=fps)
         logger.set_keypoints(keypoints.uv, keypoints.visible)
     try:
-        res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress)
+        res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress,
+                     keep_history=smooth == "particles")
     finally:
         if logger is not None:
             logger.close()
     # the partitioned proposal's joints are means under their stages' weights: the pelvis
     # is then off the mean hips by rounding-sized amounts, which decompose refuses
     rot, trans, dirs, _ = decompose(recentre_pelvis(res.estimates), "the estimated joints")
-    return TrackOutput(res, np.asarray(lengths, float), init, rot, trans, dirs)
+    out = TrackOutput(res, np.asarray(lengths, float), init, rot, trans, dirs)
+    if smooth == "particles":
+        from tracker.smoother import smooth_marginal
+
+        res.smoothed, res.smoothed_spread, _ = smooth_marginal(prior, root_model, res.history)
+        res.history = None                 # the particles of every frame: large, and used
+    elif smooth == "rts":
+        from tracker.baseline import mocap_sigma_acc
+        from tracker.smoothing import ConstantVelocityNoise, rts
+
+        noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(res.spread), 1e-3)))
+        res.smoothed = rts(res.estimates, fps, noise)
+        res.smoothed_spread = res.spread
+    return out

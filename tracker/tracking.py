@@ -157,6 +157,7 @@ def track_prepared(
     proposal: str = "bootstrap",
     moves: int = 0,
     root_weight: float = 0.5,
+    smooth: str | None = None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -199,10 +200,12 @@ def track_prepared(
     else:
         from tracker.pipeline import track_detections
 
-        res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
+        out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
                                root_model=root_model, n_particles=n_particles, seed=pf_seq, proposal=proposal,
                                moves=moves, anneal_layers=anneal_layers, root_weight=root_weight, rrd=rrd,
-                               log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress).result
+                               log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
+                               smooth=smooth)
+        res = out.result
     return res, run_summary(res, truth, oracle_root, moves)
 
 
@@ -224,6 +227,9 @@ def run_summary(res: TrackResult, truth: np.ndarray | None, oracle_root: bool, m
     })
     if moves:
         summary["move_acceptance"] = float(np.nanmean(res.acceptance))
+    if res.smoothed is not None and truth is not None:
+        summary["smoothed_mpjpe_mm"] = mpjpe(res.smoothed, truth)
+        summary["smoothed_mpjpe_root_aligned_mm"] = mpjpe(res.smoothed, truth, root_aligned=True)
     return summary
 
 
@@ -253,15 +259,24 @@ def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, annea
 ORACLE_LABEL = " (oracle root)"
 
 
-def _job(args):
-    prep, kind, prior, scenario, n, seed, oracle, root_model, max_frames, anneal, proposal, inflation, moves = args
+def _job(args) -> list[dict]:
+    """One run of the grid: its row, and with a smoother the smoothed track's row too
+    (the prior's name with the smoother's, its MPJPE in ``mpjpe_mm``)."""
+    (prep, kind, prior, scenario, n, seed, oracle, root_model, max_frames, anneal, proposal, inflation, moves,
+     smooth) = args
     if inflation is not None:       # a shallow copy: the fitted state is shared, not copied
         prior = copy.copy(prior)
         prior.inflation = inflation
     _, s = track_prepared(prep, prior, scenario, n, seed, oracle, root_model, anneal, max_frames,
-                          proposal=proposal, moves=moves)
-    return {"prior": kind + (ORACLE_LABEL if oracle else ""), "sequence": prep.name, "subject": prep.subject, "scenario": scenario.name,
-            "particles": n, "seed": seed, "inflation": float(getattr(prior, "inflation", 1.0)), **s}
+                          proposal=proposal, moves=moves, smooth=None if oracle else smooth)
+    row = {"prior": kind + (ORACLE_LABEL if oracle else ""), "sequence": prep.name, "subject": prep.subject,
+           "scenario": scenario.name, "particles": n, "seed": seed,
+           "inflation": float(getattr(prior, "inflation", 1.0)), **s}
+    if "smoothed_mpjpe_mm" not in s:
+        return [row]
+    smoothed = dict(row, prior=f"{kind} (smoothed: {smooth})", offline=True, mpjpe_mm=s["smoothed_mpjpe_mm"],
+                    mpjpe_root_aligned_mm=s["smoothed_mpjpe_root_aligned_mm"])
+    return [row, smoothed]
 
 
 def _one_thread() -> None:
@@ -289,6 +304,7 @@ def run_grid(
     inflation: dict | None = None,
     moves: int = 0,
     first_seed: int = 0,
+    smooth: str | None = None,
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed
     (seeds ``first_seed`` to ``first_seed + seeds - 1``: more seeds later without
@@ -296,8 +312,10 @@ def run_grid(
 
     ``inflation`` maps ``(prior name, scenario)`` to the inflation that prior runs with
     in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
-    its own.  ``on_result(row, done, total)`` is called as each run finishes (to save
-    progress); on ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
+    its own.  ``smooth`` (a smoother of :func:`tracker.pipeline.track_detections`) adds
+    each tracked run's smoothed row.  ``on_result(row, done, total)`` is called for every
+    row as its run finishes (``done`` and ``total`` count runs; to save progress); on
+    ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
     """
     for name in scenarios:
         if name not in SCENARIOS:
@@ -305,25 +323,28 @@ def run_grid(
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
     work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, oracle_root, root_model, max_frames, anneal_layers,
-             proposal, (inflation or {}).get((kind, sc)), moves)
+             proposal, (inflation or {}).get((kind, sc)), moves, smooth)
             for sc in scenarios for kind, prior in priors.items() for n in particles
             for seed in range(first_seed, first_seed + seeds) for p in tests]
     rows: list[dict] = []
     total = len(work)
+
+    def finished(got: list[dict], done: int) -> None:
+        rows.extend(got)
+        if on_result:
+            for row in got:
+                on_result(row, done, total)
+
     try:
         if jobs <= 1:
-            for w in work:
-                rows.append(_job(w))
-                if on_result:
-                    on_result(rows[-1], len(rows), total)
+            for i, w in enumerate(work):
+                finished(_job(w), i + 1)
         else:
             with ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread) as ex:
                 futs = [ex.submit(_job, w) for w in work]
                 try:
-                    for f in as_completed(futs):
-                        rows.append(f.result())
-                        if on_result:
-                            on_result(rows[-1], len(rows), total)
+                    for i, f in enumerate(as_completed(futs)):
+                        finished(f.result(), i + 1)
                 except KeyboardInterrupt:
                     for f in futs:
                         f.cancel()
