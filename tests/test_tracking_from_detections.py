@@ -88,10 +88,11 @@ def test_the_tracked_root_stays_on_the_person_over_a_long_walk(long_walk, diffus
     moves, the root found and tracked from the detections (root model: the pipeline's
     default, fitted on mocap).
 
-    Measured (seed 0): MPJPE 33.2 mm; pelvis error median 16.8 mm / max 50.9 mm over the
-    last 50 frames, max 50.9 mm from frame 30 on and 147.7 mm over the whole track (the
-    start: the root starts at rest while the person walks at 1.3 m/s).  Seeds 0-5 give
-    MPJPE 32.6-43.6 mm, last-50 median 15-25 mm, max from frame 30 on 35-72 mm.
+    Measured (seed 0, the root starting at rest): MPJPE 33.2 mm; pelvis error median
+    16.8 mm / max 50.9 mm over the last 50 frames, 147.7 mm over the whole track (the
+    start).  Seeds 0-5 gave MPJPE 32.6-43.6 mm, last-50 median 15-25 mm, max from frame 30
+    on 35-72 mm; with the first velocities fitted to the first frames, seeds 0-2 give
+    31.2 / 33.2 / 34.4 mm.
 
     The control, the root model alone moving the root (``root_weight=0``, ``moves=0``),
     fails every bound: seed 0 MPJPE 219 mm, last-50 median 84 mm / max 187 mm, max from
@@ -121,18 +122,14 @@ def test_the_tracked_root_stays_on_the_person_over_a_long_walk(long_walk, diffus
     assert e_alone[30:].max() > 120.0, e_alone
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: the root starts at rest (initialise_multiview, velocity 0 for every particle) and a root "
-    "model fitted on procedural recordings is far tighter (0.6 mm/frame^2 along z) than the change to "
-    "walking speed (39 mm/frame) needs: the filter never picks the walk up and ends metres away"))
 def test_no_drift_with_a_root_model_fitted_on_procedural_recordings(long_walk, diffusion, training):
     """The setting of the headline test, but the root model fitted on the training
     recordings (:func:`tracker.tracking.fit_root_model`: sigma 0.47 / 5.0 / 0.61 mm per
-    frame, 0.0022 rad per frame).  Measured: the pelvis error grows by about the walking
-    speed every frame; over these 60 frames 353 mm at frame 10, 2.0 m at the end (MPJPE
-    0.82 m); over all 150 frames 5.8 m at the end, MPJPE 2.6 m (1.35 m with a
-    ``tail_weight=0.1`` model).  Given the true initial velocity instead of zero, the
-    same filter tracks (pelvis error at most 106 mm at every tenth frame)."""
+    frame, 0.0022 rad per frame), far tighter than real motion.  A track that starts at
+    rest never catches the walk with it: the pelvis error grew by about the walking speed
+    every frame (353 mm at frame 10, 2.0 m at frame 60, MPJPE 0.82 m).  With the first
+    velocities fitted to the first frames' triangulation the same filter stays on the
+    person."""
     t = 60
     truth = centred(long_walk, t).positions[:t]
     res, _ = track_prepared(long_walk, diffusion, SCENARIOS["multiview"], 60, seed=0, oracle_root=False,
@@ -471,9 +468,11 @@ def test_initialisation_recovers_the_skeleton_and_the_first_pose(rig):
     """2 s walks of four subjects at 5 px (no outliers), 4 cameras.  Measured: the worst
     bone off by 7.0 / 7.2 / 10.5 / 6.3 mm, the bones off by 2.7-3.6 mm on average (all
     slightly long: +0.7 to +2.7 mm, the bias of a noisy length); the first pose 22 / 25 /
-    25 / 40 mm MPJPE (one frame's triangulation, about 25 mm per joint at 6.3 m)."""
+    25 / 40 mm MPJPE (one frame's triangulation, about 25 mm per joint at 6.3 m); the
+    first root velocity within a quarter of the walking speed (a track that starts at
+    rest never catches a walking person with a root model of a few millimetres a frame)."""
     noise = _clean_noise()
-    worst, mean_err, pose_err = [], [], []
+    worst, mean_err, pose_err, vel_err, speed = [], [], [], [], []
     for s in range(4):
         w = centred(prepare(generate(make_subject(4 + s), "walk", 2.0, 30.0, np.random.default_rng(s)), None))
         kp = simulate(w.positions, rig, noise, np.random.default_rng(10 + s))
@@ -484,12 +483,15 @@ def test_initialisation_recovers_the_skeleton_and_the_first_pose(rig):
         st = ini.state
         pose = compose(st.rotation[None], st.translation[None], st.directions[None], ini.lengths)[0]
         pose_err.append(1000 * np.linalg.norm(pose - w.positions[0], axis=1).mean())
-        np.testing.assert_array_equal(st.velocity, 0.0)             # the root starts at rest
-        np.testing.assert_array_equal(st.omega, 0.0)
+        # the first velocities: a line through the first frames' triangulated hip centre
+        true_v = np.mean(np.diff(w.translation[:8], axis=0), axis=0)
+        vel_err.append(1000 * np.linalg.norm(st.velocity - true_v))
+        speed.append(1000 * np.linalg.norm(true_v))
         assert ini.points.shape == w.positions.shape
     assert max(worst) < 12.0, worst
     assert max(mean_err) < 5.0, mean_err
     assert np.mean(pose_err) < 40.0 and max(pose_err) < 50.0, pose_err
+    assert max(vel_err) < 0.25 * min(speed), (vel_err, speed)       # walking at ~40 mm a frame
 
 
 def test_initialisation_refuses_one_camera_and_names_a_joint_never_seen(walk, rig):
@@ -515,16 +517,15 @@ def test_default_skeleton_scales_and_refuses_heights_that_are_not_a_persons():
     np.testing.assert_array_equal(default_lengths(), DEFAULT_LENGTHS)
     assert skeleton_height(DEFAULT_LENGTHS) == pytest.approx(DEFAULT_HEIGHT)
     tall = default_lengths(1.8)
-    np.testing.assert_allclose(tall / DEFAULT_LENGTHS, 1.8 / DEFAULT_HEIGHT)     # every bone scaled alike
+    ratio = tall / DEFAULT_LENGTHS
+    np.testing.assert_allclose(ratio, ratio[0])                                   # every bone scaled alike
+    assert ratio[0] > 1.8 / DEFAULT_HEIGHT        # the bones take all the extra height, the feet none
     np.testing.assert_allclose(tall[:3], tall[3:6])                               # left-right symmetric
     for bad in (0.3, 3.0, float("nan")):
         with pytest.raises(ValueError, match="--height"):
             default_lengths(bad)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: default_lengths scales the bones by height / DEFAULT_HEIGHT but skeleton_height adds the "
-    "unscaled HEIGHT_OFFSET (0.17 m): default_lengths(1.8) stands 1.785 m, default_lengths(1.0) 1.067 m"))
 def test_default_skeleton_has_the_height_asked_for():
     for h in (1.0, 1.5, 1.8, 2.0):
         assert skeleton_height(default_lengths(h)) == pytest.approx(h, abs=1e-9)

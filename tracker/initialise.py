@@ -13,9 +13,14 @@ body model's convention), whatever a detector says of it.
 - First pose and root: the first frame's triangulated joints, each joint missing there
   taken from the nearest frame of the window where it was triangulated; the pose is then
   split into root and bone directions by :func:`tracker.body.decompose` (the lengths of
-  that one frame are dropped: the track's skeleton is the median one).  The root starts
-  at rest (zero velocities): one noisy difference of triangulations is a worse guess of
-  a velocity than zero, and the root model's noise picks the motion up in a few frames.
+  that one frame are dropped: the track's skeleton is the median one).
+- The root's first velocities: the slope of a straight line fitted (least squares) to
+  the hip centre over the first :data:`VELOCITY_FRAMES` frames where it was
+  triangulated, and likewise of the body frame's rotation vectors relative to the first
+  frame.  A root model fitted on real motion changes the velocity by a few millimetres
+  a frame, so a person already walking (40 mm a frame) would never be caught by a
+  track that starts at rest; a line through several frames averages the triangulation
+  noise that one difference would carry.
 
 **Monocular.**  One view gives no triangulation: the skeleton is the default adult one
 scaled to a height (:func:`default_lengths`), and the first pose has to come from the
@@ -30,7 +35,7 @@ import numpy as np
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, decompose
 from tracker.filter import InitialState
 
-__all__ = ["Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
+__all__ = ["VELOCITY_FRAMES", "first_velocities", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
            "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
 
 #: Bone lengths (metres, :data:`tracker.body.BONES` order) of the default adult skeleton:
@@ -62,7 +67,8 @@ DEFAULT_HEIGHT = skeleton_height(DEFAULT_LENGTHS)
 
 
 def default_lengths(height: float | None = None) -> np.ndarray:
-    """The default adult skeleton (:data:`DEFAULT_LENGTHS`) scaled to ``height`` metres.
+    """The default adult skeleton (:data:`DEFAULT_LENGTHS`) scaled so that its
+    :func:`skeleton_height` is ``height`` metres.
 
     Raises ``ValueError`` for a height that is not a person's (outside 0.5 to 2.6 m).
     """
@@ -71,7 +77,8 @@ def default_lengths(height: float | None = None) -> np.ndarray:
     h = float(height)
     if not (np.isfinite(h) and 0.5 <= h <= 2.6):
         raise ValueError(f"--height: {height} m is not a person's height (expected 0.5 to 2.6 m)")
-    return DEFAULT_LENGTHS * (h / DEFAULT_HEIGHT)
+    # the bones scale, the ankle's height and the crown above the head joint do not
+    return DEFAULT_LENGTHS * ((h - HEIGHT_OFFSET) / (DEFAULT_HEIGHT - HEIGHT_OFFSET))
 
 
 @dataclass
@@ -131,6 +138,33 @@ def first_pose(points: np.ndarray) -> np.ndarray:
     return _with_pelvis(pose[None])[0]
 
 
+#: Frames over which the first root velocities are fitted.
+VELOCITY_FRAMES = 8
+
+
+def first_velocities(points: np.ndarray, frames: int = VELOCITY_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+    """``(velocity (3,), omega (3,))`` per frame of the root at frame 0 (module docstring)
+    from triangulated joints ``(T, 15, 3)`` (NaN where missing); zeros where fewer than
+    two frames of the first ``frames`` have the hips and the neck."""
+    from tracker.body import body_frame
+    from tracker.root import rotvec_between
+
+    p = _with_pelvis(np.asarray(points, float)[:frames])
+    torso = [JOINT_INDEX["lhip"], JOINT_INDEX["rhip"], JOINT_INDEX["neck"]]
+    ok = np.isfinite(p[:, torso]).all(axis=(1, 2))
+    if ok.sum() < 2:
+        return np.zeros(3), np.zeros(3)
+    t = np.flatnonzero(ok).astype(float)
+    try:
+        rot, trans = body_frame(p[ok])
+    except ValueError:
+        return np.zeros(3), np.zeros(3)
+    w = rotvec_between(np.broadcast_to(rot[0], rot.shape), rot)         # relative to the first seen
+    tc = t - t.mean()
+    den = float(np.sum(tc * tc))
+    return tc @ (trans - trans.mean(axis=0)) / den, tc @ (w - w.mean(axis=0)) / den
+
+
 def detection_threshold_px(sigma_px) -> np.ndarray:
     """Reprojection threshold of a triangulation's inliers: 4 detector sigmas per joint,
     at least 10 px."""
@@ -173,5 +207,6 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     lengths = skeleton_from_points(points)
     pose = first_pose(points)
     rot, trans, dirs, _ = decompose(pose[None], "the first triangulated pose")
-    state = InitialState(rot[0], trans[0], dirs[0])
+    velocity, omega = first_velocities(points)
+    state = InitialState(rot[0], trans[0], dirs[0], velocity, omega)
     return Initialisation(state, lengths, points)

@@ -62,9 +62,12 @@ class TrackOutput:
 
 
 def default_root_model() -> ConstantVelocityRoot:
-    """The root model of :data:`DEFAULT_ROOT_SIGMAS` (for 30 frames/s)."""
+    """The root model of :data:`DEFAULT_ROOT_SIGMAS` (for 30 frames/s), with the tracker's
+    heavy tail (:data:`tracker.root.TRACKING_TAIL`)."""
+    from tracker.root import TRACKING_TAIL
+
     st, sw = DEFAULT_ROOT_SIGMAS
-    return ConstantVelocityRoot(st, sw)
+    return ConstantVelocityRoot(st, sw, tail_weight=TRACKING_TAIL)
 
 
 def track_detections(

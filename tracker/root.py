@@ -20,7 +20,14 @@ from typing import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["RootState", "ConstantVelocityRoot", "rotvec_between", "gaussian_logpdf"]
+__all__ = ["RootState", "ConstantVelocityRoot", "rotvec_between", "gaussian_logpdf", "TRACKING_TAIL"]
+
+#: The heavy tail (``tail_weight``) of the root models the tracker fits and uses by
+#: default: none.  Measured, the tail helps and hurts: on cmu_131 (limb GFMM, 100
+#: particles, ten sweeps of moves, four views, two seeds) 26.1 and 26.4 mm without, 24.5
+#: and 25.5 with a tail of 0.1; on a procedural walk (local diffusion, 60 particles,
+#: three sweeps, three seeds) 31.2 / 33.2 / 34.4 mm without, 61.5 / 44.3 / 38.6 with.
+TRACKING_TAIL = 0.0
 
 
 @dataclass

@@ -134,8 +134,11 @@ def simulated_detections(prep: Prepared, scenario: Scenario, seed: int = 0, max_
 
 
 def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
-    """Root noise fitted on training recordings (at their working rate)."""
-    return ConstantVelocityRoot().fit((p.rotation, p.translation) for p in prepared)
+    """Root noise fitted on training recordings (at their working rate), with the
+    tracker's heavy tail (:data:`tracker.root.TRACKING_TAIL`)."""
+    from tracker.root import TRACKING_TAIL
+
+    return ConstantVelocityRoot(tail_weight=TRACKING_TAIL).fit((p.rotation, p.translation) for p in prepared)
 
 
 def track_prepared(
