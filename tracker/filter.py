@@ -130,6 +130,10 @@ class TrackResult:
         mean of: the square root of the weighted mean squared distance to the estimate
     history : ParticleHistory or None
         Every frame's final particles (``run(..., keep_history=True)``)
+    reseeded : (T,) bool, frames after which part of the cloud was re-seeded from the
+        detections (a lost track; :mod:`tracker.recovery`)
+    reprojection_px : (T,) median reprojection error of the estimate (pixels; NaN without a
+        reseeder or with too few detections)
     smoothed, smoothed_spread : (T, 15, 3) and (T, 15), or None: the offline estimate of a
         smoother (:func:`tracker.smoother.smooth_marginal`) and its spread
     """
@@ -146,6 +150,8 @@ class TrackResult:
     root_observed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     spread: np.ndarray = field(default_factory=lambda: np.zeros((0, 15)))
     history: "ParticleHistory | None" = None
+    reseeded: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    reprojection_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
     smoothed: np.ndarray | None = None
     smoothed_spread: np.ndarray | None = None
 
@@ -226,6 +232,9 @@ class ParticleFilter:
         Draws the next root from a mixture of ``root_model`` and the root observed in the
         detections (:mod:`tracker.root_proposal`), with ``p / q`` in the weights; None:
         the root model alone proposes.  Its root model is the filter's.
+    reseeder : DetectionReseeder or None
+        Watches for a lost track and re-seeds part of the particles from the frame's
+        triangulated pose (:mod:`tracker.recovery`); frames marked ``reseeded``.
     """
 
     def __init__(
@@ -245,6 +254,7 @@ class ParticleFilter:
         moves: int = 0,
         move_acceptance: float = 0.3,
         root_proposal=None,
+        reseeder=None,
     ) -> None:
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be at least 1, got {n_particles}")
@@ -294,6 +304,7 @@ class ParticleFilter:
                 raise ValueError("the root proposal must use the filter's root model")
             self.root_model = root_model
         self.root_proposal = root_proposal
+        self.reseeder = reseeder
         self._stages = partition_stages()
         from tracker.body import JOINT_INDEX
 
@@ -671,6 +682,23 @@ class ParticleFilter:
         terms = np.where(ok[:, None], ct, terms)
         return new, joints, terms, ok
 
+    def _reseed(self, root: RootState, dirs, last, pose, rng):
+        """A share of the particles (``reseeder.fraction``, drawn at random) replaced by
+        ``pose`` (rotation, translation, directions) with the cloud's mean velocities, at
+        rest for a second-order prior (:mod:`tracker.recovery`)."""
+        n = len(dirs)
+        m = max(1, int(round(self.reseeder.fraction * n)))
+        idx = rng.choice(n, size=m, replace=False)
+        rot, trans, d = pose
+        root = RootState(root.rotation.copy(), root.translation.copy(), root.omega.copy(), root.velocity.copy(),
+                         root.previous)
+        root.rotation[idx], root.translation[idx] = rot, trans
+        root.omega[idx], root.velocity[idx] = root.omega.mean(axis=0), root.velocity.mean(axis=0)
+        dirs, last = dirs.copy(), last.copy()
+        dirs[idx] = d
+        last[idx] = np.concatenate([d, d], axis=-1)
+        return root, dirs, last
+
     # -- the run ------------------------------------------------------------------
     def run(
         self,
@@ -743,6 +771,7 @@ class ParticleFilter:
             degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
             acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
             root_observed=np.zeros(n_frames, dtype=bool), spread=np.empty((n_frames, 15)),
+            reseeded=np.zeros(n_frames, dtype=bool), reprojection_px=np.full(n_frames, np.nan),
         )
         n_resamples = 0
         prev_est = None
@@ -784,6 +813,14 @@ class ParticleFilter:
             else:
                 cloud, cw = f["joints"], f["weights"]
             out["spread"][k] = _spread(cloud, cw, f["estimate"])
+            if self.reseeder is not None:
+                lost = self.reseeder.lost(f["estimate"], uv[:, k], vis[:, k])
+                out["reprojection_px"][k] = self.reseeder.last_error_px
+                pose = self.reseeder.pose(f["estimate"], uv[:, k], vis[:, k], c) if lost else None
+                if pose is not None:
+                    root, dirs, last = self._reseed(root, dirs, last, pose, rng)
+                    logw = np.full(n, -np.log(n))
+                    out["reseeded"][k] = True
             if history is not None:      # the state after the frame (resampled, moved) and its weights
                 final = joints if self.moves and k > 0 else self.body.joints(root.rotation, root.translation, dirs)
                 history.record(k, root, dirs, last[..., :3], final, resampling.normalise_log_weights(logw)[0])

@@ -10,17 +10,16 @@ body model's convention), whatever a detector says of it.
 - Bone lengths: for each bone the median of its triangulated length over the frames
   where both of its joints were triangulated (:func:`skeleton_from_points`); the median
   is what a few wrong triangulations do not move.
-- First pose and root: the first frame's triangulated joints, each joint missing there
-  taken from the nearest frame of the window where it was triangulated; the pose is then
-  split into root and bone directions by :func:`tracker.body.decompose` (the lengths of
-  that one frame are dropped: the track's skeleton is the median one).
-- The root's first velocities: the slope of a straight line fitted (least squares) to
-  the hip centre over the first :data:`VELOCITY_FRAMES` frames where it was
-  triangulated, and likewise of the body frame's rotation vectors relative to the first
-  frame.  A root model fitted on real motion changes the velocity by a few millimetres
-  a frame, so a person already walking (40 mm a frame) would never be caught by a
-  track that starts at rest; a line through several frames averages the triangulation
-  noise that one difference would carry.
+- First pose and root: each joint's robust line (Theil-Sen) through its triangulations
+  of the first :data:`START_FRAMES` frames, taken at frame 0 (:func:`first_pose`), split
+  into root and bone directions by :func:`tracker.body.decompose` (the lengths of that
+  one pose are dropped: the track's skeleton is the median one).
+- The root's first velocity: the slope of the hip centre's line (:func:`first_velocity`).
+  A root model fitted on real motion changes the velocity by a few millimetres a frame,
+  so a person already walking (40 mm a frame) would never be caught by a track that
+  starts at rest.  The first turn rate is zero: the body frame's turn between frames,
+  read off the short and noisy hip line, is noise (measured in the occluded scenario:
+  0.3 to 0.4 rad a frame where the body turned 0.02).
 
 **Monocular.**  One view gives no triangulation: the skeleton is the default adult one
 scaled to a height (:func:`default_lengths`), and the first pose has to come from the
@@ -35,7 +34,7 @@ import numpy as np
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, decompose
 from tracker.filter import InitialState
 
-__all__ = ["VELOCITY_FRAMES", "first_velocities", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
+__all__ = ["START_FRAMES", "first_velocity", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
            "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
 
 #: Bone lengths (metres, :data:`tracker.body.BONES` order) of the default adult skeleton:
@@ -121,9 +120,25 @@ def skeleton_from_points(points: np.ndarray) -> np.ndarray:
     return np.nanmedian(np.where(seen, ln, np.nan), axis=0)
 
 
-def first_pose(points: np.ndarray) -> np.ndarray:
-    """Joints ``(15, 3)`` of the first frame of ``points (T, 15, 3)``, each joint missing
-    there taken from the nearest frame where it is finite; the pelvis is the hip midpoint.
+#: Frames whose triangulations start the track (:func:`first_pose`, :func:`first_velocity`).
+START_FRAMES = 8
+
+
+def _theil_sen(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Theil-Sen line ``y ~ a + b t`` (``y (M, 3)``): the median of the pairwise slopes and
+    of the intercepts it leaves; a third of the points may be wrong without moving it."""
+    i, j = np.triu_indices(len(t), 1)
+    b = np.median((y[j] - y[i]) / (t[j] - t[i])[:, None], axis=0)
+    return np.median(y - b * t[:, None], axis=0), b
+
+
+def first_pose(points: np.ndarray, frames: int = START_FRAMES) -> np.ndarray:
+    """Joints ``(15, 3)`` at frame 0 from triangulated ``points (T, 15, 3)`` (NaN where
+    missing): for each joint, a robust line (Theil-Sen) through its triangulations in the
+    first ``frames`` frames, taken at frame 0; a joint seen once there, that one value; a
+    joint not seen there, its first later triangulation.  A line through several frames
+    sheds the noise of one frame's triangulation and the rare wrong one, and a joint that
+    is missing at frame 0 comes from the frames around it.  The pelvis is the hip midpoint.
 
     Raises ``ValueError`` naming the joints never triangulated.
     """
@@ -133,36 +148,24 @@ def first_pose(points: np.ndarray) -> np.ndarray:
     missing = [JOINTS[j] for j in range(len(JOINTS)) if not ok[:, j].any()]
     if missing:
         raise ValueError(f"cannot find a first pose: joint(s) {', '.join(missing)} never triangulated")
-    first = np.argmax(ok, axis=0)                            # nearest to frame 0: the first seen
-    pose = p[first, np.arange(len(JOINTS))]
+    pose = np.zeros((len(JOINTS), 3))
+    for j in range(len(JOINTS)):
+        if j == JOINT_INDEX["pelvis"]:
+            continue
+        t = np.flatnonzero(ok[:frames, j])
+        if t.size >= 2:
+            pose[j] = _theil_sen(t.astype(float), p[t, j])[0]
+        else:
+            pose[j] = p[np.argmax(ok[:, j]), j]              # the first frame that has it
     return _with_pelvis(pose[None])[0]
 
 
-#: Frames over which the first root velocities are fitted.
-VELOCITY_FRAMES = 8
-
-
-def first_velocities(points: np.ndarray, frames: int = VELOCITY_FRAMES) -> tuple[np.ndarray, np.ndarray]:
-    """``(velocity (3,), omega (3,))`` per frame of the root at frame 0 (module docstring)
-    from triangulated joints ``(T, 15, 3)`` (NaN where missing); zeros where fewer than
-    two frames of the first ``frames`` have the hips and the neck."""
-    from tracker.body import body_frame
-    from tracker.root import rotvec_between
-
-    p = _with_pelvis(np.asarray(points, float)[:frames])
-    torso = [JOINT_INDEX["lhip"], JOINT_INDEX["rhip"], JOINT_INDEX["neck"]]
-    ok = np.isfinite(p[:, torso]).all(axis=(1, 2))
-    if ok.sum() < 2:
-        return np.zeros(3), np.zeros(3)
-    t = np.flatnonzero(ok).astype(float)
-    try:
-        rot, trans = body_frame(p[ok])
-    except ValueError:
-        return np.zeros(3), np.zeros(3)
-    w = rotvec_between(np.broadcast_to(rot[0], rot.shape), rot)         # relative to the first seen
-    tc = t - t.mean()
-    den = float(np.sum(tc * tc))
-    return tc @ (trans - trans.mean(axis=0)) / den, tc @ (w - w.mean(axis=0)) / den
+def first_velocity(points: np.ndarray, frames: int = START_FRAMES) -> np.ndarray:
+    """The hip centre's velocity per frame at the start, ``(3,)``: the Theil-Sen slope of
+    its triangulations over the first ``frames`` frames (zeros with fewer than two)."""
+    p = _with_pelvis(np.asarray(points, float)[:frames])[:, JOINT_INDEX["pelvis"]]
+    t = np.flatnonzero(np.isfinite(p).all(axis=-1))
+    return _theil_sen(t.astype(float), p[t])[1] if t.size >= 2 else np.zeros(3)
 
 
 def detection_threshold_px(sigma_px) -> np.ndarray:
@@ -207,6 +210,5 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     lengths = skeleton_from_points(points)
     pose = first_pose(points)
     rot, trans, dirs, _ = decompose(pose[None], "the first triangulated pose")
-    velocity, omega = first_velocities(points)
-    state = InitialState(rot[0], trans[0], dirs[0], velocity, omega)
+    state = InitialState(rot[0], trans[0], dirs[0], first_velocity(points))
     return Initialisation(state, lengths, points)

@@ -92,6 +92,7 @@ def track_detections(
     truth: np.ndarray | None = None,
     progress: Callable[[int, int], None] | None = None,
     smooth: str | None = None,
+    recover: bool = True,
 ) -> TrackOutput:
     """Track the person of ``keypoints`` seen by ``rig`` (module docstring).
 
@@ -120,6 +121,9 @@ def track_detections(
         Write a Rerun recording.
     truth : (T, 15, 3), optional
         Logged beside the estimate in the Rerun recording; never used by the filter.
+    recover : bool
+        Re-seed part of the particles from the frame's triangulated pose when the track
+        is lost (:class:`tracker.recovery.DetectionReseeder`; two cameras or more).
     smooth : {None, "rts", "particles"}
         Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
@@ -145,8 +149,15 @@ def track_detections(
     threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
     root_proposal = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
                      if root_weight > 0 and len(rig) >= 2 else None)
+    reseeder = None
+    if recover and len(rig) >= 2:
+        from tracker.recovery import DetectionReseeder
+
+        reseeder = DetectionReseeder(rig, lengths, threshold_px=max(25.0, 5.0 * float(np.mean(sigma_px))),
+                                     inlier_px=threshold)
     pf = ParticleFilter(prior, likelihood, BodyModel(lengths), n_particles, anneal_layers=anneal_layers,
-                        root_model=root_model, proposal=proposal, moves=moves, root_proposal=root_proposal)
+                        root_model=root_model, proposal=proposal, moves=moves, root_proposal=root_proposal,
+                        reseeder=reseeder)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     logger = None
     if rrd is not None:

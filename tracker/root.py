@@ -23,11 +23,14 @@ from scipy.spatial.transform import Rotation
 __all__ = ["RootState", "ConstantVelocityRoot", "rotvec_between", "gaussian_logpdf", "TRACKING_TAIL"]
 
 #: The heavy tail (``tail_weight``) of the root models the tracker fits and uses by
-#: default: none.  Measured, the tail helps and hurts: on cmu_131 (limb GFMM, 100
-#: particles, ten sweeps of moves, four views, two seeds) 26.1 and 26.4 mm without, 24.5
-#: and 25.5 with a tail of 0.1; on a procedural walk (local diffusion, 60 particles,
-#: three sweeps, three seeds) 31.2 / 33.2 / 34.4 mm without, 61.5 / 44.3 / 38.6 with.
-TRACKING_TAIL = 0.0
+#: default: one frame in ten may accelerate up to eight times the fitted noise, so that
+#: a track that starts off (a noisy first triangulation) or falls behind a turn can
+#: catch up.  Measured on cmu_131, 150 frames, limb GFMM, 100 particles, ten sweeps of
+#: moves, seeds 0 and 1: multiview 26.1 / 26.4 mm without, 24.5 / 25.5 with; occluded
+#: 60.5 / 81.0 without (the second drifts off), 51.4 / 54.7 with.  It costs where the
+#: particles are few and the motion smooth: a procedural walk, local diffusion, 60
+#: particles, three sweeps, seeds 0-2: 31.4 / 33.6 / 29.1 without, 34.0 / 43.7 / 42.6 with.
+TRACKING_TAIL = 0.1
 
 
 @dataclass

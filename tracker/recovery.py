@@ -1,0 +1,120 @@
+"""Lost-track detection and recovery from the detections.
+
+A particle filter that has lost the person stays lost: its particles sit where the
+likelihood is flat (every keypoint scored as an outlier), and nothing pulls them back.
+:class:`DetectionReseeder` watches the estimate and, when it has lost the person,
+re-seeds part of the particles from a pose triangulated in that frame.
+
+**Lost.**  The reprojection error of the frame's estimate, the median over the visible
+detections of all cameras of the pixel distance between a detection and the projection of
+its estimated joint (a median, so that the outliers of a detector do not count), above
+``threshold_px`` for ``patience`` frames in a row.  A frame with fewer than ``min_seen``
+visible detections says nothing and keeps the count.
+
+**Re-seeding.**  The frame's detections are triangulated robustly (RANSAC over camera
+pairs, :func:`observations.triangulation.triangulate`); joints not triangulated, or whose
+bones are more than 40 % off the track's skeleton, are taken from the estimate; the pose
+is decomposed into a root and bone directions (:func:`tracker.body.decompose`), and a
+share ``fraction`` of the particles (drawn at random) is replaced by it, with the cloud's
+mean velocities.  All weights are then made equal.  This is a restart, not an importance
+sampling step: at a re-seeded frame the weights do not stand for the model's posterior
+(the same holds of any filter restarted from data); the frame is marked ``reseeded`` in
+the output.  After a re-seed the count starts again, and no re-seed follows within
+``patience`` frames.
+
+One camera gives no triangulation: :meth:`DetectionReseeder.pose` returns ``None`` and
+the track goes on unchanged (the lost frames stay marked ``lost``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from tracker.body import BONE_CHILDREN, BONE_PARENTS, decompose, recentre_pelvis
+
+__all__ = ["DetectionReseeder"]
+
+
+class DetectionReseeder:
+    """Watches the estimate for a lost track and gives a pose to re-seed from.
+
+    Parameters
+    ----------
+    rig : CameraRig
+    lengths : (14,) the track's bone lengths (metres)
+    threshold_px : float
+        Median reprojection error of a lost frame (pixels).
+    patience : int
+        Lost frames in a row before a re-seed.
+    fraction : float
+        Share of the particles replaced, in (0, 1].
+    inlier_px : float or (15,)
+        Reprojection threshold of the triangulation's inliers.
+    min_seen : int
+        Visible detections a frame needs to be judged.
+    """
+
+    def __init__(self, rig, lengths, threshold_px: float = 25.0, patience: int = 3, fraction: float = 0.5,
+                 inlier_px=15.0, min_seen: int = 6) -> None:
+        if not (np.isfinite(threshold_px) and threshold_px > 0):
+            raise ValueError(f"lost-track threshold_px must be positive, got {threshold_px}")
+        if int(patience) < 1:
+            raise ValueError(f"lost-track patience must be at least 1 frame, got {patience}")
+        if not 0.0 < float(fraction) <= 1.0:
+            raise ValueError(f"re-seeded fraction must be in (0, 1], got {fraction}")
+        self.rig = rig
+        self.lengths = np.asarray(lengths, float)
+        self.threshold_px = float(threshold_px)
+        self.patience = int(patience)
+        self.fraction = float(fraction)
+        self.inlier_px = inlier_px
+        self.min_seen = int(min_seen)
+        self._count = 0
+        self.last_error_px = float("nan")
+
+    def error_px(self, estimate: np.ndarray, uv, visible) -> float:
+        """Median reprojection error (pixels) of ``estimate (15, 3)``; NaN with fewer than
+        ``min_seen`` visible detections."""
+        from observations.triangulation import reprojection_error
+
+        err = reprojection_error(self.rig, estimate[None], np.asarray(uv, float)[:, None],
+                                 np.asarray(visible, bool)[:, None])
+        err = err[np.isfinite(err)]
+        return float(np.median(err)) if err.size >= self.min_seen else float("nan")
+
+    def lost(self, estimate: np.ndarray, uv, visible) -> bool:
+        """Whether this frame ends ``patience`` lost frames in a row (then the count starts
+        again)."""
+        e = self.last_error_px = self.error_px(estimate, uv, visible)
+        if np.isnan(e):
+            return False
+        self._count = self._count + 1 if e > self.threshold_px else 0
+        if self._count >= self.patience:
+            self._count = -self.patience        # no re-seed within the next patience frames
+            return True
+        return False
+
+    def pose(self, estimate: np.ndarray, uv, visible, confidence=None):
+        """``(rotation (3, 3), translation (3,), directions (14, 3))`` of the frame's
+        triangulated pose, gaps from ``estimate``; ``None`` with one camera or no body
+        frame."""
+        if len(self.rig) < 2:
+            return None
+        from observations.triangulation import triangulate
+
+        tri = triangulate(self.rig, np.asarray(uv, float), np.asarray(visible, bool), confidence,
+                          threshold_px=self.inlier_px)
+        p = np.where(tri.valid[:, None], tri.points, np.nan)
+        length = np.linalg.norm(p[BONE_CHILDREN] - p[BONE_PARENTS], axis=-1)
+        good = np.abs(length - self.lengths) <= 0.4 * self.lengths        # NaN: False
+        ok = np.zeros(len(p), bool)
+        for b, (a, c) in enumerate(zip(BONE_PARENTS, BONE_CHILDREN)):
+            if good[b]:
+                ok[a] = ok[c] = True
+        if ok.sum() < 6:
+            return None
+        p = np.where(ok[:, None], p, estimate)
+        try:
+            rot, trans, dirs, _ = decompose(recentre_pelvis(p[None]), "the re-seeding pose")
+        except ValueError:
+            return None
+        return rot[0], trans[0], dirs[0]
