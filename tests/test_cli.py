@@ -316,3 +316,66 @@ def test_demo_runs_end_to_end_on_a_small_setting(tmp_path):
     for name in ("loglik.md", "results.json", "results.md", "mpjpe_vs_particles.png"):
         assert (out / name).stat().st_size > 0, name
     assert list(out.glob("*.rrd")), "no Rerun recording"
+
+
+def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, capsys):
+    """The real-input path end to end: simulate writes a rig (JSON and TOML), one COCO file
+    per camera and the truth; track reads the folder and the TOML rig with no recording,
+    scores against --truth only, and writes the estimates, BVH and TRC."""
+    from tracker.estimates import TrackEstimates, read_trc
+    from tracker.io import load_bvh
+
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(sequence), "--scenario", "multiview", "--seed", "3", "--frames", "30",
+                 "--out", str(sim)]) == 0
+    assert {p.name for p in sim.iterdir()} == {"rig.json", "rig.toml", "truth.npz"} | {
+        f"cam{i}.json" for i in range(4)}
+    base = ["track", "--keypoints", str(sim), "--rig", str(sim / "rig.toml"), "--prior", "local",
+            "--train", "synth_00", "--particles", "40", "--proposal", "partitioned", "--moves", "2"]
+    rc = main(base + ["--estimates", str(tmp_path / "t.csv"), "--bvh", str(tmp_path / "t.bvh"),
+                      "--trc", str(tmp_path / "t.trc"), "--json", str(tmp_path / "t.json")])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "root tracked from the detections" in out and "MPJPE" not in out      # no truth: no score
+    assert (tmp_path / "t.csv").read_text().count("\n") == 31
+    assert load_bvh(tmp_path / "t.bvh").positions.shape == (30, 15, 3)
+    joints, fps, names = read_trc(tmp_path / "t.trc")
+    assert joints.shape == (30, 15, 3) and fps == 30.0
+    rec = json.loads((tmp_path / "t.json").read_text())
+    assert rec["frames"] == 30 and "mpjpe_mm" not in rec
+    # with the truth the same track is scored, and --smooth adds the offline track
+    assert main(base + ["--truth", str(sim / "truth.npz"), "--smooth", "rts",
+                        "--estimates", str(tmp_path / "s.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "MPJPE" in out and "smoothed (rts)" in out
+    est = TrackEstimates.load(tmp_path / "s.npz")
+    assert est.meta["smoothed"] == "rts" and est.joints.shape == (30, 15, 3)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--keypoints", "K"], "--keypoints and --rig go together"),
+    (["SEQ", "--keypoints", "K", "--rig", "R"], "not both"),
+    (["SEQ", "--truth", "T"], "--truth scores real detections"),
+    ([], "nothing to track"),
+])
+def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
+    args = [str(sequence) if a == "SEQ" else a for a in args]
+    assert main(["track", *args, "--prior", "local"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "local", "--particles", "20",
+                 "--scenarios", "multiview,twoview", "--seeds", "1", "--frames", "10", "--max-test", "1",
+                 "--baselines", "triangulation", "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    names = {r["prior"] for r in res["runs"]}
+    assert names == {"local", "ransac", "ransac+kalman", "ransac+rts", "ransac+savgol"}
+    assert all(r["particles"] == 0 for r in res["runs"] if r.get("baseline"))
+    md = (out / "results.md").read_text()
+    assert "| ransac+rts | - |" in md and "| local | 20 |" in md
+    with pytest.raises(SystemExit) as stop:       # argparse names the option and the choices
+        main(["compare", "--train", "synth_00", "--test", "synth_02", "--baselines", "kalman",
+              "--out", str(tmp_path / "bad")])
+    assert stop.value.code == 2
