@@ -313,7 +313,7 @@ def test_demo_runs_end_to_end_on_a_small_setting(tmp_path):
     out = tmp_path / "demo"
     assert main(["demo", "--particles", "20", "--frames", "8", "--max-components", "3", "--subsample", "0.3",
                  "--out", str(out)]) == 0
-    for name in ("loglik.md", "results.json", "results.md", "mpjpe_vs_particles.png"):
+    for name in ("loglik.md", "results.json", "results.md", "mpjpe_vs_particles.png", "detections.md"):
         assert (out / name).stat().st_size > 0, name
     assert list(out.glob("*.rrd")), "no Rerun recording"
 

@@ -673,10 +673,36 @@ def cmd_demo(args) -> int:
                           oracle_root=True, max_frames=args.frames, rrd=rrd, log_particles=100, proposal=args.proposal,
                           moves=args.moves)
     print(f"GFMM with {n_rrd} particles: MPJPE {s['mpjpe_mm']:.1f} mm, {s['fps']:.0f} frames/s")
-    print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}")
+    _demo_from_detections(test, priors["gfmm"], args, out_dir)
+    print(f"wrote {out_dir}/: loglik.md, results.md, results.json, mpjpe_vs_particles.png, {rrd.name}, "
+          "detections.md")
     print(f"open the recording with: rerun {rrd}")
     print(f"done in {_time.perf_counter() - t0:.0f} s")
     return 0
+
+
+def _demo_from_detections(test, prior, args, out_dir: Path) -> None:
+    """The demo's honest part: the same detections tracked with nothing handed in (root,
+    first pose and skeleton from the detections, partitioned with moves), against the
+    triangulation baseline a user would run instead; ``detections.md``."""
+    from tracker.baseline import run_baseline
+    from tracker.metrics import mpjpe
+    from tracker.tracking import SCENARIOS, simulated_detections, track_prepared
+
+    sc = SCENARIOS["multiview"]
+    n = max(args.particles)
+    _, s = track_prepared(test, prior, sc, n, seed=args.seed, max_frames=args.frames, proposal="partitioned",
+                          moves=max(args.moves, 5), smooth="rts")
+    p, kp, rig, noise = simulated_detections(test, sc, args.seed, args.frames)
+    truth = p.positions[:kp.n_frames]
+    rows = [(f"GFMM, {n} particles, partitioned, {max(args.moves, 5)} moves", s["mpjpe_mm"]),
+            ("  the same, smoothed offline (rts)", s["smoothed_mpjpe_mm"])]
+    rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m).joints, truth))
+             for m in ("ransac", "ransac+kalman", "ransac+rts")]
+    table = "| tracked from the detections alone | MPJPE (mm) |\n|---|---:|\n" + "\n".join(
+        f"| {name} | {err:.1f} |" for name, err in rows)
+    print(f"Tracking {test.name} from the detections alone (no root, pose or skeleton handed in):\n{table}\n")
+    (out_dir / "detections.md").write_text(table + "\n")
 
 
 # -- parser -------------------------------------------------------------------------
