@@ -295,7 +295,7 @@ def _track_inputs(args):
 
     if not (args.keypoints and args.rig):
         raise ValueError("--keypoints and --rig go together")
-    rig = CameraRig.load(args.rig)
+    rig = CameraRig.load(args.rig, translation_scale=args.rig_scale)
     keypoints = load_detections(args.keypoints, camera_names=rig.names)
     if args.frames is not None:
         if args.frames < 2:
@@ -843,6 +843,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "rig's cameras), one COCO file, or a Keypoints2D .npz")
     tr.add_argument("--rig", default=None, help="the cameras of --keypoints: .json, .toml (Anipose, "
                                                 "Pose2Sim), .yaml/.yml/.xml (OpenCV)")
+    tr.add_argument("--rig-scale", type=float, default=1.0,
+                    help="metres per translation unit of a TOML or OpenCV rig (0.001 for an Anipose rig in mm)")
     tr.add_argument("--truth", default=None, help="a recording in the rig's frame that scores --keypoints' track")
     tr.add_argument("--estimates", default=None, help="write per-frame joints, spread, root, ESS (.npz or .csv)")
     tr.add_argument("--bvh", default=None, help="write the track as BVH (opens in Blender)")
