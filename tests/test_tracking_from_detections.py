@@ -107,7 +107,7 @@ def test_the_tracked_root_stays_on_the_person_over_a_long_walk(long_walk, diffus
     res, summary = track_prepared(long_walk, diffusion, sc, 60, seed=0, oracle_root=False,
                                   proposal="partitioned", moves=3)
     assert res.estimates.shape == truth.shape and np.all(np.isfinite(res.estimates))
-    assert res.root_observed[1:].mean() > 0.9            # the torso is triangulated most frames
+    assert not res.root_observed.any()                    # by default the root model alone proposes
     err = _pelvis_error_mm(res, truth)
     assert summary["mpjpe_mm"] < 60.0, summary
     assert np.median(err[-50:]) < 40.0, err[-50:]

@@ -5,9 +5,11 @@
 1. the skeleton, the first pose and the root are found from the detections
    (:mod:`tracker.initialise`), unless given;
 2. a particle filter (:class:`tracker.filter.ParticleFilter`) tracks the bone directions
-   with the motion prior and the root with the root model, the root proposed from a
-   mixture of the model and the torso triangulated in each frame
-   (:mod:`tracker.root_proposal`), its density in the weights;
+   with the motion prior and the root with the root model and Metropolis-Hastings moves
+   against the whole-body likelihood (optionally proposed from a mixture of the model
+   and the torso triangulated in each frame, :mod:`tracker.root_proposal`, its density
+   in the weights); a lost track is re-seeded from the detections
+   (:mod:`tracker.recovery`);
 3. the per-frame output holds the joints, each joint's spread in the particle cloud, the
    root and bone directions of the estimate, the ESS, and the degenerate frames.
 
@@ -85,7 +87,7 @@ def track_detections(
     anneal_layers: int = 0,
     lengths: np.ndarray | None = None,
     init: InitialState | None = None,
-    root_weight: float = 0.5,
+    root_weight: float = 0.0,
     rrd: str | Path | None = None,
     log_particles: int = 100,
     fps: float = 30.0,
@@ -116,7 +118,12 @@ def track_detections(
         (:func:`tracker.initialise.initialise_multiview`, two cameras or more).
     root_weight : float
         Share of root hypotheses drawn around the triangulated torso (``alpha`` of
-        :class:`tracker.root_proposal.DetectionRootProposal`; 0: the root model alone).
+        :class:`tracker.root_proposal.DetectionRootProposal`); default 0, the root model
+        alone proposes and the root moves track the root.  Measured on cmu_131 (limbs,
+        100 particles, ten sweeps, seeds 0 and 1): multiview 22.3 / 22.7 mm at 0, 24.3 /
+        22.8 at 0.1, 23.6 / 24.9 at 0.5; occluded 45.0 / 51.4, 48.8 / 53.9, 49.7 / 53.2.
+        The model's density all but refuses hypotheses off its prediction, so the drawn
+        ones are particles lost.
     rrd : path, optional
         Write a Rerun recording.
     truth : (T, 15, 3), optional

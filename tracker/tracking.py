@@ -159,7 +159,7 @@ def track_prepared(
     progress: Callable[[int, int], None] | None = None,
     proposal: str = "bootstrap",
     moves: int = 0,
-    root_weight: float = 0.5,
+    root_weight: float = 0.0,
     smooth: str | None = None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
