@@ -690,12 +690,12 @@ def _demo_from_detections(test, prior, args, out_dir: Path) -> None:
     from tracker.tracking import SCENARIOS, simulated_detections, track_prepared
 
     sc = SCENARIOS["multiview"]
-    n = max(args.particles)
+    n, moves = min(100, max(args.particles)), max(args.moves, 10)
     _, s = track_prepared(test, prior, sc, n, seed=args.seed, max_frames=args.frames, proposal="partitioned",
-                          moves=max(args.moves, 5), smooth="rts")
+                          moves=moves, smooth="rts")
     p, kp, rig, noise = simulated_detections(test, sc, args.seed, args.frames)
     truth = p.positions[:kp.n_frames]
-    rows = [(f"GFMM, {n} particles, partitioned, {max(args.moves, 5)} moves", s["mpjpe_mm"]),
+    rows = [(f"GFMM, {n} particles, partitioned, {moves} sweeps of moves", s["mpjpe_mm"]),
             ("  the same, smoothed offline (rts)", s["smoothed_mpjpe_mm"])]
     rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m).joints, truth))
              for m in ("ransac", "ransac+kalman", "ransac+rts")]
