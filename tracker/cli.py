@@ -323,7 +323,7 @@ def _write_track(args, out, fps: float, meta: dict) -> list[Path]:
         meta = dict(meta, smoothed=args.smooth)
     est = TrackEstimates(joints=joints, spread=spread, root_rotation=rot,
                          root_translation=trans, directions=dirs, ess=res.ess,
-                         degenerate=res.degenerate, reseeded=np.zeros(len(res.ess), dtype=bool), fps=fps,
+                         degenerate=res.degenerate, reseeded=res.reseeded, fps=fps,
                          lengths=out.lengths, meta=meta)
     written = []
     if args.estimates:
