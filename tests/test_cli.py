@@ -357,6 +357,7 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--keypoints", "K", "--rig", "R"], "not both"),
     (["SEQ", "--truth", "T"], "--truth scores real detections"),
     ([], "nothing to track"),
+    (["SEQ", "--cameras", "1"], "one camera"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]

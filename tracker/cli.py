@@ -366,6 +366,10 @@ def cmd_track(args) -> int:
     rig = keypoints = None
     if real:
         rig, keypoints = _track_inputs(args)
+    if not args.oracle_root and (len(rig) if real else args.cameras) < 2:
+        raise ValueError("one camera: tracking one camera's detections alone is not built yet (the skeleton "
+                         "and first pose come from two views or more); add --oracle-root for the prior-only "
+                         "ablation")
     truth_path = args.truth or args.sequence
     prep = prepare(load_sequence(truth_path, fps=args.seq_fps), args.fps) if truth_path else None
     model_file = args.prior.endswith(".npz")

@@ -149,7 +149,10 @@ def track_detections(
     root_model = default_root_model() if root_model is None else root_model
     if lengths is None or init is None:
         if len(rig) < 2:
-            raise ValueError("one camera: give the skeleton and the first pose (lengths and init)")
+            raise ValueError("one camera: tracking one camera's detections alone is not built yet (the "
+                             "skeleton and first pose come from two views or more; from Python, give lengths "
+                             "and init, e.g. tracker.monocular.initialise_monocular; --oracle-root for the "
+                             "prior-only ablation)")
         start = initialise_multiview(keypoints, rig, sigma_px)
         lengths = start.lengths if lengths is None else lengths
         init = start.state if init is None else init
