@@ -72,13 +72,12 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from observations.camera import NEAR_M
 from tracker.body import N_BONES, N_JOINTS, REST_DIRECTIONS, compose, decompose
 from tracker.filter import InitialState
 from tracker.initialise import START_FRAMES, Initialisation, _theil_sen
-from tracker.root import ConstantVelocityRoot, RootState, gaussian_logpdf, rotvec_between
+from tracker.root import ConstantVelocityRoot
 from tracker.root_proposal import DetectionRootProposal
 
 __all__ = ["LOSSES", "MIN_POINTS", "PnPFit", "PnPFits", "pnp_fit", "pnp_fit_many", "pnp_root", "candidate_library",
@@ -661,32 +660,3 @@ class PnPRootProposal(DetectionRootProposal):
         return (-0.5 * (np.sum(x * x, axis=-1) - a * a) / sl ** 2 - 0.5 * a * a / sd ** 2
                 - 2.0 * np.log(sl) - np.log(sd) - 1.5 * np.log(2.0 * np.pi))
 
-    # -- the mixture ----------------------------------------------------------------------
-    def propose(self, state: RootState, rng: np.random.Generator, uv, visible, confidence,
-                directions: np.ndarray, lengths: np.ndarray) -> tuple[RootState, np.ndarray, bool]:
-        """Draw every particle's next root and the log of ``p / q`` for its weight
-        (:meth:`tracker.root_proposal.DetectionRootProposal.propose`).  Returns the new
-        roots, the log corrections ``(N,)`` and whether any particle's root was observed."""
-        n = state.translation.shape[0]
-        model = self.root_model.sample(state, rng)
-        seen = self.observed_roots(uv, visible, confidence, directions, lengths) if self.weight > 0 else None
-        if seen is None or not seen[2].any():
-            return model, np.zeros(n), False
-        r_obs, t_obs, ok = seen
-        r_obs = np.where(ok[:, None, None], r_obs, state.rotation)      # placeholders where no fit
-        t_obs = np.where(ok[:, None], t_obs, state.translation)
-        w_obs = rotvec_between(state.rotation, r_obs)                  # (N, 3)
-        sw = self.sigma_rotation
-        near = ok & (rng.random(n) < self.weight)
-        trans = model.translation.copy()
-        omega = model.omega.copy()
-        k = int(near.sum())
-        trans[near] = t_obs[near] + self.translation_noise(rng, t_obs[near])
-        omega[near] = w_obs[near] + sw * rng.standard_normal((k, 3))
-        rot = model.rotation.copy()
-        rot[near] = Rotation.from_rotvec(omega[near]).as_matrix() @ state.rotation[near]
-        new = RootState(rot, trans, omega, trans - state.translation, state.without_previous())
-        log_p = self.root_model.log_transition(state, new)
-        log_qz = self.translation_logpdf(trans - t_obs, t_obs) + gaussian_logpdf(omega - w_obs, sw)
-        log_q = np.logaddexp(np.log(self.weight) + log_qz, np.log1p(-self.weight) + log_p)
-        return new, np.where(ok, log_p - log_q, 0.0), True

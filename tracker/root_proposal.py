@@ -132,6 +132,26 @@ class DetectionRootProposal:
             return None
         return np.where(ok[:, None], tri.points, 0.0), ok.astype(float)
 
+    def observed_roots(self, uv, visible, confidence, directions: np.ndarray, lengths: np.ndarray):
+        """Every particle's observed root, ``(rotation (N, 3, 3), translation (N, 3), ok
+        (N,))``: its skeleton (``directions`` at ``lengths``) fitted by Kabsch to the
+        frame's triangulated :data:`FIT_JOINTS`; ``None`` where they are not seen."""
+        seen = self.observe(uv, visible, confidence)
+        if seen is None:
+            return None
+        target, w = seen
+        local = compose(np.eye(3), np.zeros(3), directions, lengths)[:, FIT_JOINTS]
+        r_obs, t_obs = kabsch(local, target, w)
+        return r_obs, t_obs, np.ones(len(directions), bool)
+
+    def translation_noise(self, rng: np.random.Generator, t_obs: np.ndarray) -> np.ndarray:
+        """Draws of ``q_z``'s translation noise around ``t_obs (K, 3)``: isotropic."""
+        return self.sigma_translation * rng.standard_normal(t_obs.shape)
+
+    def translation_logpdf(self, x: np.ndarray, t_obs: np.ndarray) -> np.ndarray:
+        """``q_z``'s log-density of the translation offsets ``x (N, 3)`` from ``t_obs``."""
+        return gaussian_logpdf(x, self.sigma_translation)
+
     def propose(self, state: RootState, rng: np.random.Generator, uv, visible, confidence,
                 directions: np.ndarray, lengths: np.ndarray) -> tuple[RootState, np.ndarray, bool]:
         """Draw every particle's next root and the log of ``p / q`` for its weight.
@@ -139,28 +159,31 @@ class DetectionRootProposal:
         ``directions (N, 14, 3)`` are the particles' bone directions of this frame (already
         drawn), ``lengths (14,)`` the skeleton.  Returns the new roots, the log weight
         corrections ``(N,)`` and whether the root was observed in this frame (with no
-        observation: the model's draw and zeros).
+        observation: the model's draw and zeros).  A particle without an observed root
+        (``observed_roots``' ``ok`` false) is drawn from the model with a zero correction.
+        Subclasses change how roots are observed and the shape of ``q_z``'s translation
+        (:meth:`observed_roots`, :meth:`translation_noise`, :meth:`translation_logpdf`).
         """
         n = state.translation.shape[0]
         model = self.root_model.sample(state, rng)
-        seen = self.observe(uv, visible, confidence) if self.weight > 0 else None
-        if seen is None:
+        seen = self.observed_roots(uv, visible, confidence, directions, lengths) if self.weight > 0 else None
+        if seen is None or not seen[2].any():
             return model, np.zeros(n), False
-        target, w = seen
-        local = compose(np.eye(3), np.zeros(3), directions, lengths)[:, FIT_JOINTS]
-        r_obs, t_obs = kabsch(local, target, w)
-        w_obs = rotvec_between(state.rotation, r_obs)                        # (N, 3)
-        st, sw = self.sigma_translation, self.sigma_rotation
-        near = rng.random(n) < self.weight
+        r_obs, t_obs, ok = seen
+        r_obs = np.where(ok[:, None, None], r_obs, state.rotation)      # placeholders where no fit
+        t_obs = np.where(ok[:, None], t_obs, state.translation)
+        w_obs = rotvec_between(state.rotation, r_obs)                  # (N, 3)
+        sw = self.sigma_rotation
+        near = ok & (rng.random(n) < self.weight)
         trans = model.translation.copy()
         omega = model.omega.copy()
         k = int(near.sum())
-        trans[near] = t_obs[near] + st * rng.standard_normal((k, 3))
+        trans[near] = t_obs[near] + self.translation_noise(rng, t_obs[near])
         omega[near] = w_obs[near] + sw * rng.standard_normal((k, 3))
         rot = model.rotation.copy()
         rot[near] = Rotation.from_rotvec(omega[near]).as_matrix() @ state.rotation[near]
         new = RootState(rot, trans, omega, trans - state.translation, state.without_previous())
         log_p = self.root_model.log_transition(state, new)
-        log_qz = gaussian_logpdf(trans - t_obs, st) + gaussian_logpdf(omega - w_obs, sw)
+        log_qz = self.translation_logpdf(trans - t_obs, t_obs) + gaussian_logpdf(omega - w_obs, sw)
         log_q = np.logaddexp(np.log(self.weight) + log_qz, np.log1p(-self.weight) + log_p)
-        return new, log_p - log_q, True
+        return new, np.where(ok, log_p - log_q, 0.0), True
