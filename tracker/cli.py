@@ -19,8 +19,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from tracker.body import limb_groups
 from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
@@ -307,24 +305,16 @@ def _track_inputs(args):
     return rig, keypoints
 
 
-def _write_track(args, out, fps: float, meta: dict) -> list[Path]:
-    """``--estimates`` (.npz or .csv), ``--bvh`` and ``--trc`` of a finished track."""
+def _write_track(args, res, fps: float, meta: dict) -> list[Path]:
+    """``--estimates`` (.npz or .csv), ``--bvh`` and ``--trc`` of a finished track (its
+    smoothed track with ``--smooth``)."""
     from tracker.estimates import TrackEstimates
 
     if not (args.estimates or args.bvh or args.trc):
         return []
-    from tracker.body import decompose, recentre_pelvis
-
-    res = out.result
-    joints, spread, rot, trans, dirs = res.estimates, res.spread, out.rotation, out.translation, out.directions
-    if res.smoothed is not None:       # the offline track replaces the causal one
-        joints, spread = res.smoothed, res.smoothed_spread
-        rot, trans, dirs, _ = decompose(recentre_pelvis(joints), "the smoothed joints")
-        meta = dict(meta, smoothed=args.smooth)
-    est = TrackEstimates(joints=joints, spread=spread, root_rotation=rot,
-                         root_translation=trans, directions=dirs, ess=res.ess,
-                         degenerate=res.degenerate, reseeded=res.reseeded, fps=fps,
-                         lengths=out.lengths, meta=meta)
+    smoothed = res.smoothed is not None         # the offline track replaces the causal one
+    est = TrackEstimates.from_result(res, fps, dict(meta, smoothed=args.smooth) if smoothed else meta,
+                                     smoothed=smoothed)
     written = []
     if args.estimates:
         written.append(est.save(args.estimates))
@@ -396,7 +386,7 @@ def cmd_track(args) -> int:
                     anneal_layers=args.anneal, rrd=outputs["rrd"], log_particles=args.log_particles, progress=bar,
                     smooth=args.smooth)
     scenario = _scenario_from_args(args)
-    out = None
+    res = None
     if real:
         noise = DetectorNoise(coco_sigma_px() * (args.noise_px / coco_sigma_px().mean()))
         likelihood = KeypointLikelihood(rig, noise.sigma_px, max(args.outlier_rate, 0.01))
@@ -409,31 +399,23 @@ def cmd_track(args) -> int:
         if args.oracle_root:
             _, summary = track_prepared(prep, prior, scenario, args.particles, seed=args.seed, oracle_root=True,
                                         max_frames=keypoints.n_frames, rig=rig, keypoints=keypoints,
-                                          rrd=outputs["rrd"], log_particles=args.log_particles,
-                                          proposal=args.proposal, moves=args.moves, progress=bar)
+                                        rrd=outputs["rrd"], log_particles=args.log_particles,
+                                        proposal=args.proposal, moves=args.moves, progress=bar)
         else:
-            out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
-                                   root_model=root_model, seed=args.seed, fps=args.fps, truth=truth, **settings)
-            summary = run_summary(out.result, truth, False, args.moves)
+            res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
+                                   root_model=root_model, seed=args.seed, fps=args.fps, truth=truth,
+                                   **settings).result
+            summary = run_summary(res, truth, False, args.moves)
         name = Path(args.keypoints).name
     else:
         n_frames = len(prep.positions) if args.frames is None else min(args.frames, len(prep.positions))
         if n_frames < 2:
             raise ValueError(f"{args.sequence}: a sequence to track needs at least 2 frames, has {n_frames}")
-        if args.oracle_root:
-            _, summary = track_prepared(prep, prior, scenario, args.particles, seed=args.seed, oracle_root=True,
-                                        max_frames=n_frames, rrd=outputs["rrd"], log_particles=args.log_particles,
-                                          proposal=args.proposal, moves=args.moves, progress=bar)
-        else:
-            from tracker.tracking import simulated_detections
-
-            prep, keypoints, rig, noise = simulated_detections(prep, scenario, args.seed, n_frames)
-            truth = prep.positions[:n_frames]
-            _, pf_seq = np.random.SeedSequence(args.seed).spawn(2)
-            out = track_detections(keypoints, rig, prior, likelihood=KeypointLikelihood.from_noise(rig, noise),
-                                   sigma_px=noise.sigma_px, root_model=root_model, seed=pf_seq, fps=prep.fps,
-                                   truth=truth, **settings)
-            summary = run_summary(out.result, truth, False, args.moves)
+        res, summary = track_prepared(prep, prior, scenario, args.particles, seed=args.seed,
+                                      oracle_root=args.oracle_root, root_model=root_model,
+                                      anneal_layers=args.anneal, max_frames=n_frames, rrd=outputs["rrd"],
+                                      log_particles=args.log_particles, progress=bar, proposal=args.proposal,
+                                      moves=args.moves, smooth=args.smooth)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if args.oracle_root else "root tracked from the detections"
     print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}, {how}")
@@ -448,10 +430,10 @@ def cmd_track(args) -> int:
     if args.moves:
         print(f"  moves: {args.moves} sweeps per frame, acceptance {summary['move_acceptance']:.2f}")
     print(f"  speed {summary['fps']:.1f} frames/s")
-    if out is not None:
+    if not args.oracle_root:
         meta = {"prior": args.prior, "particles": args.particles, "seed": args.seed,
                 "source": args.keypoints or args.sequence}
-        for path in _write_track(args, out, args.fps, meta):
+        for path in _write_track(args, res, args.fps, meta):
             print(f"wrote {path}")
     elif args.estimates or args.bvh or args.trc:
         _info("--estimates, --bvh and --trc are written for tracked roots only, not with --oracle-root")

@@ -317,6 +317,20 @@ class TrackEstimates:
         return "\n".join(lines) + "\n"
 
     @classmethod
+    def from_result(cls, result, fps: float, meta: dict | None = None, smoothed: bool = False) -> "TrackEstimates":
+        """The estimates of a filter run (:class:`tracker.filter.TrackResult`), its
+        ``smoothed`` track in place of the causal one when asked; the root and bone
+        directions are the body-frame decomposition of the joints.  A partitioned
+        filter's joints are means under their stages' weights, so the pelvis sits off the
+        mean hips by rounding-sized amounts: it is put back on them first."""
+        joints, spread = ((result.smoothed, result.smoothed_spread) if smoothed
+                          else (result.estimates, result.spread))
+        rot, trans, dirs, _ = body.decompose(body.recentre_pelvis(joints), "the estimated joints")
+        return cls(joints=joints, spread=spread, root_rotation=rot, root_translation=trans, directions=dirs,
+                   ess=result.ess, degenerate=result.degenerate, reseeded=result.reseeded, fps=fps,
+                   lengths=result.lengths, meta=dict(meta or {}))
+
+    @classmethod
     def load(cls, path: str | Path) -> "TrackEstimates":
         """Read estimates written by :meth:`save` to a ``.npz`` file.
 

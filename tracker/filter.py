@@ -136,6 +136,7 @@ class TrackResult:
         reseeder or with too few detections)
     smoothed, smoothed_spread : (T, 15, 3) and (T, 15), or None: the offline estimate of a
         smoother (:func:`tracker.smoother.smooth_marginal`) and its spread
+    lengths : (14,) the bone lengths tracked with (metres)
     """
 
     estimates: np.ndarray
@@ -154,6 +155,7 @@ class TrackResult:
     reprojection_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
     smoothed: np.ndarray | None = None
     smoothed_spread: np.ndarray | None = None
+    lengths: np.ndarray | None = None
 
     @property
     def fps(self) -> float:
@@ -835,7 +837,8 @@ class ParticleFilter:
             out["seconds"][k] = time.perf_counter() - t0
             if progress is not None:
                 progress(k + 1, n_frames)
-        return TrackResult(n_resamples=n_resamples, n_particles=n, history=history, **out)
+        return TrackResult(n_resamples=n_resamples, n_particles=n, history=history,
+                           lengths=self.body.lengths.copy(), **out)
 
 
 def _spread(joints: np.ndarray, weights: np.ndarray, estimate: np.ndarray) -> np.ndarray:

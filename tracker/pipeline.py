@@ -11,20 +11,23 @@
    in the weights); a lost track is re-seeded from the detections
    (:mod:`tracker.recovery`);
 3. the per-frame output holds the joints, each joint's spread in the particle cloud, the
-   root and bone directions of the estimate, the ESS, and the degenerate frames.
+   ESS, the degenerate and re-seeded frames and the skeleton
+   (:meth:`tracker.estimates.TrackEstimates.from_result` adds the root and bone
+   directions of the estimate).
 
 A ground truth (``truth``) is only passed through to the Rerun log: nothing of it reaches
 the filter.
 """
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from tracker.body import BodyModel, decompose, recentre_pelvis
+from tracker.body import BodyModel
 from tracker.filter import InitialState, ParticleFilter, TrackResult
 from tracker.root import ConstantVelocityRoot
 
@@ -47,20 +50,34 @@ class TrackOutput:
     Attributes
     ----------
     result : TrackResult
-        The filter's per-frame record (estimates, spread, ESS, evidence, ...).
-    lengths : (14,) the skeleton tracked with (metres)
+        The filter's per-frame record (estimates, spread, ESS, evidence, the skeleton ...);
+        :meth:`tracker.estimates.TrackEstimates.from_result` makes the output files of it.
     init : InitialState
         Where the track started.
-    rotation, translation, directions : the root ``(T, 3, 3)``, ``(T, 3)`` and the bone
-        directions ``(T, 14, 3)`` of the estimated joints (their body-frame decomposition)
     """
 
     result: TrackResult
-    lengths: np.ndarray
     init: InitialState
-    rotation: np.ndarray
-    translation: np.ndarray
-    directions: np.ndarray
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """The skeleton tracked with: ``(14,)`` bone lengths in metres."""
+        return self.result.lengths
+
+
+@contextlib.contextmanager
+def rerun_log(rrd, rig, keypoints, max_particles: int, fps: float):
+    """A :class:`tracker.rerun_log.RerunLogger` of a track's cameras and detections, closed
+    (the file complete) when the block ends; ``None`` without ``rrd``.  Rerun is imported
+    only when a recording is written."""
+    if rrd is None:
+        yield None
+        return
+    from tracker.rerun_log import RerunLogger
+
+    with RerunLogger(rrd, cameras=list(rig), max_particles=max_particles, fps=fps) as logger:
+        logger.set_keypoints(keypoints.uv, keypoints.visible)
+        yield logger
 
 
 def default_root_model() -> ConstantVelocityRoot:
@@ -169,22 +186,9 @@ def track_detections(
                         root_model=root_model, proposal=proposal, moves=moves, root_proposal=root_proposal,
                         reseeder=reseeder)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    logger = None
-    if rrd is not None:
-        from tracker.rerun_log import RerunLogger
-
-        logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=fps)
-        logger.set_keypoints(keypoints.uv, keypoints.visible)
-    try:
+    with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress,
                      keep_history=smooth == "particles")
-    finally:
-        if logger is not None:
-            logger.close()
-    # the partitioned proposal's joints are means under their stages' weights: the pelvis
-    # is then off the mean hips by rounding-sized amounts, which decompose refuses
-    rot, trans, dirs, _ = decompose(recentre_pelvis(res.estimates), "the estimated joints")
-    out = TrackOutput(res, np.asarray(lengths, float), init, rot, trans, dirs)
     if smooth == "particles":
         from tracker.smoother import smooth_marginal
 
@@ -197,4 +201,4 @@ def track_detections(
         noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(res.spread), 1e-3)))
         res.smoothed = rts(res.estimates, fps, noise)
         res.smoothed_spread = res.spread
-    return out
+    return TrackOutput(res, init)

@@ -242,18 +242,11 @@ def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, annea
     pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
                         anneal_layers=anneal_layers, proposal=proposal, moves=moves)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
-    logger = None
-    if rrd is not None:
-        from tracker.rerun_log import RerunLogger
+    from tracker.pipeline import rerun_log
 
-        logger = RerunLogger(rrd, cameras=list(rig), max_particles=log_particles, fps=prep.fps)
-        logger.set_keypoints(keypoints.uv, keypoints.visible)
-    try:
+    with rerun_log(rrd, rig, keypoints, log_particles, prep.fps) as logger:
         return pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
                       root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)
-    finally:
-        if logger is not None:
-            logger.close()
 
 
 # -- the comparison grid ----------------------------------------------------------------
