@@ -83,8 +83,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _positive(value, option: str) -> None:
-    if value is not None and not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{option}: expected a positive number, got {value}")
+    """A given option is a positive number (an option left out is None)."""
+    from tracker.smoothing import positive
+
+    if value is not None:
+        positive(value, option)
 
 
 def _check_args(args) -> Path:

@@ -75,7 +75,7 @@ from observations.camera import CameraRig
 from observations.triangulation import Triangulation, triangulate
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, JOINTS, N_JOINTS
 from tracker.initialise import detection_threshold_px
-from tracker.smoothing import ConstantVelocityNoise, kalman, smooth
+from tracker.smoothing import ConstantVelocityNoise, kalman, positive, smooth
 
 __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "MOCAP_SIGMA_ACC",
            "SAVGOL_WINDOW", "BaselineResult", "mocap_sigma_acc", "default_noise", "bone_gate",
@@ -107,22 +107,12 @@ _FD_STEP_M = 1e-4
 def mocap_sigma_acc(fps: float) -> float:
     """:data:`MOCAP_SIGMA_ACC` at ``fps``: linear in the rate between the measured rates,
     the end values outside them."""
-    fps = _positive(fps, "fps")
+    fps = positive(fps, "fps")
     rates = np.array(sorted(MOCAP_SIGMA_ACC))
     return float(np.interp(fps, rates, [MOCAP_SIGMA_ACC[r] for r in rates]))
 
 
 # -- checks ----------------------------------------------------------------------------
-
-
-def _positive(value, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: expected a positive number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0:
-        raise ValueError(f"{what}: expected a positive number, got {value!r}")
-    return v
 
 
 def _sigma15(sigma_px) -> np.ndarray:
@@ -287,7 +277,7 @@ def bone_gate(points: np.ndarray, tolerance: float = BONE_TOLERANCE, window: int
     ndarray of bool, shape (T, 15)
         True where a joint has at least one measured bone and none consistent.
     """
-    tolerance = _positive(tolerance, "bone_tolerance")
+    tolerance = positive(tolerance, "bone_tolerance")
     if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
         raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
     p = np.asarray(points, dtype=float)
@@ -371,7 +361,7 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     method = _check_method(method)
     rig = _check_rig(rig)
     s = _sigma15(sigma_px)
-    fps = _positive(fps, "fps")
+    fps = positive(fps, "fps")
     if noise is not None and not isinstance(noise, ConstantVelocityNoise):
         raise ValueError(f"noise: expected a ConstantVelocityNoise, got {type(noise).__name__}")
     uv = np.asarray(keypoints.uv, dtype=float)

@@ -68,13 +68,15 @@ SMOOTHERS = ("none", "kalman", "rts", "savgol")
 INITIAL_VELOCITY_STD = 10.0
 
 
-def _check_positive(name: str, value: float) -> float:
+def positive(value, what: str) -> float:
+    """``value`` as a float; a ``ValueError`` naming ``what`` unless it is a positive
+    finite number."""
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+        raise ValueError(f"{what}: expected a positive number, got {value!r}") from None
     if not np.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        raise ValueError(f"{what}: expected a positive number, got {value!r}")
     return v
 
 
@@ -120,9 +122,9 @@ class ConstantVelocityNoise:
     sigma_meas: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "sigma_acc", _check_positive("sigma_acc", self.sigma_acc))
+        object.__setattr__(self, "sigma_acc", positive(self.sigma_acc, "sigma_acc"))
         object.__setattr__(
-            self, "sigma_meas", _check_positive("sigma_meas", self.sigma_meas)
+            self, "sigma_meas", positive(self.sigma_meas, "sigma_meas")
         )
 
     @classmethod
@@ -160,8 +162,8 @@ class ConstantVelocityNoise:
             If a track has the wrong shape, ``fps`` or ``sigma_meas`` is not positive,
             no frame has two observed neighbours, or every second difference is zero.
         """
-        fps = _check_positive("fps", fps)
-        sigma_meas = _check_positive("sigma_meas", sigma_meas)
+        fps = positive(fps, "fps")
+        sigma_meas = positive(sigma_meas, "sigma_meas")
         if isinstance(tracks, np.ndarray) and tracks.ndim == 3:
             raise ValueError(
                 "tracks must be an iterable of (T, J, 3) arrays, got a single array; "
@@ -213,7 +215,7 @@ def _run(
     """Filter (or smooth) every joint; return positions ``(T, J, 3)`` and their
     covariances ``(T, J, 3, 3)``, back-filled before each joint's first observation."""
     p = _check_points(points)
-    fps = _check_positive("fps", fps)
+    fps = positive(fps, "fps")
     noise = _check_noise(noise)
     n_frames, n_joints, _ = p.shape
     observed = np.isfinite(p).all(-1)
@@ -442,7 +444,7 @@ def smooth(
     if not isinstance(method, str) or method not in SMOOTHERS:
         raise ValueError(f"method must be one of {SMOOTHERS}, got {method!r}")
     p = _check_points(points)
-    fps = _check_positive("fps", fps)
+    fps = positive(fps, "fps")
     if method == "none":
         if kw:
             raise TypeError(f"method 'none' takes no options, got {sorted(kw)}")
