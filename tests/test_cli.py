@@ -205,7 +205,7 @@ def test_tuning_interrupted_makes_no_choice(monkeypatch):
     from tracker import tracking
 
     def stops_early(priors, tests, scenarios, particles, seeds, **kw):
-        return []                     # what run_grid returns after Ctrl-C before any run ends
+        raise KeyboardInterrupt       # what run_grid raises on Ctrl-C, after saving what finished
 
     monkeypatch.setattr(tracking, "run_grid", stops_early)
     with pytest.raises(KeyboardInterrupt):

@@ -469,25 +469,56 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+#: Options of ``compare`` that only choose which runs to make (the cells of the grid, the
+#: schedule, the output): every other option is a setting all runs share, and a
+#: comparison resumes in an ``--out`` only when those are the same (tracker.runstore).
+GRID_OPTIONS = frozenset({"command", "func", "out", "jobs", "priors", "particles", "scenarios", "seeds",
+                          "first_seed", "test", "max_test", "validate", "max_validate", "tune_inflation",
+                          "tune_particles", "tune_seeds", "baselines"})
+
+
+def _open_store(args, out_dir: Path):
+    """The comparison's :class:`tracker.runstore.RunStore` in ``out_dir`` (created, or
+    reopened to resume when its shared settings are these)."""
+    from tracker.runstore import RunStore
+
+    context = {k: v for k, v in sorted(vars(args).items()) if k not in GRID_OPTIONS}
+    return RunStore.open(out_dir, context)
+
+
 def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation: dict | None = None,
-                    extra=()) -> dict:
-    """Run the grid, saving after every run; ``extra`` rows (the baselines) come first."""
-    from tracker.tracking import run_grid, write_outputs
+                    extra=(), store=None) -> dict:
+    """Run the grid, saving the tables after every run; ``extra`` rows (the baselines)
+    come first.  Interrupted, it writes the finished runs as partial results (cells
+    marked) and re-raises: ``main`` exits 130, and with a ``store`` the same command
+    resumes."""
+    from tracker.tracking import expected_runs, run_grid, write_outputs
 
     rows: list[dict] = list(extra)
+    expected = expected_runs(list(priors), tests, args.scenarios, args.particles, args.seeds,
+                             args.oracle_root, args.smooth, [r["prior"] for r in extra])
+    total = int(sum(expected.values()))
     bar = _progress_bar("tracking")
 
-    def on_result(row, done, total):
+    def on_result(row, done, n_runs):
         rows.append(row)
-        bar(done, total)
-        write_outputs(rows, out_dir, config)  # progress is on disk: Ctrl-C loses nothing
+        bar(done, n_runs)
+        write_outputs(rows, out_dir, config, expected, partial=len(rows) < total)
 
-    run_grid(priors, tests, args.scenarios, args.particles, args.seeds, oracle_root=args.oracle_root,
-             root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
-             proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
-             moves=args.moves, first_seed=args.first_seed, smooth=args.smooth)
+    try:
+        run_grid(priors, tests, args.scenarios, args.particles, args.seeds, oracle_root=args.oracle_root,
+                 root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
+                 proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
+                 moves=args.moves, first_seed=args.first_seed, smooth=args.smooth, store=store)
+    except KeyboardInterrupt:
+        config.pop("_root_model", None)
+        write_outputs(rows, out_dir, config, expected, partial=True)
+        resume = " (the same command resumes it)" if store is not None else ""
+        _info(f"interrupted: {len(rows)} of {total} rows finished, written to {out_dir / 'results.json'} "
+              f"as partial results{resume}")
+        raise
     config.pop("_root_model", None)
-    return write_outputs(rows, out_dir, config)
+    return write_outputs(rows, out_dir, config, expected)
 
 
 def _first_per_subject(prepared, limit):
@@ -503,7 +534,7 @@ def _first_per_subject(prepared, limit):
     return kept
 
 
-def _tune(priors, validation, grid, args, config) -> dict:
+def _tune(priors, validation, grid, args, config, store=None) -> dict:
     """Choose each prior's inflation per scenario on the validation recordings; record the
     choice and the validation errors in ``config``."""
     from tracker.tracking import tune_inflation
@@ -521,7 +552,7 @@ def _tune(priors, validation, grid, args, config) -> dict:
     chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
                                   seeds=args.tune_seeds, oracle_root=args.oracle_root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
-                                  moves=args.moves, jobs=args.jobs, on_result=tick)
+                                  moves=args.moves, jobs=args.jobs, on_result=tick, store=store)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
     config["validation"] = {
         "recordings": [v.name for v in validation], "particles": args.tune_particles,
@@ -577,8 +608,13 @@ def cmd_compare(args) -> int:
         if clash:
             raise ValueError(f"--validate subjects {sorted(clash)} are also in --train or --test")
     out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {args.out}: exists and is not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     _check_writable(str(out_dir / "results.json"), "--out")
+    store = _open_store(args, out_dir)
+    if len(store):
+        _info(f"resuming in {out_dir}: {len(store)} finished runs there are kept, not run again")
     seqs = load_recordings(args.data, list(args.train) + list(args.test) + validate, args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
     tests = _first_per_subject(_prepared([s for s in seqs if s.subject in set(args.test)], args.fps),
@@ -601,14 +637,15 @@ def cmd_compare(args) -> int:
         config["_root_model"] = fit_root_model(train)
     chosen = None
     if grid is not None:
-        chosen = _tune(priors, validation, grid, args, config)
+        chosen = _tune(priors, validation, grid, args, config, store)
     baseline_rows = []
     if args.baselines:
         from tracker.tracking import run_baselines
 
         baseline_rows = run_baselines(tests, args.scenarios, args.seeds, args.baselines, args.frames,
                                       args.first_seed)
-    summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen, extra=baseline_rows)
+    summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen, extra=baseline_rows,
+                              store=store)
     print(markdown_table(summary))
     print(f"wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}, {out_dir / 'mpjpe_vs_particles.png'}")
     return 0

@@ -276,12 +276,37 @@ def _job(args) -> list[dict]:
 
 
 def _one_thread() -> None:
-    """A worker of :func:`run_grid` runs its compiled loops on one thread: the processes
+    """A worker of :func:`run_grid` runs its compiled loops on one thread (the processes
     already use the cores, and threads of several processes on the same cores wait for
-    each other at every parallel loop."""
+    each other at every parallel loop), and leaves Ctrl-C to the parent, which stops the
+    workers itself: a terminal's interrupt reaches the whole process group, and each
+    worker would otherwise print its own traceback."""
+    import signal
+
     import numba
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     numba.set_num_threads(1)
+
+
+def _stop_workers(ex: ProcessPoolExecutor, futures) -> None:
+    """Cancel what has not started and end the workers now (their runs are lost; the
+    finished ones are already saved)."""
+    for f in futures:
+        f.cancel()
+    for proc in list((getattr(ex, "_processes", None) or {}).values()):
+        proc.terminate()
+    ex.shutdown(wait=False, cancel_futures=True)
+
+
+def run_key(purpose: str, kind: str, prep: Prepared, scenario: str, n_particles: int, seed: int,
+            inflation: float | None) -> dict:
+    """The settings that tell one run of a grid from another (its
+    :class:`tracker.runstore.RunStore` key); the settings every run shares are the
+    store's context."""
+    return {"purpose": purpose, "prior": kind, "sequence": prep.name, "scenario": scenario,
+            "particles": int(n_particles), "seed": int(seed),
+            "inflation": None if inflation is None else float(inflation)}
 
 
 def run_grid(
@@ -289,7 +314,7 @@ def run_grid(
     tests: Seq[Prepared],
     scenarios: Seq[str],
     particles: Seq[int],
-    seeds: int,
+    seeds: int = 3,
     oracle_root: bool = False,
     root_model: ConstantVelocityRoot | None = None,
     max_frames: int | None = 150,
@@ -301,6 +326,8 @@ def run_grid(
     moves: int = 0,
     first_seed: int = 0,
     smooth: str | None = None,
+    store=None,
+    purpose: str = "test",
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed
     (seeds ``first_seed`` to ``first_seed + seeds - 1``: more seeds later without
@@ -310,44 +337,72 @@ def run_grid(
     in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
     its own.  ``smooth`` (a smoother of :func:`tracker.pipeline.track_detections`) adds
     each tracked run's smoothed row.  ``on_result(row, done, total)`` is called for every
-    row as its run finishes (``done`` and ``total`` count runs; to save progress); on
-    ``KeyboardInterrupt`` the finished rows are returned and nothing is lost.
+    row as its run finishes (``done`` and ``total`` count runs; to save progress).
+
+    ``store`` (a :class:`tracker.runstore.RunStore`) makes the grid resumable: a run
+    whose key (:func:`run_key`, with ``purpose``) is in the store is not run again (its
+    rows are reported through ``on_result`` first), and every run is saved there as it
+    finishes.
+
+    Returns the rows in the order of the grid (scenario, prior, particles, seed,
+    recording), whatever order the runs finished in, so ``jobs`` does not change them.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        When interrupted, after ``on_result`` has seen every finished run (and the store
+        saved it); the workers of ``jobs > 1`` are stopped.
     """
     for name in scenarios:
         if name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}; choose from {sorted(SCENARIOS)}")
     if any(int(n) < 1 for n in particles):
         raise ValueError(f"particle counts must be >= 1, got {list(particles)}")
-    work = [(p, kind, prior, SCENARIOS[sc], int(n), seed, oracle_root, root_model, max_frames, anneal_layers,
-             proposal, (inflation or {}).get((kind, sc)), moves, smooth)
-            for sc in scenarios for kind, prior in priors.items() for n in particles
-            for seed in range(first_seed, first_seed + seeds) for p in tests]
-    rows: list[dict] = []
+    work, keys = [], []
+    for sc in scenarios:
+        for kind, prior in priors.items():
+            f = (inflation or {}).get((kind, sc))
+            for n in particles:
+                for seed in range(first_seed, first_seed + seeds):
+                    for p in tests:
+                        work.append((p, kind, prior, SCENARIOS[sc], int(n), seed, oracle_root, root_model,
+                                     max_frames, anneal_layers, proposal, f, moves, smooth))
+                        keys.append(run_key(purpose, kind, p, sc, n, seed, f))
+    results: list[list[dict] | None] = [None] * len(work)
     total = len(work)
+    done = 0
 
-    def finished(got: list[dict], done: int) -> None:
-        rows.extend(got)
+    def finished(i: int, got: list[dict], fresh: bool) -> None:
+        nonlocal done
+        results[i] = got
+        if fresh and store is not None:
+            store.put(keys[i], got)
+        done += 1
         if on_result:
             for row in got:
                 on_result(row, done, total)
 
-    try:
-        if jobs <= 1:
-            for i, w in enumerate(work):
-                finished(_job(w), i + 1)
+    todo = []
+    for i, key in enumerate(keys):
+        saved = store.get(key) if store is not None else None
+        if saved is None:
+            todo.append(i)
         else:
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread) as ex:
-                futs = [ex.submit(_job, w) for w in work]
-                try:
-                    for i, f in enumerate(as_completed(futs)):
-                        finished(f.result(), i + 1)
-                except KeyboardInterrupt:
-                    for f in futs:
-                        f.cancel()
-                    raise
-    except KeyboardInterrupt:
-        pass
-    return rows
+            finished(i, saved, fresh=False)
+    if jobs <= 1:
+        for i in todo:
+            finished(i, _job(work[i]), fresh=True)
+    else:
+        ex = ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread)
+        futs = {ex.submit(_job, work[i]): i for i in todo}
+        try:
+            for f in as_completed(futs):
+                finished(futs[f], f.result(), fresh=True)
+        except BaseException:
+            _stop_workers(ex, futs)
+            raise
+        ex.shutdown()
+    return [row for got in results if got is not None for row in got]
 
 
 def run_baselines(
@@ -411,8 +466,10 @@ def tune_inflation(
     seeds, wins, the smaller on a tie.  One seed is a noisy choice where tracking
     sometimes loses a limb (the occluded scenario): a few seeds make it steadier.
 
-    Raises ``KeyboardInterrupt`` when interrupted: a choice from part of the runs would be
-    silently wrong.
+    Raises ``KeyboardInterrupt`` when interrupted (from :func:`run_grid`): a choice from
+    part of the runs would be silently wrong.  With a ``store`` in ``grid_params`` the
+    validation runs are kept there (``purpose="validation"``) and a resumed tuning
+    repeats none.
 
     Returns
     -------
@@ -433,11 +490,9 @@ def tune_inflation(
         raise ValueError(f"seeds: must be at least 1, got {seeds}")
     rows = []
     for f in grid:
-        got = run_grid(priors, validation, scenarios, [n_particles], seeds,
-                       inflation={(k, sc): f for k in priors for sc in scenarios}, **grid_params)
-        if len(got) < len(priors) * len(scenarios) * len(validation) * seeds:
-            raise KeyboardInterrupt       # run_grid stopped early: no choice from part of the runs
-        rows += got
+        rows += run_grid(priors, validation, scenarios, [n_particles], seeds,
+                         inflation={(k, sc): f for k in priors for sc in scenarios}, purpose="validation",
+                         **grid_params)
     errors = {(kind, sc): {f: float(np.mean([r["mpjpe_mm"] for r in rows if r["prior"].removesuffix(ORACLE_LABEL) == kind
                                               and r["scenario"] == sc and r["inflation"] == f]))
                            for f in grid}
@@ -446,8 +501,12 @@ def tune_inflation(
     return chosen, errors
 
 
-def summarise(rows: Seq[dict]) -> dict:
+def summarise(rows: Seq[dict], expected: dict | None = None) -> dict:
     """Mean and spread of MPJPE over seeds (each seed averaged over test recordings).
+
+    ``expected`` (from :func:`expected_runs`) adds to every cell ``runs``,
+    ``expected_runs`` and ``complete``: a cell of an interrupted comparison averages only
+    the runs that finished, and says so.
 
     Returns ``{scenario: {prior: {particles: {"mean", "std", "n_seeds", "ess_mean", "fps"}}}}``.
     """
@@ -459,18 +518,35 @@ def summarise(rows: Seq[dict]) -> dict:
         for r in sel:
             by_seed.setdefault(r["seed"], []).append(r["mpjpe_mm"])
         per_seed = np.array([np.mean(v) for v in by_seed.values()])
-        out.setdefault(sc, {}).setdefault(kind, {})[n] = {
+        cell = out.setdefault(sc, {}).setdefault(kind, {})[n] = {
             "mean": float(per_seed.mean()),
             "std": float(per_seed.std(ddof=1)) if len(per_seed) > 1 else 0.0,
             "n_seeds": len(per_seed),
             "ess_mean": float(np.mean([r["ess_mean"] for r in sel])),
             "fps": float(np.mean([r["fps"] for r in sel])),
         }
+        if expected is not None:
+            want = int(expected.get((sc, kind, n), len(sel)))
+            cell.update(runs=len(sel), expected_runs=want, complete=len(sel) >= want)
+    return out
+
+
+def expected_runs(priors: Seq[str], tests: Seq[Prepared], scenarios: Seq[str], particles: Seq[int], seeds: int,
+                  oracle_root: bool = False, smooth: str | None = None, baselines: Seq[str] = ()) -> dict:
+    """``{(scenario, row label, particles): runs}`` a complete comparison has: what
+    :func:`summarise` marks cells complete against."""
+    labels = [k + (ORACLE_LABEL if oracle_root else "") for k in priors]
+    if smooth and not oracle_root:
+        labels += [f"{k} (smoothed: {smooth})" for k in priors]
+    per_cell = len(tests) * int(seeds)
+    out = {(sc, label, int(n)): per_cell for sc in scenarios for label in labels for n in particles}
+    out.update({(sc, m, 0): per_cell for sc in scenarios if SCENARIOS[sc].cameras >= 2 for m in baselines})
     return out
 
 
 def markdown_table(summary: dict) -> str:
-    """MPJPE (mm, mean ± std over seeds): one row per prior and particle count."""
+    """MPJPE (mm, mean ± std over seeds): one row per prior and particle count; a cell
+    of an unfinished comparison says how many of its runs it averages."""
     scen = list(summary)
     lines = ["| Prior | Particles | " + " | ".join(f"{s} MPJPE (mm)" for s in scen) + " |",
              "|---|---:|" + "---:|" * len(scen)]
@@ -481,7 +557,10 @@ def markdown_table(summary: dict) -> str:
             cells = []
             for s in scen:
                 c = summary[s].get(k, {}).get(n)
-                cells.append("-" if c is None else f"{c['mean']:.1f} ± {c['std']:.1f}")
+                text = "-" if c is None else f"{c['mean']:.1f} ± {c['std']:.1f}"
+                if c is not None and not c.get("complete", True):
+                    text += f" (partial: {c['runs']}/{c['expected_runs']} runs)"
+                cells.append(text)
             if all(c == "-" for c in cells):
                 continue
             lines.append(f"| {k} | {n if n else '-'} | " + " | ".join(cells) + " |")
@@ -525,20 +604,50 @@ def plot_summary(summary: dict, path: Path) -> Path:
     fig.tight_layout(rect=(0, 0.07 * rows, 1, 1))
     if seen:
         fig.legend(list(seen.values()), list(seen), loc="lower center", ncol=ncol, frameon=False)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return path
 
 
-def write_outputs(rows: Seq[dict], out_dir: Path, config: dict) -> dict:
-    """``results.json``, ``results.md`` and ``mpjpe_vs_particles.png`` in ``out_dir``."""
+def _row_order(row: dict) -> tuple:
+    return (row["scenario"], row["prior"], row["particles"], row["seed"], row["sequence"])
+
+
+def write_outputs(rows: Seq[dict], out_dir: Path, config: dict, expected: dict | None = None,
+                  partial: bool = False) -> dict:
+    """``results.json``, ``results.md`` and ``mpjpe_vs_particles.png`` in ``out_dir``,
+    each written atomically.
+
+    Rows are written in a fixed order (scenario, prior, particles, seed, recording), so
+    the same runs give the same file however they were scheduled.  ``partial`` (an
+    interrupted comparison) is recorded in ``results.json`` and heads ``results.md``;
+    with ``expected`` (:func:`expected_runs`) every cell says whether it is complete.
+    Non-finite figures are written as ``null`` (strict JSON).
+    """
+    from tracker.io.atomic import atomic_path, atomic_write_text
+    from tracker.runstore import dumps_json
+
     out_dir = Path(out_dir)
-    summary = summarise(rows)
+    rows = sorted(rows, key=_row_order)
+    summary = summarise(rows, expected)
     config = {k: v for k, v in config.items() if not k.startswith("_")}    # "_": objects, not settings
-    (out_dir / "results.json").write_text(json.dumps(
-        {"config": config, "runs": list(rows), "summary": summary}, indent=2, default=float))
+    record = {"config": config, "partial": bool(partial), "runs_done": len(rows)}
+    if expected is not None:
+        record["runs_expected"] = int(sum(expected.values()))
+    atomic_write_text(out_dir / "results.json", dumps_json({**record, "runs": rows, "summary": summary}) + "\n")
     md = markdown_table(summary) if rows else "(no finished runs)"
-    (out_dir / "results.md").write_text(md + "\n")
+    if partial:
+        md = (f"**Partial results: the comparison was interrupted after {len(rows)} of "
+              f"{record.get('runs_expected', '?')} rows; the same command resumes it.**\n\n" + md)
+    atomic_write_text(out_dir / "results.md", md + "\n")
     if rows:
-        plot_summary(summary, out_dir / "mpjpe_vs_particles.png")
+        try:
+            with atomic_path(out_dir / "mpjpe_vs_particles.png") as tmp:
+                plot_summary(summary, tmp)
+        except Exception:
+            if not partial:
+                raise
+            # an interrupt that landed inside the plotting library (e.g. while it was
+            # being imported) leaves it unusable in this process: the tables are written,
+            # the plot comes with the resumed run
     return summary
