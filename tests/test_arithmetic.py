@@ -227,14 +227,9 @@ def test_log_evidence_increments_with_the_previous_weights(weighted_run):
     assert np.all(np.abs(expected[1:] - (logsumexp(table[1:], axis=1) - np.log(N_PARTICLES))) > 0.05)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ParticleFilter._bootstrap keeps log w = log(max(w, 1e-300)): a particle more than "
-    "690.8 nats below the best (w below 1e-300, or 0 once exp underflows past ~745) is "
-    "raised to log 1e-300 = -690.8, so a later frame that favours it gives it the weight "
-    "and the log-evidence its true log-weight denies; felt whenever that frame is not "
-    "resampled (ESS at or above ess_threshold * N, e.g. half the cloud far below the "
-    "other half at the default 0.5)"))
 def test_weights_far_below_the_best_stay_below_it():
+    """A particle more than 690.8 nats below the best (its weight underflows) keeps its true
+    log-weight: a later frame that favours it gives it neither the weight nor the evidence."""
     table = np.array([[-2000.0, 0.0, 0.0, 0.0], [0.0, -1000.0, -1000.0, -1000.0], [0.0, 0.0, 0.0, 0.0]])
     rotation, translation = np.repeat(np.eye(3)[None], 3, axis=0), np.zeros((3, 3))
     pf = ParticleFilter(IdentityPrior(), TableLikelihood(table), BodyModel(DEFAULT_LENGTHS), 4,

@@ -393,8 +393,11 @@ class ParticleFilter:
             w, _ = resampling.normalise_log_weights(base)
         else:
             log_ev = float(logsumexp(new) - logsumexp(logw))
-            w, _ = resampling.normalise_log_weights(new)
-            logw = np.log(np.maximum(w, 1e-300))
+            w, log_norm = resampling.normalise_log_weights(new)
+            # the normalised log-weights themselves, not log(w): a particle far below the
+            # best (w underflowing to 0) keeps its true log-weight and cannot take the
+            # weight back at a later frame that favours it
+            logw = np.where(np.isnan(new), -np.inf, new) - log_norm
         est = np.einsum("n,njd->jd", w, joints)
         if not np.all(np.isfinite(est)):
             est = prev_est if prev_est is not None else joints[0]
