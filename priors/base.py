@@ -46,7 +46,7 @@ import numpy as np
 
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
 
-__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "checked_groups", "default_manifold",
+__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "check_frame_rate", "fitted_frame_rate", "checked_groups", "default_manifold",
            "resolve_manifold",
            "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
            "ProductOfFactors", "HeavyTail"]
@@ -64,6 +64,32 @@ class MotionPrior(Protocol):
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
+
+
+def fitted_frame_rate(prior) -> float | None:
+    """The frame rate (frames/s) a prior was fitted at, or ``None`` when it does not say
+    (a diffusion prior, or a mixture fitted without ``fps``); a prior that holds others
+    (``first_``, ``residual_``: the second-order prior) answers for them."""
+    rate = getattr(prior, "fps", None)
+    if rate is None:
+        for part in (getattr(prior, "first_", None), getattr(prior, "residual_", None)):
+            rate = None if part is None else getattr(part, "fps", None)
+            if rate is not None:
+                break
+    return None if rate is None else float(rate)
+
+
+def check_frame_rate(prior, fps: float | None, what: str = "prior", option: str = "fps") -> None:
+    """Refuse to track at ``fps`` with a prior fitted at another rate: its velocities are
+    per frame, so at another rate every step is mis-scaled (a 60 fps model at 30 fps
+    expects half the motion).  ``ValueError`` naming ``what``, both rates and the fix;
+    nothing when either rate is unknown."""
+    rate = fitted_frame_rate(prior)
+    if rate is None or fps is None or abs(rate - float(fps)) <= 1e-6 * max(rate, 1.0):
+        return
+    raise ValueError(f"{what}: fitted at {rate:g} frames/s, but the tracking runs at {float(fps):g} "
+                     f"({option}); refit it at {float(fps):g} (kinetrack fit --fps {float(fps):g}) or track at "
+                     f"{rate:g} frames/s")
 
 
 def checked_inflation(value) -> float:

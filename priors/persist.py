@@ -16,13 +16,17 @@ __all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior", "pack", "un
 
 
 def save_arrays(path: str | Path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
-    """Write ``arrays`` and ``metadata`` (as the JSON string ``metadata``) to ``path``."""
+    """Write ``arrays`` and ``metadata`` (as the JSON string ``metadata``) to ``path``,
+    atomically: a full disk or a killed process leaves any earlier file at ``path`` as it
+    was (:func:`tracker.io.atomic.atomic_write`)."""
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"{path}: a model file must end in .npz")
     if not path.parent.exists():
         raise FileNotFoundError(f"{path.parent}: no such directory")
-    with open(path, "wb") as f:
+    from tracker.io.atomic import atomic_write
+
+    with atomic_write(path, "wb") as f:      # a failed write leaves the old model whole
         np.savez(f, metadata=np.array(json.dumps(metadata)), **arrays)
     return path
 
@@ -45,7 +49,26 @@ def read_metadata(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise ValueError(f"{path}: corrupt metadata record ({exc})") from exc
     if not isinstance(meta, dict) or "kind" not in meta or "format_version" not in meta:
         raise ValueError(f"{path}: metadata lacks 'kind' or 'format_version'")
+    _check_arrays(path, arrays)
+    fps = meta.get("fps")
+    if fps is not None and not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
+        raise ValueError(f"{path}: corrupt model (frame rate {fps!r})")
     return meta, arrays
+
+
+def _check_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Refuse a model whose numbers cannot be a fitted prior's: a non-finite entry in any
+    array, or mixture ``weights`` (any array whose name ends in ``weights``) that are
+    negative, all zero or do not sum to 1."""
+    for name, a in arrays.items():
+        if a.dtype.kind in "fc" and not np.all(np.isfinite(a)):
+            raise ValueError(f"{path}: corrupt model: array '{name}' holds NaN or infinite values")
+        if name.split("/")[-1].endswith("weights") and a.dtype.kind in "fiu" and a.size:
+            w = a.astype(float)
+            total = w.sum(axis=-1)
+            if np.any(w < 0) or not np.allclose(total, 1.0, rtol=0, atol=1e-6):
+                raise ValueError(f"{path}: corrupt model: mixture weights '{name}' are negative or do not "
+                                 f"sum to 1 (sum {np.round(np.ravel(total)[:3], 6).tolist()})")
 
 
 def load_arrays(path, kind: str, version: int, bones: Sequence[str] | None = None):

@@ -80,7 +80,12 @@ def test_track_writes_json_and_rrd(tmp_path, sequence, capsys):
     (["--moves", "-1"], "--moves"),
     (["--prior", "local+moment"], "+momentum"),
     (["--prior", "local+momentum", "--momentum-reset", "1.5"], "--momentum-reset"),
-    (["--prior", "factored", "--tail", "1"], "--tail must be in [0, 1)"),
+    (["--prior", "factored", "--tail", "1"], "argument --tail: must be in [0, 1), got 1"),
+    (["--seed", "-1"], "argument --seed: must be at least 0, got -1"),
+    (["--frames", "-3"], "argument --frames: must be at least 2, got -3"),
+    (["--particles", "10000000000"], "--particles 10000000000: tracking needs about"),
+    (["--fps", "nan"], "argument --fps: must be a finite number"),
+    (["--dropout", "1"], "argument --dropout: must be in [0, 1)"),
     (["--prior", "local", "--tail", "0.1"], "only the products of mixtures"),
 ])
 def test_track_refuses_bad_arguments_before_work(sequence, args, message, capsys):
@@ -365,7 +370,7 @@ def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path):
+def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, capsys):
     out = tmp_path / "cmp"
     assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "local", "--particles", "20",
                  "--scenarios", "multiview,twoview", "--seeds", "1", "--frames", "10", "--max-test", "1",
@@ -376,7 +381,6 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path):
     assert all(r["particles"] == 0 for r in res["runs"] if r.get("baseline"))
     md = (out / "results.md").read_text()
     assert "| ransac+rts | - |" in md and "| local | 20 |" in md
-    with pytest.raises(SystemExit) as stop:       # argparse names the option and the choices
-        main(["compare", "--train", "synth_00", "--test", "synth_02", "--baselines", "kalman",
-              "--out", str(tmp_path / "bad")])
-    assert stop.value.code == 2
+    assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--baselines", "kalman",
+                 "--out", str(tmp_path / "bad")]) == 2          # argparse names the option and the choices
+    assert "argument --baselines: unknown baseline(s) ['kalman']" in capsys.readouterr().err

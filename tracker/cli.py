@@ -19,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+from tracker.argtypes import integer, integers, real, reals
 from tracker.body import limb_groups
 from tracker.filter import PROPOSALS
 from tracker.paths import check_writable
@@ -134,9 +135,11 @@ def cmd_loglik(args) -> int:
     if info["dropped_train"] or info["dropped_test"]:
         print(f"\nimplausible steps dropped: {info['dropped_train']} train, {info['dropped_test']} test")
     if json_out:
-        json_out.write_text(json.dumps({"rows": [r.as_dict() for r in rows], **info,
-                                        "train": args.train, "test": args.test, "fps": args.fps},
-                                       indent=2))
+        from tracker.io.atomic import atomic_write_text
+        from tracker.runstore import dumps_json
+
+        atomic_write_text(json_out, dumps_json({"rows": [r.as_dict() for r in rows], **info,
+                                                "train": args.train, "test": args.test, "fps": args.fps}) + "\n")
         print(f"wrote {json_out}")
     return 0
 
@@ -296,8 +299,6 @@ def _track_inputs(args):
     rig = CameraRig.load(args.rig, translation_scale=args.rig_scale)
     keypoints = load_detections(args.keypoints, camera_names=rig.names)
     if args.frames is not None:
-        if args.frames < 2:
-            raise ValueError(f"--frames: a track needs at least 2 frames, got {args.frames}")
         conf = keypoints.confidence
         keypoints = type(keypoints)(keypoints.uv[:, :args.frames], keypoints.visible[:, :args.frames],
                                     None if conf is None else conf[:, :args.frames],
@@ -336,8 +337,6 @@ def cmd_track(args) -> int:
     from tracker.pipeline import track_detections
     from tracker.tracking import fit_root_model, run_summary, track_prepared
 
-    if args.particles < 1:
-        raise ValueError(f"--particles must be at least 1, got {args.particles}")
     _check_tail(args, [args.prior])
     real = bool(args.keypoints or args.rig)
     if real and args.sequence:
@@ -356,6 +355,10 @@ def cmd_track(args) -> int:
     rig = keypoints = None
     if real:
         rig, keypoints = _track_inputs(args)
+    from tracker.resources import check_memory
+
+    check_memory(args.particles, len(rig) if real else args.cameras, "--particles",
+                 n_frames=keypoints.n_frames if real else (args.frames or 0), keep_history=args.smooth == "particles")
     if not args.oracle_root and (len(rig) if real else args.cameras) < 2:
         raise ValueError("one camera: tracking one camera's detections alone is not built yet (the skeleton "
                          "and first pose come from two views or more); add --oracle-root for the prior-only "
@@ -374,9 +377,11 @@ def cmd_track(args) -> int:
             raise ValueError("no training recordings left (all belong to the tracked subject)")
         train = _prepared(seqs, args.fps)
     if model_file:
+        from priors.base import check_frame_rate
         from priors.persist import load_prior
 
         prior = load_prior(args.prior, bones=body.BONES)
+        check_frame_rate(prior, args.fps, f"--prior {args.prior}", "--fps")
     else:
         prior = _fit_named_prior(args.prior, train, args)
     _inflate([prior], args)
@@ -440,10 +445,32 @@ def cmd_track(args) -> int:
     if outputs["rrd"]:
         print(f"wrote {outputs['rrd']}")
     if outputs["json"]:
-        outputs["json"].write_text(json.dumps({"sequence": args.sequence, "keypoints": args.keypoints,
-                                               "prior": args.prior, "particles": args.particles,
-                                               "seed": args.seed, **summary}, indent=2))
+        from tracker.io.atomic import atomic_write_text
+        from tracker.runstore import dumps_json
+
+        atomic_write_text(outputs["json"], dumps_json({"sequence": args.sequence, "keypoints": args.keypoints,
+                                                       "prior": args.prior, "particles": args.particles,
+                                                       "seed": args.seed, **summary}) + "\n")
         print(f"wrote {outputs['json']}")
+    return _lost_track_status(summary)
+
+
+#: A track whose frames are more than this fraction degenerate (no particle explained the
+#: detections at all) is reported as failed: exit status 1, after its outputs are written.
+DEGENERATE_FAILURE = 0.5
+
+
+def _lost_track_status(summary: dict) -> int:
+    """0, or 1 with one line on stderr when most frames of a track were degenerate (a
+    wrong rig, detections of another person or another scale): the numbers written are
+    then not a track of the person, and a script must not take them for one."""
+    bad, frames = summary["degenerate_frames"], summary["frames"]
+    if bad > DEGENERATE_FAILURE * frames:
+        _err(f"{bad} of {frames} frames were degenerate (no particle explained the detections): the track "
+             "failed; check that the rig and the detections belong together (camera names, units: --rig-scale)")
+        return 1
+    if bad:
+        _info(f"warning: {bad} of {frames} frames were degenerate")
     return 0
 
 
@@ -456,8 +483,6 @@ def cmd_simulate(args) -> int:
 
     if args.scenario not in SCENARIOS:
         raise ValueError(f"--scenario: unknown scenario {args.scenario!r}; choose from {sorted(SCENARIOS)}")
-    if args.seed < 0:
-        raise ValueError(f"--seed must be at least 0, got {args.seed}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {args.out}: exists and is not a folder")
@@ -577,15 +602,13 @@ def cmd_compare(args) -> int:
         if SCENARIOS[sc].cameras < 2 and not args.oracle_root:
             raise ValueError(f"--scenarios {sc}: tracking one camera's detections alone is not built yet "
                              "(the first pose needs two views); add --oracle-root for the prior-only ablation")
-    if any(n < 1 for n in args.particles):
-        raise ValueError(f"--particles: counts must be >= 1, got {args.particles}")
-    if args.seeds < 1:
-        raise ValueError("--seeds must be at least 1")
-    if args.first_seed < 0:
-        raise ValueError(f"--first-seed must be at least 0, got {args.first_seed}")
     overlap = set(args.train) & set(args.test)
     if overlap:
         raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")
+    from tracker.resources import check_memory
+
+    check_memory(max(args.particles), max(SCENARIOS[sc].cameras for sc in args.scenarios), "--particles",
+                 n_frames=args.frames, keep_history=args.smooth == "particles", copies=args.jobs)
     validate = list(args.validate or [])
     grid = args.tune_inflation
     if (grid is None) != (not validate):
@@ -598,12 +621,6 @@ def cmd_compare(args) -> int:
         if not grid:
             raise ValueError("--tune-inflation: give at least one value")
         grid = [checked_inflation(f) for f in grid]
-        if args.tune_particles < 1:
-            raise ValueError(f"--tune-particles must be at least 1, got {args.tune_particles}")
-        if args.max_validate is not None and args.max_validate < 1:
-            raise ValueError(f"--max-validate must be at least 1, got {args.max_validate}")
-        if args.tune_seeds < 1:
-            raise ValueError(f"--tune-seeds must be at least 1, got {args.tune_seeds}")
         clash = set(validate) & (set(args.train) | set(args.test))
         if clash:
             raise ValueError(f"--validate subjects {sorted(clash)} are also in --train or --test")
@@ -769,23 +786,26 @@ def build_parser() -> argparse.ArgumentParser:
     dsub = data.add_subparsers(dest="data_command", required=True)
     info = dsub.add_parser("info", help="frames, fps, duration, subject, bone lengths")
     info.add_argument("paths", nargs="+")
-    info.add_argument("--fps", type=float, default=None, help="frame rate of AMC files without an index")
+    info.add_argument("--fps", type=real(0, lo_open=True), default=None, help="frame rate of AMC files without an index")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=cmd_data_info)
     conv = dsub.add_parser("convert", help="convert a recording to .npz or .bvh")
     conv.add_argument("input")
     conv.add_argument("output")
-    conv.add_argument("--fps", type=float, default=None)
+    conv.add_argument("--fps", type=real(0, lo_open=True), default=None,
+                      help="frame rate of an AMC without an index")
     conv.set_defaults(func=cmd_data_convert)
 
     def common_fit(q):
         q.add_argument("--data", default=None, help="corpus folder (default: built-in procedural motions)")
-        q.add_argument("--fps", type=float, default=30.0, help="working frame rate (default 30)")
-        q.add_argument("--subsample", type=float, default=1.0, help="fraction of pairs the GFMM is fitted on")
-        q.add_argument("--max-components", type=int, default=None)
+        q.add_argument("--fps", type=real(0, lo_open=True), default=30.0, help="working frame rate (default 30)")
+        q.add_argument("--subsample", type=real(0, 1, lo_open=True), default=1.0, help="fraction of pairs the GFMM is fitted on")
+        q.add_argument("--max-components", type=integer(1), default=None,
+                       help="components the GFMM's minimum-message-length search starts from (default: the "
+                            "prior's own)")
         q.add_argument("--covariance", choices=["block", "full", "diag"], default="block")
-        q.add_argument("--seed", type=int, default=0)
-        q.add_argument("--reg-covar", type=float, default=None,
+        q.add_argument("--seed", type=integer(0), default=0, help="seed of the fits and the tracking (default 0)")
+        q.add_argument("--reg-covar", type=real(0, lo_open=True), default=None,
                        help="GFMM covariance floor (default: 1e-2 for fit/loglik, the best held-out "
                             "density; 1e-6 for track/compare/demo, the best tracking)")
 
@@ -812,18 +832,18 @@ def build_parser() -> argparse.ArgumentParser:
     ll.set_defaults(func=cmd_loglik)
 
     def common_track(q):
-        q.add_argument("--anneal", type=int, default=0, help="annealing layers per frame")
+        q.add_argument("--anneal", type=integer(0), default=0, help="annealing layers per frame")
         q.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap",
                        help="bootstrap: weight whole bodies; partitioned: weight and resample each "
                             "bone by its own keypoints, outward from the torso")
-        q.add_argument("--moves", type=int, default=0,
+        q.add_argument("--moves", type=integer(0), default=0,
                        help="Metropolis-Hastings sweeps over the bones per frame after resampling "
                             "(resample-move: particles spread over the posterior; see "
                             "tracker.filter.ParticleFilter._move); default 0")
-        q.add_argument("--inflation", type=float, default=None,
+        q.add_argument("--inflation", type=real(0, lo_open=True), default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
-        q.add_argument("--tail", type=float, default=None,
+        q.add_argument("--tail", type=real(0, 1, hi_open=True), default=None,
                        help="weight in [0, 1) of a wide component (16 times the variance) in every "
                             "factor of the products of mixtures (factored, limbs, sklearn, "
                             "sklearn-limbs, also with +momentum): lost limbs come back "
@@ -852,28 +872,28 @@ def build_parser() -> argparse.ArgumentParser:
                          "fit now; NAME+momentum fits the second-order prior on NAME (priors.momentum)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
-    tr.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
-    tr.add_argument("--particles", type=int, default=500, help="particles (default 500)")
-    tr.add_argument("--cameras", type=int, default=4, help="simulated cameras (default 4)")
-    tr.add_argument("--noise-px", type=float, default=5.0, help="detector noise, mean pixels (default 5)")
-    tr.add_argument("--dropout", type=float, default=0.1, help="simulated missed detections (default 0.1)")
-    tr.add_argument("--outlier-rate", type=float, default=0.05,
+    tr.add_argument("--seq-fps", type=real(0, lo_open=True), default=None, help="frame rate of an AMC without an index")
+    tr.add_argument("--particles", type=integer(1), default=500, help="particles (default 500)")
+    tr.add_argument("--cameras", type=integer(1, 64), default=4, help="simulated cameras (default 4)")
+    tr.add_argument("--noise-px", type=real(0, 1000, lo_open=True), default=5.0, help="detector noise, mean pixels (default 5)")
+    tr.add_argument("--dropout", type=real(0, 1, hi_open=True), default=0.1, help="simulated missed detections (default 0.1)")
+    tr.add_argument("--outlier-rate", type=real(0, 1, hi_open=True), default=0.05,
                     help="detections that are wrong (simulated, and the likelihood's; default 0.05)")
-    tr.add_argument("--swap-rate", type=float, default=0.0, help="simulated left-right swaps (default 0)")
-    tr.add_argument("--frames", type=int, default=None, help="track only the first N frames")
+    tr.add_argument("--swap-rate", type=real(0, 1), default=0.0, help="simulated left-right swaps (default 0)")
+    tr.add_argument("--frames", type=integer(2), default=None, help="track only the first N frames")
     tr.add_argument("--keypoints", default=None,
                     help="detections: a folder with one COCO JSON or OpenPose folder per camera (named as the "
                          "rig's cameras), one COCO file, or a Keypoints2D .npz")
     tr.add_argument("--rig", default=None, help="the cameras of --keypoints: .json, .toml (Anipose, "
                                                 "Pose2Sim), .yaml/.yml/.xml (OpenCV)")
-    tr.add_argument("--rig-scale", type=float, default=1.0,
+    tr.add_argument("--rig-scale", type=real(0, lo_open=True), default=1.0,
                     help="metres per translation unit of a TOML or OpenCV rig (0.001 for an Anipose rig in mm)")
     tr.add_argument("--truth", default=None, help="a recording in the rig's frame that scores --keypoints' track")
     tr.add_argument("--estimates", default=None, help="write per-frame joints, spread, root, ESS (.npz or .csv)")
     tr.add_argument("--bvh", default=None, help="write the track as BVH (opens in Blender)")
     tr.add_argument("--trc", default=None, help="write the track as OpenSim TRC")
     tr.add_argument("--rrd", default=None, help="write a Rerun recording")
-    tr.add_argument("--log-particles", type=int, default=100, help="particles drawn per frame in --rrd")
+    tr.add_argument("--log-particles", type=integer(0), default=100, help="particles drawn per frame in --rrd")
     tr.add_argument("--json", default=None, help="write the run's summary as JSON")
     tr.set_defaults(func=cmd_track)
 
@@ -881,10 +901,10 @@ def build_parser() -> argparse.ArgumentParser:
                                           "JSON per camera, rig.json, rig.toml and truth.npz")
     sim.add_argument("sequence", help="a recording (.amc, .bvh, .cdf, .npz)")
     sim.add_argument("--scenario", default="multiview", help="multiview, occluded, twoview or monocular")
-    sim.add_argument("--seed", type=int, default=0, help="the detections' seed (as in track and compare)")
-    sim.add_argument("--frames", type=int, default=None, help="the first N frames (default all)")
-    sim.add_argument("--fps", type=float, default=30.0, help="frame rate of the detections (default 30)")
-    sim.add_argument("--seq-fps", type=float, default=None, help="frame rate of an AMC without an index")
+    sim.add_argument("--seed", type=integer(0), default=0, help="the detections' seed (as in track and compare)")
+    sim.add_argument("--frames", type=integer(2), default=None, help="the first N frames (default all)")
+    sim.add_argument("--fps", type=real(0, lo_open=True), default=30.0, help="frame rate of the detections (default 30)")
+    sim.add_argument("--seq-fps", type=real(0, lo_open=True), default=None, help="frame rate of an AMC without an index")
     sim.add_argument("--out", required=True, help="folder to write into")
     sim.set_defaults(func=cmd_simulate)
 
@@ -894,30 +914,30 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--train", nargs="+", required=True)
     cmp_.add_argument("--test", nargs="+", required=True)
     cmp_.add_argument("--priors", type=_csv(str), default=["diffusion", "local", "gfmm"])
-    cmp_.add_argument("--particles", type=_csv(int), default=[50, 100, 200, 500, 1000])
+    cmp_.add_argument("--particles", type=integers(1), default=[50, 100, 200, 500, 1000])
     cmp_.add_argument("--scenarios", type=_csv(str), default=["multiview", "occluded", "twoview"],
                       help="multiview, occluded, twoview, monocular (monocular: with --oracle-root only)")
-    cmp_.add_argument("--seeds", type=int, default=3, help="tracking seeds per setting (default 3)")
+    cmp_.add_argument("--seeds", type=integer(1), default=3, help="tracking seeds per setting (default 3)")
     cmp_.add_argument("--baselines", type=_baselines, default=[],
                       help="'triangulation' (RANSAC, +Kalman, +RTS, +Savitzky-Golay) or a comma list of "
                            "ransac, ransac+kalman, ransac+rts, ransac+savgol: rows beside the priors, on the "
                            "same detections")
-    cmp_.add_argument("--first-seed", type=int, default=0,
+    cmp_.add_argument("--first-seed", type=integer(0), default=0,
                       help="tracking seeds are FIRST_SEED ... FIRST_SEED + SEEDS - 1 (default 0): "
                            "more seeds for a finished comparison without repeating its runs")
-    cmp_.add_argument("--frames", type=int, default=150, help="frames tracked per test recording")
-    cmp_.add_argument("--max-test", type=int, default=None,
+    cmp_.add_argument("--frames", type=integer(2), default=150, help="frames tracked per test recording")
+    cmp_.add_argument("--max-test", type=integer(1), default=None,
                       help="at most this many recordings of each test (and, by default, validation) subject")
-    cmp_.add_argument("--max-validate", type=int, default=None,
+    cmp_.add_argument("--max-validate", type=integer(1), default=None,
                       help="at most this many recordings of each validation subject (default: --max-test)")
-    cmp_.add_argument("--jobs", type=int, default=1)
+    cmp_.add_argument("--jobs", type=integer(1), default=1, help="runs at once, one process each (default 1)")
     cmp_.add_argument("--validate", nargs="+", default=None,
                       help="subjects (in neither --train nor --test) to choose each prior's inflation on")
-    cmp_.add_argument("--tune-inflation", type=_csv(float), default=None,
+    cmp_.add_argument("--tune-inflation", type=reals(0, lo_open=True), default=None,
                       help="inflation values to choose from per prior and scenario, e.g. 1,2,4,8")
-    cmp_.add_argument("--tune-particles", type=int, default=200,
+    cmp_.add_argument("--tune-particles", type=integer(1), default=200,
                       help="particles of the validation runs (default 200)")
-    cmp_.add_argument("--tune-seeds", type=int, default=1,
+    cmp_.add_argument("--tune-seeds", type=integer(1), default=1,
                       help="seeds of the validation runs, their errors averaged (default 1)")
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
@@ -930,14 +950,15 @@ def build_parser() -> argparse.ArgumentParser:
     common_fit(demo)
     demo.add_argument("--out", default="kinetrack-demo")
     demo.add_argument("--test-subject", default=None)
-    demo.add_argument("--particles", type=_csv(int), default=[50, 200, 500])
-    demo.add_argument("--frames", type=int, default=150)
-    demo.add_argument("--anneal", type=int, default=0)
+    demo.add_argument("--particles", type=integers(1), default=[50, 200, 500],
+                      help="particle counts of the comparison (default 50,200,500)")
+    demo.add_argument("--frames", type=integer(2), default=150, help="frames tracked (default 150)")
+    demo.add_argument("--anneal", type=integer(0), default=0, help="annealing layers per frame (default 0)")
     demo.add_argument("--proposal", choices=list(PROPOSALS), default="bootstrap",
                       help="bootstrap or partitioned (see kinetrack track --help)")
-    demo.add_argument("--inflation", type=float, default=None,
+    demo.add_argument("--inflation", type=real(0, lo_open=True), default=None,
                       help="variance multiplier of every prior's velocity distribution (default 1)")
-    demo.add_argument("--moves", type=int, default=0,
+    demo.add_argument("--moves", type=integer(0), default=0,
                       help="Metropolis-Hastings sweeps per frame (see kinetrack track --help)")
     demo.set_defaults(func=cmd_demo)
 
@@ -946,7 +967,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:               # --help, or a bad option (argparse printed why)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
         if getattr(args, "inflation", None) is not None:
             from priors.base import checked_inflation
@@ -954,16 +978,15 @@ def main(argv=None) -> int:
             checked_inflation(args.inflation)          # before any work
         if getattr(args, "momentum_reset", None) is not None:
             args.momentum_reset = _reset(args.momentum_reset)          # before any work
-        if getattr(args, "moves", 0) < 0:
-            raise ValueError(f"--moves must be >= 0, got {args.moves}")
-        if getattr(args, "anneal", 0) < 0:
-            raise ValueError(f"--anneal must be >= 0, got {args.anneal}")
         if getattr(args, "proposal", None) == "partitioned" and getattr(args, "anneal", 0) > 0:
             raise ValueError("--proposal partitioned does not combine with --anneal")
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, ImportError) as exc:
         _err(str(exc))
         return 2
+    except OSError as exc:        # a write that failed after the checks (a disk filled meanwhile)
+        _err(str(exc))            # the writers name their file (tracker.io.atomic)
+        return 1
     except KeyboardInterrupt:
         _err("interrupted")
         return 130

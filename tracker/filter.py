@@ -260,6 +260,9 @@ class ParticleFilter:
     ) -> None:
         if int(n_particles) < 1:
             raise ValueError(f"n_particles must be at least 1, got {n_particles}")
+        from tracker.resources import check_memory
+
+        check_memory(n_particles, len(getattr(likelihood, "rig", None) or ()) or 4)
         if resampling not in resampling_schemes():
             raise ValueError(f"unknown resampling scheme {resampling!r}; "
                              f"choose from {sorted(resampling_schemes())}")

@@ -163,6 +163,9 @@ def track_detections(
         raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
     if smooth not in SMOOTHERS:
         raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
+    from priors.base import check_frame_rate
+
+    check_frame_rate(prior, fps)
     root_model = default_root_model() if root_model is None else root_model
     if lengths is None or init is None:
         if len(rig) < 2:
