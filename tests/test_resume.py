@@ -125,6 +125,10 @@ def test_store_round_trip_and_unreadable_runs(tmp_path):
     path = next(p for p in (tmp_path / "runs").glob("*.json") if p.name != "context.json")
     path.write_text('{"key": ')                      # a torn file counts as not run
     assert again.get(key) is None
+    leftover = tmp_path / "runs" / f".{path.name}.x1y2.tmp"      # a write killed before its rename
+    leftover.write_text("{")
+    RunStore.open(tmp_path, {"frames": 12})
+    assert not leftover.exists() and path.exists()
     with pytest.raises(ValueError, match="other settings"):
         RunStore.open(tmp_path, {"frames": 13})
 

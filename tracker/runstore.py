@@ -16,8 +16,10 @@ moment the run ends, under a name that is the hash of its settings.  So:
 
 The shared settings, the *context*, are saved once in ``OUT/runs/context.json``; a run's
 own settings (its *key*: prior, recording, scenario, particles, seed, inflation, and
-what it was for) name its file.  A file that cannot be read (a run killed while its
-file was being replaced leaves none: the rename is atomic) is treated as not run.
+what it was for) name its file.  A file that cannot be read is treated as not run (a
+process killed while writing one leaves only a hidden temporary file, never a torn run:
+the rename is atomic; :meth:`RunStore.open` removes such leftovers, so one folder takes
+one comparison at a time).
 """
 from __future__ import annotations
 
@@ -87,6 +89,8 @@ class RunStore:
         folder = out_dir / "runs"
         store = cls(folder, context)
         ctx_file = folder / CONTEXT_FILE
+        for tmp in folder.glob(".*.tmp"):     # left by a process killed mid-write (never a run)
+            tmp.unlink(missing_ok=True)
         if ctx_file.is_file():
             try:
                 saved = json.loads(ctx_file.read_text(encoding="utf-8"))
