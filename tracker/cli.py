@@ -497,7 +497,7 @@ def cmd_simulate(args) -> int:
 #: Options of ``compare`` that only choose which runs to make (the cells of the grid, the
 #: schedule, the output): every other option is a setting all runs share, and a
 #: comparison resumes in an ``--out`` only when those are the same (tracker.runstore).
-GRID_OPTIONS = frozenset({"command", "func", "out", "jobs", "priors", "particles", "scenarios", "seeds",
+GRID_OPTIONS = frozenset({"command", "func", "out", "jobs", "scheduler", "priors", "particles", "scenarios", "seeds",
                           "first_seed", "test", "max_test", "validate", "max_validate", "tune_inflation",
                           "tune_particles", "tune_seeds", "baselines"})
 
@@ -512,7 +512,7 @@ def _open_store(args, out_dir: Path):
 
 
 def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation: dict | None = None,
-                    extra=(), store=None) -> dict:
+                    extra=(), store=None, client=None) -> dict:
     """Run the grid, saving the tables after every run; ``extra`` rows (the baselines)
     come first.  Interrupted, it writes the finished runs as partial results (cells
     marked) and re-raises: ``main`` exits 130, and with a ``store`` the same command
@@ -525,25 +525,40 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
     total = int(sum(expected.values()))
     bar = _progress_bar("tracking")
 
+    failed: list[dict] = []
+
     def on_result(row, done, n_runs):
         rows.append(row)
         bar(done, n_runs)
-        write_outputs(rows, out_dir, config, expected, partial=len(rows) < total)
+        write_outputs(rows, out_dir, config, expected, partial=len(rows) < total, failed=failed)
 
     try:
         run_grid(priors, tests, args.scenarios, args.particles, args.seeds, oracle_root=args.oracle_root,
                  root_model=config.get("_root_model"), max_frames=args.frames, anneal_layers=args.anneal,
                  proposal=args.proposal, jobs=args.jobs, on_result=on_result, inflation=inflation,
-                 moves=args.moves, first_seed=args.first_seed, smooth=args.smooth, store=store)
+                 moves=args.moves, first_seed=args.first_seed, smooth=args.smooth, store=store,
+                 client=client, failed=failed)
     except KeyboardInterrupt:
         config.pop("_root_model", None)
-        write_outputs(rows, out_dir, config, expected, partial=True)
+        write_outputs(rows, out_dir, config, expected, partial=True, failed=failed)
         resume = " (the same command resumes it)" if store is not None else ""
         _info(f"interrupted: {len(rows)} of {total} rows finished, written to {out_dir / 'results.json'} "
               f"as partial results{resume}")
         raise
     config.pop("_root_model", None)
-    return write_outputs(rows, out_dir, config, expected)
+    summary = write_outputs(rows, out_dir, config, expected, failed=failed)
+    for f in failed:
+        k = f["key"]
+        _err(f"run failed: {k['prior']}, {k['sequence']}, {k['scenario']}, {k['particles']} particles, seed "
+             f"{k['seed']}: {f['reason']}")
+    if failed:
+        raise RunsFailed(f"{len(failed)} runs failed and are missing from the results (marked partial); "
+                         "the same command runs them again")
+    return summary
+
+
+class RunsFailed(RuntimeError):
+    """Some runs of a comparison were lost with their workers twice (exit status 1)."""
 
 
 def _first_per_subject(prepared, limit):
@@ -559,7 +574,7 @@ def _first_per_subject(prepared, limit):
     return kept
 
 
-def _tune(priors, validation, grid, args, config, store=None) -> dict:
+def _tune(priors, validation, grid, args, config, store=None, client=None) -> dict:
     """Choose each prior's inflation per scenario on the validation recordings; record the
     choice and the validation errors in ``config``."""
     from tracker.tracking import tune_inflation
@@ -577,7 +592,8 @@ def _tune(priors, validation, grid, args, config, store=None) -> dict:
     chosen, errors = tune_inflation(priors, validation, args.scenarios, grid, args.tune_particles,
                                   seeds=args.tune_seeds, oracle_root=args.oracle_root, root_model=config.get("_root_model"),
                                   max_frames=args.frames, anneal_layers=args.anneal, proposal=args.proposal,
-                                  moves=args.moves, jobs=args.jobs, on_result=tick, store=store)
+                                  moves=args.moves, jobs=args.jobs, on_result=tick, store=store,
+                                  client=client)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in args.scenarios} for k in priors}
     config["validation"] = {
         "recordings": [v.name for v in validation], "particles": args.tune_particles,
@@ -591,8 +607,10 @@ def _tune(priors, validation, grid, args, config, store=None) -> dict:
 
 
 def cmd_compare(args) -> int:
-    from tracker.tracking import SCENARIOS, fit_root_model, markdown_table
+    from tracker.schedulers import check_scheduler, open_scheduler
+    from tracker.tracking import SCENARIOS
 
+    check_scheduler(args.scheduler)
     for k in args.priors:
         _check_prior_name(k, "--priors")
     _check_tail(args, args.priors)
@@ -632,6 +650,16 @@ def cmd_compare(args) -> int:
     store = _open_store(args, out_dir)
     if len(store):
         _info(f"resuming in {out_dir}: {len(store)} finished runs there are kept, not run again")
+    with open_scheduler(args.scheduler, args.jobs) as client:
+        if client is not None:
+            _info(f"runs on Dask: {args.scheduler} ({len(client.scheduler_info()['workers'])} workers)")
+        return _compare(args, out_dir, validate, grid, store, client)
+
+
+def _compare(args, out_dir: Path, validate, grid, store, client) -> int:
+    """The work of :func:`cmd_compare`, its settings checked."""
+    from tracker.tracking import SCENARIOS, fit_root_model, markdown_table
+
     seqs = load_recordings(args.data, list(args.train) + list(args.test) + validate, args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
     tests = _first_per_subject(_prepared([s for s in seqs if s.subject in set(args.test)], args.fps),
@@ -654,7 +682,7 @@ def cmd_compare(args) -> int:
         config["_root_model"] = fit_root_model(train)
     chosen = None
     if grid is not None:
-        chosen = _tune(priors, validation, grid, args, config, store)
+        chosen = _tune(priors, validation, grid, args, config, store, client)
     baseline_rows = []
     if args.baselines:
         from tracker.tracking import run_baselines
@@ -662,7 +690,7 @@ def cmd_compare(args) -> int:
         baseline_rows = run_baselines(tests, args.scenarios, args.seeds, args.baselines, args.frames,
                                       args.first_seed)
     summary = _run_comparison(priors, tests, args, out_dir, config, inflation=chosen, extra=baseline_rows,
-                              store=store)
+                              store=store, client=client)
     print(markdown_table(summary))
     print(f"wrote {out_dir / 'results.json'}, {out_dir / 'results.md'}, {out_dir / 'mpjpe_vs_particles.png'}")
     return 0
@@ -930,7 +958,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="at most this many recordings of each test (and, by default, validation) subject")
     cmp_.add_argument("--max-validate", type=integer(1), default=None,
                       help="at most this many recordings of each validation subject (default: --max-test)")
-    cmp_.add_argument("--jobs", type=integer(1), default=1, help="runs at once, one process each (default 1)")
+    cmp_.add_argument("--jobs", type=integer(1), default=1,
+                      help="runs at once, one process each (default 1); with --scheduler dask, the workers")
+    cmp_.add_argument("--scheduler", default=None,
+                      help="run the grid on Dask: 'dask' (a LocalCluster of --jobs workers here) or "
+                           "tcp://HOST:PORT (a running cluster's scheduler); needs kinetrack[dask]")
     cmp_.add_argument("--validate", nargs="+", default=None,
                       help="subjects (in neither --train nor --test) to choose each prior's inflation on")
     cmp_.add_argument("--tune-inflation", type=reals(0, lo_open=True), default=None,
@@ -984,6 +1016,9 @@ def main(argv=None) -> int:
     except (ValueError, FileNotFoundError, ImportError) as exc:
         _err(str(exc))
         return 2
+    except RunsFailed as exc:
+        _err(str(exc))
+        return 1
     except OSError as exc:        # a write that failed after the checks (a disk filled meanwhile)
         _err(str(exc))            # the writers name their file (tracker.io.atomic)
         return 1

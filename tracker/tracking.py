@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import copy
 import json
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence as Seq
@@ -275,30 +274,6 @@ def _job(args) -> list[dict]:
     return [row, smoothed]
 
 
-def _one_thread() -> None:
-    """A worker of :func:`run_grid` runs its compiled loops on one thread (the processes
-    already use the cores, and threads of several processes on the same cores wait for
-    each other at every parallel loop), and leaves Ctrl-C to the parent, which stops the
-    workers itself: a terminal's interrupt reaches the whole process group, and each
-    worker would otherwise print its own traceback."""
-    import signal
-
-    import numba
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    numba.set_num_threads(1)
-
-
-def _stop_workers(ex: ProcessPoolExecutor, futures) -> None:
-    """Cancel what has not started and end the workers now (their runs are lost; the
-    finished ones are already saved)."""
-    for f in futures:
-        f.cancel()
-    for proc in list((getattr(ex, "_processes", None) or {}).values()):
-        proc.terminate()
-    ex.shutdown(wait=False, cancel_futures=True)
-
-
 def run_key(purpose: str, kind: str, prep: Prepared, scenario: str, n_particles: int, seed: int,
             inflation: float | None) -> dict:
     """The settings that tell one run of a grid from another (its
@@ -328,6 +303,8 @@ def run_grid(
     smooth: str | None = None,
     store=None,
     purpose: str = "test",
+    client=None,
+    failed: list | None = None,
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed
     (seeds ``first_seed`` to ``first_seed + seeds - 1``: more seeds later without
@@ -343,6 +320,11 @@ def run_grid(
     whose key (:func:`run_key`, with ``purpose``) is in the store is not run again (its
     rows are reported through ``on_result`` first), and every run is saved there as it
     finishes.
+
+    The runs are computed here (``jobs <= 1``), in ``jobs`` worker processes, or on the
+    Dask ``client`` (:mod:`tracker.schedulers`); a run lost with its worker is retried
+    once, and one lost twice is appended to ``failed`` (its key and the reason) instead
+    of stopping the grid.
 
     Returns the rows in the order of the grid (scenario, prior, particles, seed,
     recording), whatever order the runs finished in, so ``jobs`` does not change them.
@@ -389,19 +371,15 @@ def run_grid(
             todo.append(i)
         else:
             finished(i, saved, fresh=False)
-    if jobs <= 1:
-        for i in todo:
-            finished(i, _job(work[i]), fresh=True)
-    else:
-        ex = ProcessPoolExecutor(max_workers=jobs, initializer=_one_thread)
-        futs = {ex.submit(_job, work[i]): i for i in todo}
-        try:
-            for f in as_completed(futs):
-                finished(futs[f], f.result(), fresh=True)
-        except BaseException:
-            _stop_workers(ex, futs)
-            raise
-        ex.shutdown()
+    from tracker.schedulers import run_tasks
+
+    def lost(i: int, reason: str) -> None:
+        if failed is None:
+            raise RuntimeError(f"run {keys[i]}: {reason}")
+        failed.append({"key": keys[i], "reason": reason})
+
+    run_tasks(_job, work, todo, jobs=jobs, client=client, done=lambda i, got: finished(i, got, fresh=True),
+              failed=lost)
     return [row for got in results if got is not None for row in got]
 
 
@@ -614,13 +592,14 @@ def _row_order(row: dict) -> tuple:
 
 
 def write_outputs(rows: Seq[dict], out_dir: Path, config: dict, expected: dict | None = None,
-                  partial: bool = False) -> dict:
+                  partial: bool = False, failed: Seq[dict] = ()) -> dict:
     """``results.json``, ``results.md`` and ``mpjpe_vs_particles.png`` in ``out_dir``,
     each written atomically.
 
     Rows are written in a fixed order (scenario, prior, particles, seed, recording), so
     the same runs give the same file however they were scheduled.  ``partial`` (an
-    interrupted comparison) is recorded in ``results.json`` and heads ``results.md``;
+    interrupted comparison, or one with ``failed`` runs: their keys and reasons, listed
+    in ``results.json``) is recorded in ``results.json`` and heads ``results.md``;
     with ``expected`` (:func:`expected_runs`) every cell says whether it is complete.
     Non-finite figures are written as ``null`` (strict JSON).
     """
@@ -631,14 +610,18 @@ def write_outputs(rows: Seq[dict], out_dir: Path, config: dict, expected: dict |
     rows = sorted(rows, key=_row_order)
     summary = summarise(rows, expected)
     config = {k: v for k, v in config.items() if not k.startswith("_")}    # "_": objects, not settings
-    record = {"config": config, "partial": bool(partial), "runs_done": len(rows)}
+    partial = bool(partial or failed)
+    record = {"config": config, "partial": partial, "runs_done": len(rows)}
+    if failed:
+        record["failed_runs"] = list(failed)
     if expected is not None:
         record["runs_expected"] = int(sum(expected.values()))
     atomic_write_text(out_dir / "results.json", dumps_json({**record, "runs": rows, "summary": summary}) + "\n")
     md = markdown_table(summary) if rows else "(no finished runs)"
     if partial:
-        md = (f"**Partial results: the comparison was interrupted after {len(rows)} of "
-              f"{record.get('runs_expected', '?')} rows; the same command resumes it.**\n\n" + md)
+        why = f"{len(failed)} runs failed" if failed else "the comparison was interrupted"
+        md = (f"**Partial results: {why}, {len(rows)} of {record.get('runs_expected', '?')} rows; "
+              "the same command resumes it.**\n\n" + md)
     atomic_write_text(out_dir / "results.md", md + "\n")
     if rows:
         try:
