@@ -23,45 +23,65 @@ cases are reported by the *valid* mask of :meth:`Camera.project` and their pixel
 
 **World.**  The data are in metres with **Y up** (Acclaim), the ground is ``y = 0``.
 :meth:`CameraRig.default` builds a Human3.6M-like rig around the origin.
+
+**What a camera may be.**  Parameters that no real camera has are refused on construction,
+with the camera's name and the field, since they would make every projection degenerate or
+overflow: non-finite values, a translation beyond :data:`MAX_TRANSLATION_M` (the camera
+centre that far from the world origin; a rig in millimetres read as metres is the usual
+cause), intrinsics or an image side beyond :data:`observations.coco.MAX_PIXELS` pixels,
+focal lengths that are not positive, distortion coefficients beyond
+:data:`MAX_DISTORTION`, and an ``R`` that is not a rotation.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-__all__ = ["Camera", "CameraRig", "NEAR_M"]
+from .coco import MAX_PIXELS, read_json_file
+
+__all__ = ["Camera", "CameraRig", "MAX_DISTORTION", "MAX_TRANSLATION_M", "NEAR_M"]
 
 #: Points closer to the camera plane than this (metres, along the optical axis) have no image.
 NEAR_M = 1e-3
+#: Largest distance (metres) of a camera centre from the world origin, ``|t|``.
+MAX_TRANSLATION_M = 1e4
+#: Largest absolute distortion coefficient.
+MAX_DISTORTION = 1e4
+#: Largest squared normalised radius a projection can meet (89.99994 degrees off axis).
+_FOLD_RANGE = 1e12
 _ROTATION_TOL = 1e-6
 RIG_FORMAT = "kinetrack-camera-rig"
 RIG_VERSION = 1
 
 
 def read_json(path: Path, what: str):
-    """Parse a JSON file; ``FileNotFoundError`` or ``ValueError`` naming the file and line."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} file not found: {path}")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
+    """Parse a UTF-8 JSON file; ``FileNotFoundError`` or ``ValueError`` naming the file
+    (and the line of a syntax error): :func:`observations.coco.read_json_file`."""
+    return read_json_file(path, what)
 
 
 def _as_float_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what}: expected numbers of shape {shape}, got {value!r}") from exc
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: an integer beyond floats
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        raise ValueError(f"{what}: expected numbers of shape {shape}, got {shown}") from exc
     if arr.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: contains NaN or infinite values")
     return arr
+
+
+def _centre_distance(t: np.ndarray) -> float:
+    """``|t|``, the distance of the camera centre from the world origin (metres), without
+    overflowing: beyond :data:`MAX_TRANSLATION_M` the largest component stands for it."""
+    reach = float(np.abs(t).max())
+    return float(np.linalg.norm(t)) if reach <= MAX_TRANSLATION_M else reach
 
 
 def _fold_radius2(dist: np.ndarray) -> float:
@@ -71,7 +91,12 @@ def _fold_radius2(dist: np.ndarray) -> float:
     ``s = r^2``; its smallest positive root (``inf`` if none) bounds the valid region.
     """
     k1, k2, _, _, k3 = dist
-    coeffs = np.trim_zeros(np.array([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0]), "f")
+    coeffs = np.array([7.0 * k3, 5.0 * k2, 3.0 * k1, 1.0])
+    # Leading terms below 1e-9 over the whole range of squared radii that can occur are
+    # dropped: their roots lie beyond it, and a denormal leading coefficient would
+    # overflow the companion matrix of np.roots.
+    while coeffs.size > 1 and abs(coeffs[0]) * _FOLD_RANGE ** (coeffs.size - 1) < 1e-9:
+        coeffs = coeffs[1:]
     if coeffs.size <= 1:
         return np.inf
     roots = np.roots(coeffs)
@@ -200,15 +225,18 @@ class Camera:
     Parameters
     ----------
     K : array_like, shape (3, 3)
-        Intrinsics in pixels, ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with ``fx, fy > 0``.
+        Intrinsics in pixels, ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` with ``fx, fy > 0``;
+        no entry beyond :data:`observations.coco.MAX_PIXELS`.
     R : array_like, shape (3, 3)
         World -> camera rotation (orthonormal, determinant +1, to 1e-6).
     t : array_like, shape (3,)
-        World -> camera translation in metres (``Xc = R X + t``).
+        World -> camera translation in metres (``Xc = R X + t``), ``|t|`` at most
+        :data:`MAX_TRANSLATION_M`.
     dist : array_like, shape (5,), optional
-        OpenCV distortion ``(k1, k2, p1, p2, k3)``; zeros by default.
+        OpenCV distortion ``(k1, k2, p1, p2, k3)``, each at most :data:`MAX_DISTORTION`;
+        zeros by default.
     size : (int, int)
-        Image ``(width, height)`` in pixels.
+        Image ``(width, height)`` in pixels, at most :data:`observations.coco.MAX_PIXELS`.
     name : str, optional
         A label (used in files and logs).
     """
@@ -222,7 +250,13 @@ class Camera:
             )
         if K[0, 0] <= 0.0 or K[1, 1] <= 0.0:
             raise ValueError(f"{label}: K focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+        for key, value in (("fx", K[0, 0]), ("fy", K[1, 1]), ("s", K[0, 1]), ("cx", K[0, 2]), ("cy", K[1, 2])):
+            if abs(value) > MAX_PIXELS:
+                raise ValueError(f"{label}: K: {key} = {value:g} px is beyond {MAX_PIXELS:g} px")
         R = _as_float_array(R, (3, 3), f"{label}: R")
+        big = float(np.abs(R).max())
+        if big > 1.0 + _ROTATION_TOL:  # before R R^T, which could overflow
+            raise ValueError(f"{label}: R is not a rotation (an entry of magnitude {big:.6g})")
         err = float(np.abs(R @ R.T - np.eye(3)).max())
         det = float(np.linalg.det(R))
         if err > _ROTATION_TOL or det <= 0.0:
@@ -230,15 +264,24 @@ class Camera:
                 f"{label}: R is not a rotation (max |R R^T - I| = {err:.3g}, det = {det:.6g})"
             )
         t = _as_float_array(t, (3,), f"{label}: t")
+        reach = _centre_distance(t)
+        if reach > MAX_TRANSLATION_M:
+            raise ValueError(
+                f"{label}: t: the camera is {reach:g} m from the world origin, beyond {MAX_TRANSLATION_M:g} m"
+            )
         dist = np.zeros(5) if dist is None else _as_float_array(dist, (5,), f"{label}: dist")
+        if np.abs(dist).max() > MAX_DISTORTION:
+            raise ValueError(
+                f"{label}: dist: coefficient {dist[np.argmax(np.abs(dist))]:g} is beyond {MAX_DISTORTION:g}"
+            )
         try:
             width, height = (int(s) for s in size)
             if (width, height) != tuple(size):
                 raise ValueError
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{label}: size must be two integers (width, height), got {size!r}") from exc
-        if width <= 0 or height <= 0:
-            raise ValueError(f"{label}: size must be positive, got {size!r}")
+        if not (0 < width <= MAX_PIXELS and 0 < height <= MAX_PIXELS):
+            raise ValueError(f"{label}: size must be positive and at most {MAX_PIXELS:g} pixels, got {size!r}")
         for arr in (K, R, t, dist):
             arr.setflags(write=False)  # a camera is immutable: rigs cache its parameters
         self.K = K

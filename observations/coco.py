@@ -43,8 +43,11 @@ The image (frame) id is the frame number.  When an image holds several people, t
 with the highest ``score`` (``bbox_score``; without one, the highest mean keypoint
 confidence) is kept: the tracker follows one person.  Keypoint confidences are clipped to
 ``[0, 1]`` (``clip_confidence=False`` refuses values outside it instead, naming the file and
-the entry); NaN confidences count as 0, and keypoints with NaN or infinite pixels are not
-seen.  Frame ids must be integers that fit in 64 bits.
+the entry); NaN confidences count as 0, and keypoints with NaN pixels (``null`` or ``NaN``
+in the file) are not seen.  Infinite pixels and pixels beyond :data:`MAX_PIXELS` (either
+sign) are refused, naming the file, the entry and the keypoint, whatever the confidence:
+they come from a damaged file, not from a detector.  Frame ids must be integers that fit in
+64 bits.
 
 **Several cameras in one file.**  Entries (a results item, an annotation, or an
 ``instance_info`` frame) may carry a ``"camera"`` (or ``"camera_name"``) field, a string
@@ -93,6 +96,7 @@ __all__ = [
     "SIGMAS_15",
     "LEFT_RIGHT_PAIRS",
     "MAX_FRAMES",
+    "MAX_PIXELS",
     "coco17_to_joints",
     "coco_results",
     "joints_to_coco17",
@@ -104,6 +108,9 @@ __all__ = [
 #: Largest frame count a reader allocates for a contiguous range of frame ids (one camera's
 #: arrays of 10**6 frames take about 375 MB).
 MAX_FRAMES = 1_000_000
+#: Largest pixel coordinate (either sign) a detection may have: no image is a million
+#: pixels wide, and far larger values overflow the single-precision likelihood.
+MAX_PIXELS = 1e6
 _INT64 = 2**63
 
 COCO17_NAMES: tuple[str, ...] = (
@@ -212,7 +219,18 @@ def read_json_file(path, what: str = "keypoint"):
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from exc
     except (ValueError, RecursionError) as exc:  # e.g. an integer of more than 4300 digits
-        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+        raise ValueError(f"{path}: not valid JSON ({parse_error(exc)})") from exc
+
+
+def parse_error(exc: BaseException) -> str:
+    """A parser's error in a few words, Python's own limits (the digits of an integer, the
+    depth of nesting) said plainly."""
+    if isinstance(exc, RecursionError):
+        return "nested too deeply"
+    text = str(exc)
+    if "integer string conversion" in text:
+        return "an integer of more than 4300 digits"
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def atomic_write_text(path, text: str, *, fsync: bool = True) -> Path:
@@ -244,9 +262,11 @@ def _number_list(value, n: int, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != n:
         got = f"{len(value)} values" if isinstance(value, list) else type(value).__name__
         raise ValueError(f"{where}: expected a list of {n} numbers, got {got}")
+    if not all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in value):
+        raise ValueError(f"{where}: expected numbers")  # not nested lists, strings or booleans
     try:
         arr = np.array([np.nan if v is None else v for v in value], dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: an integer beyond floats
         raise ValueError(f"{where}: expected numbers") from exc
     return arr
 
@@ -336,6 +356,7 @@ def _entries(data, path: Path) -> Iterator[_Entry]:
                 if not isinstance(kp, list) or len(kp) != 17:
                     raise ValueError(f"{iw}.keypoints: expected 17 [x, y] pairs")
                 xy = np.stack([_number_list(p, 2, f"{iw}.keypoints[{j}]") for j, p in enumerate(kp)])
+                _checked_pixels(xy, f"{iw}.keypoints", COCO17_NAMES)
                 if "keypoint_scores" not in inst:
                     raise ValueError(f"{iw}: missing field 'keypoint_scores'")
                 conf = _number_list(inst["keypoint_scores"], 17, f"{iw}.keypoint_scores")
@@ -347,9 +368,21 @@ def _entries(data, path: Path) -> Iterator[_Entry]:
                 raise ValueError(f"{where}: missing field {key!r}")
         frame = _frame_id(item["image_id"], f"{where}.image_id")
         triples = _number_list(item["keypoints"], 51, f"{where}.keypoints").reshape(17, 3)
-        xy, third = triples[:, :2], triples[:, 2]
+        xy, third = _checked_pixels(triples[:, :2], f"{where}.keypoints", COCO17_NAMES), triples[:, 2]
         conf = (third > 0).astype(float) if flags else third
         yield _Entry(frame, xy, conf, _score(item.get("score")), camera, where, f"{where}.keypoints")
+
+
+def _checked_pixels(xy: np.ndarray, where: str, names: Sequence[str]) -> np.ndarray:
+    """``xy (K, 2)`` as it is; infinite pixels or pixels beyond :data:`MAX_PIXELS` refused
+    naming the keypoint (NaN: not seen)."""
+    bad = ~(np.isnan(xy) | (np.abs(xy) <= MAX_PIXELS))
+    if bad.any():
+        k, axis = (int(i[0]) for i in np.nonzero(bad))
+        raise ValueError(
+            f"{where}: {'xy'[axis]} = {xy[k, axis]:g} of keypoint {k} ({names[k]}) is beyond {MAX_PIXELS:g} px"
+        )
+    return xy
 
 
 def _checked_confidence(conf: np.ndarray, where: str, clip: bool, names: Sequence[str]) -> np.ndarray:

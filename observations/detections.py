@@ -23,8 +23,10 @@ the rig's camera count.
 
 **Frames.**  All cameras share one frame axis built from the union of their frame (image)
 ids.  A camera without a detection in a frame is invisible there (not an error), and so is
-a keypoint with NaN or infinite pixels; image bounds are not checked (the caller may).  The
-ids map to frames in one of two ways (``frames=``):
+a keypoint with NaN pixels; infinite pixels and pixels beyond
+:data:`observations.coco.MAX_PIXELS` are refused by the readers, naming the file and the
+field, but image bounds are not checked (the caller may).  The ids map to frames in one of
+two ways (``frames=``):
 
 * ``"contiguous"``: frame ``t`` is id ``first + t``, from the smallest to the largest id,
   so ids without a detection (gaps) are frames where nothing is seen and the frame rate

@@ -35,14 +35,18 @@ with nothing visible gives 0 for every pose (a constant: the weights stay as the
 """
 from __future__ import annotations
 
+import io
 import json
+import struct
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from .camera import CameraRig
-from .coco import LEFT_RIGHT_PAIRS, N_JOINTS, SIGMAS_15, read_coco_json
+from .coco import LEFT_RIGHT_PAIRS, MAX_FRAMES, MAX_PIXELS, N_JOINTS, SIGMAS_15, parse_error, read_coco_json
 
 __all__ = [
     "DEFAULT_SCALE_PX",
@@ -147,11 +151,14 @@ class Keypoints2D:
     ----------
     uv : array_like, shape (C, T, J, 2)
         Pixels; the value of an invisible keypoint is irrelevant (NaN by convention).
+        Keypoints with non-finite pixels are made invisible here (infinite pixels become
+        NaN); pixels beyond :data:`observations.coco.MAX_PIXELS` (either sign, visible or
+        not) are refused.
     visible : array_like of bool, shape (C, T, J)
-        Which keypoints were detected.  Keypoints with non-finite pixels are made
-        invisible here.
+        Which keypoints were detected.
     confidence : array_like, shape (C, T, J), optional
         Detection confidence in [0, 1] (real detections); ``None`` for simulated ones.
+        NaN makes a keypoint invisible; an infinite confidence is refused.
     settings : dict, optional
         JSON-ready description of what made them (noise settings, source files).
     camera_names : sequence of str, optional
@@ -171,9 +178,18 @@ class Keypoints2D:
         outlier=None,
         swapped=None,
     ):
-        uv = np.asarray(uv, dtype=float)
+        uv = _real_array(uv, "uv")
         if uv.ndim != 4 or uv.shape[-1] != 2:
             raise ValueError(f"uv: expected shape (C, T, J, 2), got {uv.shape}")
+        far = np.abs(uv) > MAX_PIXELS
+        far &= np.isfinite(uv)
+        if far.any():
+            c, t, j, a = (int(i[0]) for i in np.nonzero(far))
+            raise ValueError(
+                f"uv: {uv[c, t, j, a]:g} px (camera {c}, frame {t}, joint {j}) is beyond {MAX_PIXELS:g} px"
+            )
+        if np.isinf(uv).any():
+            uv = np.where(np.isinf(uv), np.nan, uv)
         shape = uv.shape[:3]
         visible = np.asarray(visible)
         if visible.shape != shape:
@@ -184,9 +200,12 @@ class Keypoints2D:
         self.visible = visible & np.isfinite(uv).all(axis=-1)
         self.confidence = None
         if confidence is not None:
-            confidence = np.asarray(confidence, dtype=float)
+            confidence = _real_array(confidence, "confidence")
             if confidence.shape != shape:
                 raise ValueError(f"confidence: expected shape {shape}, got {confidence.shape}")
+            if np.isinf(confidence).any():
+                c, t, j = (int(i[0]) for i in np.nonzero(np.isinf(confidence)))
+                raise ValueError(f"confidence: infinite value (camera {c}, frame {t}, joint {j})")
             self.visible &= ~np.isnan(confidence)
             self.confidence = confidence
         for name, arr in (("outlier", outlier), ("swapped", swapped)):
@@ -246,23 +265,33 @@ class Keypoints2D:
 
     @classmethod
     def load(cls, path) -> "Keypoints2D":
-        """Read a file written by :meth:`save`; errors name the file and the array."""
+        """Read a file written by :meth:`save`; errors name the file and the array.
+
+        Besides the checks of the constructor, a file whose ``uv`` holds infinite pixels is
+        refused (:meth:`save` writes NaN for them), and so is a damaged archive (``ValueError``
+        naming the file, never an error of the zip or numpy layers).
+        """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"keypoint file not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{path}: not a keypoint .npz file ({exc})") from exc
+        arrays = _read_npz(path)
         for key in ("uv", "visible"):
             if key not in arrays:
                 raise ValueError(f"{path}: missing array {key!r}")
+        uv = arrays["uv"]
+        if uv.dtype.kind == "f" and np.isinf(uv).any():
+            raise ValueError(f"{path}: array 'uv' holds infinite pixels (NaN marks a missed keypoint)")
         try:
             settings = json.loads(str(arrays["settings"])) if "settings" in arrays else {}
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path}: array 'settings' is not valid JSON ({exc.msg})") from exc
+        except (ValueError, RecursionError) as exc:  # e.g. an integer of more than 4300 digits
+            raise ValueError(f"{path}: array 'settings' is not valid JSON ({parse_error(exc)})") from exc
+        if not isinstance(settings, dict):
+            raise ValueError(f"{path}: array 'settings' is not a JSON object")
         names = arrays.get("camera_names")
+        if names is not None and names.ndim != 1:
+            raise ValueError(f"{path}: array 'camera_names': expected one name per camera, got shape {names.shape}")
         try:
             return cls(
                 arrays["uv"],
@@ -290,9 +319,15 @@ class Keypoints2D:
 
         Layouts, the 17 -> 15 mapping and the choice of person are described in
         :mod:`observations.coco`.  Frame ``t`` of the result is image/frame id
-        ``first_frame + t`` (default: the smallest id in any file); ``n_frames`` defaults
-        to reach the largest id, and detections outside ``[first_frame, first_frame +
-        n_frames)`` are left out.  Frames a camera has no detection for are invisible
+        ``first_frame + t`` (default: the smallest id in any file): the ids are frame
+        numbers, and an id without a detection (a gap) is a frame where nothing is seen.
+        ``n_frames`` defaults to reach the largest id, and detections outside
+        ``[first_frame, first_frame + n_frames)`` are left out.  Since the frames of the
+        gaps are allocated, a default range longer than ``10 * ids + 1000`` frames (``ids``
+        the number of distinct ids) is refused, naming the files holding the first and last
+        id, and so is any range longer than :data:`observations.coco.MAX_FRAMES`: ids 0 and
+        10**12 are an error, not 218 TiB (:func:`observations.detections.load_detections`
+        maps such ids one by one).  Frames a camera has no detection for are invisible
         there.  The files must be in the order of the rig's cameras.
         """
         paths = [Path(p) for p in paths]
@@ -306,6 +341,18 @@ class Keypoints2D:
         count = int(ids.max()) - start + 1 if n_frames is None else int(n_frames)
         if count <= 0:
             raise ValueError(f"n_frames: no frames from first_frame={start} (got {count})")
+        distinct = np.unique(ids).size
+        limit = MAX_FRAMES if n_frames is not None else min(MAX_FRAMES, 10 * distinct + 1000)
+        if count > limit:
+            low, high = (min(ids.tolist()), max(ids.tolist())) if ids.size else (start, start)
+            holders = [p for p, (f, _, _) in zip(paths, per_camera) if f.size and f[0] == low][:1]
+            holders += [p for p, (f, _, _) in zip(paths, per_camera) if f.size and f[-1] == high][:1]
+            named = ", ".join(dict.fromkeys(map(str, holders or paths)))
+            raise ValueError(
+                f"{named}: frames {start} to {start + count - 1} are {count} frames for {distinct} "
+                f"distinct ids, more than {limit}; observations.detections.load_detections maps "
+                "sparse ids one by one"
+            )
         C = len(paths)
         uv = np.full((C, count, N_JOINTS, 2), np.nan)
         conf = np.zeros((C, count, N_JOINTS))
@@ -325,6 +372,51 @@ class Keypoints2D:
         }
         names = camera_names if camera_names is not None else [p.stem for p in paths]
         return cls(uv, visible, conf, settings, names)
+
+
+def _real_array(value, what: str) -> np.ndarray:
+    """``value`` as a float array; non-numeric data (text, complex numbers) refused."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{what}: expected real numbers, got dtype {arr.dtype}")
+    return arr.astype(float, copy=False)
+
+
+#: What a damaged ``.npz`` raises in the zip and numpy layers.
+_NPZ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError, RuntimeError,
+               NotImplementedError, struct.error, OverflowError, SyntaxError, TypeError)
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` (no pickles); a damaged archive is a ``ValueError`` naming the file.
+
+    Every member is decompressed before numpy parses it, and an array whose header claims
+    more data than the member holds is refused before anything is allocated for it.
+    """
+    arrays = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+                with archive.open(info) as member:
+                    data = member.read()
+                buffer = io.BytesIO(data)
+                version = np.lib.format.read_magic(buffer)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(buffer)
+                elif version == (2, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(buffer)
+                else:
+                    raise ValueError(f"array {name!r}: unsupported .npy version {version}")
+                if dtype.hasobject:
+                    raise ValueError(f"array {name!r}: holds Python objects")
+                if int(np.prod(shape, dtype=object)) * dtype.itemsize > len(data) - buffer.tell():
+                    raise ValueError(f"array {name!r}: truncated (its header claims more data than it holds)")
+                buffer.seek(0)
+                arrays[name] = np.lib.format.read_array(buffer, allow_pickle=False)
+    except _NPZ_ERRORS as exc:
+        raise ValueError(f"{path}: not a keypoint .npz file ({exc})") from None
+    return arrays
 
 
 def _swap_permutation(draws: np.ndarray) -> np.ndarray:

@@ -10,7 +10,11 @@ file of a folder must have the same one.  The frame number is the group of digit
 and a number without a file (a gap in the numbering) is a frame with no detection, as is a
 file with an empty ``people`` list.  A missing keypoint is ``x = y = c = 0``: a keypoint is
 seen when its confidence ``c`` is above ``min_confidence`` (default 0) and its pixels are
-finite.
+not NaN; infinite pixels and pixels beyond :data:`observations.coco.MAX_PIXELS` are refused,
+naming the file, the person and the keypoint.  The span of the frame numbers is bounded,
+since the frames of the gaps are allocated: at most ``10 * files + 1000`` frames (and
+``max_frames``), so two files numbered 0 and 10**9 are refused, naming the folder and both
+files, instead of allocating a billion frames.
 
 **Person.**  As the COCO reader does without scores (:mod:`observations.coco`), the person
 with the highest mean keypoint confidence over the ``K`` keypoints is kept (the first on a
@@ -62,6 +66,7 @@ from .coco import (
     MAX_FRAMES,
     N_JOINTS,
     _checked_confidence,
+    _checked_pixels,
     _joint_arrays,
     _number_list,
     atomic_write_text,
@@ -111,6 +116,8 @@ LAYOUTS: dict[str, dict] = {
 _ALIASES = {"BODY_25": "BODY_25", "BODY25": "BODY_25", "COCO_18": "COCO_18", "COCO18": "COCO_18", "COCO": "COCO_18"}
 _BY_SIZE = {len(v["names"]): k for k, v in LAYOUTS.items()}
 _FILE = re.compile(r"(\d+)_keypoints\.json$")
+#: A folder's frame numbers may span at most this many frames per file, plus the slack.
+_GAP_FACTOR, _GAP_SLACK = 10, 1000
 _PATTERN = "*_keypoints.json"
 
 
@@ -182,10 +189,11 @@ def openpose_frame_number(path) -> int:
     match = _FILE.search(Path(path).name)
     if match is None:
         raise ValueError(f"{path}: no frame number in the file name (expected <name>_<digits>_keypoints.json)")
-    number = int(match.group(1))
-    if number >= 2**63:
-        raise ValueError(f"{path}: frame number {number} does not fit in 64 bits")
-    return number
+    digits = match.group(1).lstrip("0") or "0"
+    if len(digits) > 19 or int(digits) >= 2**63:  # no int() of thousands of digits
+        shown = digits if len(digits) <= 25 else f"of {len(digits)} digits"
+        raise ValueError(f"{path}: frame number {shown} does not fit in 64 bits")
+    return int(digits)
 
 
 def _frame_files(folder: Path, max_frames: int) -> tuple[np.ndarray, list[Path]]:
@@ -202,10 +210,12 @@ def _frame_files(folder: Path, max_frames: int) -> tuple[np.ndarray, list[Path]]
         if a == b:
             raise ValueError(f"{folder}: files {fa.name} and {fb.name} have the same frame number {a}")
     span = numbers[-1] - numbers[0] + 1
-    if span > max_frames:
+    limit = min(max_frames, _GAP_FACTOR * len(files) + _GAP_SLACK)
+    if span > limit:
         raise ValueError(
             f"{folder}: frame numbers {numbers[0]} ({files[0].name}) to {numbers[-1]} ({files[-1].name}) "
-            f"span {span} frames, more than max_frames={max_frames}"
+            f"span {span} frames for {len(files)} files, more than {limit} "
+            f"({_GAP_FACTOR} per file + {_GAP_SLACK}, at most max_frames={max_frames})"
         )
     return np.array(numbers, dtype=np.int64), files
 
@@ -237,6 +247,7 @@ def _people(path: Path, K: int | None, clip: bool) -> tuple[list[tuple[np.ndarra
         K = n // 3
         triples = _number_list(values, n, f"{where}.pose_keypoints_2d").reshape(K, 3)
         names = LAYOUTS[_BY_SIZE[K]]["names"]
+        _checked_pixels(triples[:, :2], f"{where}.pose_keypoints_2d", names)
         conf = _checked_confidence(triples[:, 2], f"{where}.pose_keypoints_2d", clip, names)
         out.append((triples[:, :2], conf))
     return out, K
@@ -265,7 +276,8 @@ def read_openpose_folder(
         Clip confidences to [0, 1] (default); ``False`` refuses values outside it,
         naming the file, the person and the keypoint.
     max_frames : int
-        Largest span of frame numbers accepted (the frames of the gaps are allocated).
+        Largest span of frame numbers accepted (the frames of the gaps are allocated); the
+        span is also at most ``10 * files + 1000``.
 
     Returns
     -------

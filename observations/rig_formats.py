@@ -87,12 +87,16 @@ model (lens)     \\-               distortion_model
 ===============  ===============  ===============================================================
 
 The image size is required (``size``, or both ``width`` and ``height``), as are ``K``, a
-rotation and ``t``; ``dist`` defaults to zeros.
+rotation and ``t``; ``dist`` defaults to zeros.  Values no camera has are refused
+(:mod:`observations.camera`): ``|t|`` beyond 1e4 m after ``translation_scale``, intrinsics
+or a size beyond 1e6 pixels, distortion coefficients beyond 1e4, a Rodrigues vector of more
+than 1e4 radians, an ``R`` that is not a rotation.
 
 Errors
 ------
-A missing field, a value of the wrong shape or an unreadable file raises ``ValueError``
-naming the file, the camera and the key, e.g. ``rig.toml: [cam_1].matrix: missing`` or
+A missing field, a value of the wrong shape or out of bounds, or an unreadable file (not
+UTF-8, a syntax error with its line, an OpenCV parse error) raises ``ValueError`` naming the
+file, the camera and the key, e.g. ``rig.toml: [cam_1].matrix: missing`` or
 ``rig.yml: cameras[0].T: expected 3 values, got shape (2,)``; a file that does not exist
 raises ``FileNotFoundError``, an unknown suffix a ``ValueError`` listing :data:`SUFFIXES`.
 """
@@ -108,7 +112,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .camera import Camera, CameraRig, read_json
+from .camera import MAX_TRANSLATION_M, Camera, CameraRig, _centre_distance, read_json
+from .coco import parse_error
 
 __all__ = [
     "KEY_ALIASES",
@@ -153,6 +158,8 @@ _CAMERA_FIELDS = ("K", "dist", "R", "rvec", "t")
 #: ``distortion_model`` values of lens models other than OpenCV's pinhole one.
 _FISHEYE_MODELS = {"fisheye", "equidistant", "equi", "kannala_brandt", "kannala-brandt"}
 _ROTATION_AGREE = 1e-6
+#: Largest angle (the norm of a Rodrigues vector) read; beyond it cos and sin are noise.
+_MAX_ROTATION_RAD = 1e4
 
 
 # -- dispatch ---------------------------------------------------------------------------
@@ -305,7 +312,7 @@ def _numbers(value: Any, label: str) -> np.ndarray:
         raise ValueError(f"{label}: expected numbers, got {_describe(value)}")
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # OverflowError: an integer beyond floats
         raise ValueError(f"{label}: expected numbers, got {_describe(value)}") from exc
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{label}: contains NaN or infinite values")
@@ -402,6 +409,11 @@ def _rotation(fields: _Fields) -> np.ndarray:
     R = None if matrix is None else _matrix3(matrix[1], fields.label(matrix[0]))
     if rvec is not None:
         vec = _vector(rvec[1], fields.label(rvec[0]), (3,), "3 values (a Rodrigues vector)")
+        if np.abs(vec).max() > _MAX_ROTATION_RAD or np.linalg.norm(vec) > _MAX_ROTATION_RAD:
+            raise ValueError(
+                f"{fields.label(rvec[0])}: a rotation of {np.abs(vec).max():g} rad or more, "
+                f"beyond {_MAX_ROTATION_RAD:g} rad"
+            )
         from_vec, _ = cv2.Rodrigues(vec.reshape(3, 1))
         if R is None:
             return from_vec
@@ -435,7 +447,15 @@ def _camera(fields: _Fields, default_name: str, scale: float) -> Camera:
     K = _matrix3(K_value, fields.label(K_key))
     R = _rotation(fields)
     t_key, t_value = fields.require("t")
-    t = _vector(t_value, fields.label(t_key), (3,)) * scale
+    with np.errstate(over="ignore"):  # an overflow to infinity is refused just below
+        t = _vector(t_value, fields.label(t_key), (3,)) * scale
+    reach = _centre_distance(t)
+    if reach > MAX_TRANSLATION_M:
+        hint = "; a rig in millimetres needs translation_scale=0.001" if scale == 1.0 else ""
+        raise ValueError(
+            f"{fields.label(t_key)}: the camera is {reach:g} m from the world origin, "
+            f"beyond {MAX_TRANSLATION_M:g} m{hint}"
+        )
     dist = _distortion(fields)
     size = _size(fields)
     name = _name(fields, default_name)
@@ -489,8 +509,8 @@ def read_toml_rig(path, *, translation_scale: float = 1.0) -> CameraRig:
         data = toml.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:
         raise ValueError(f"{path}: not valid TOML (not UTF-8: {exc.reason} at byte {exc.start})") from exc
-    except toml.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from exc
+    except (ValueError, RecursionError) as exc:  # TOMLDecodeError, or an integer of 4300+ digits
+        raise ValueError(f"{path}: not valid TOML ({parse_error(exc)})") from exc
     tables = [
         (key, table) for key, table in data.items() if key != "metadata" and _is_camera(table, _TOML_KEYS)
     ]
@@ -581,10 +601,13 @@ def _cv_message(exc: BaseException) -> str:
     return text.splitlines()[-1] if text else type(cause).__name__
 
 
+def _child(label: str, part: str) -> str:
+    """The label of a node inside ``label`` (``"rig.yml:"`` at the top: ``"rig.yml: K"``)."""
+    return f"{label} {part.lstrip('.')}" if label.endswith(":") else label + part
+
+
 def _node_value(node, label: str) -> Any:
     """A FileNode as plain Python: None, float, str, list, dict or ndarray (matrices)."""
-    import cv2
-
     if node.isNone() or node.empty():
         return None
     if node.isInt() or node.isReal():
@@ -592,38 +615,53 @@ def _node_value(node, label: str) -> Any:
     if node.isString():
         return node.string()
     if node.isSeq():
-        return [_node_value(node.at(i), f"{label}[{i}]") for i in range(node.size())]
+        return [_node_value(node.at(i), _child(label, f"[{i}]")) for i in range(node.size())]
     if node.isMap():
-        keys = node.keys()
-        if "dt" in keys and "data" in keys:  # an !!opencv-matrix
-            try:
-                return np.array(node.mat(), dtype=float)
-            except (cv2.error, SystemError) as exc:
-                raise ValueError(f"{label}: not a readable matrix ({_cv_message(exc)})") from exc
-        value = {key: _node_value(node.getNode(key), f"{label}.{key}") for key in keys}
-        if "data" in value and "rows" in value and "cols" in value:  # ROS camera_info style
+        value = {key: _node_value(node.getNode(key), _child(label, f".{key}")) for key in node.keys()}
+        if "data" in value and "rows" in value and "cols" in value:  # !!opencv-matrix, ROS camera_info
             return _rows_cols_data(value, label)
         return value
     raise ValueError(f"{label}: unsupported FileStorage node type {node.type()}")
 
 
 def _rows_cols_data(value: dict, label: str) -> np.ndarray:
-    data = _numbers(value["data"], f"{label}.data").reshape(-1)
-    try:
-        rows, cols = int(value["rows"]), int(value["cols"])
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{label}: rows and cols must be integers") from exc
-    if rows * cols != data.size:
+    """A matrix from ``rows``, ``cols``, ``data`` and, for an ``!!opencv-matrix``, ``dt``.
+
+    Built here rather than by OpenCV's ``FileNode.mat()``, which crashes the process on a
+    damaged size (``cols: 99999999999``) instead of raising.
+    """
+    data = _numbers(value["data"], _child(label, ".data")).reshape(-1)
+    channels = 1
+    if "dt" in value:
+        dt = value["dt"]
+        match = re.fullmatch(r"(\d{0,3})[ucwsifdh]", dt) if isinstance(dt, str) else None
+        if match is None:
+            raise ValueError(
+                f"{_child(label, '.dt')}: expected an OpenCV element type such as 'd', got {_describe(dt)}"
+            )
+        channels = int(match.group(1) or 1)
+    rows, cols = value["rows"], value["cols"]
+    if not all(isinstance(n, float) and n.is_integer() and n >= 0 for n in (rows, cols)):
+        raise ValueError(f"{label}: rows and cols must be integers, got {_describe(rows)} and {_describe(cols)}")
+    rows, cols = int(rows), int(cols)
+    if rows * cols * channels != data.size:
         raise ValueError(f"{label}: rows x cols = {rows} x {cols} but data has {data.size} values")
-    return data.reshape(rows, cols)
+    return data.reshape((rows, cols) if channels == 1 else (rows, cols, channels))
 
 
 def _read_filestorage(path: Path) -> Any:
     import cv2
 
     _require_file(path)
-    if path.stat().st_size == 0:
+    raw = path.read_bytes()
+    if not raw:
         raise ValueError(f"{path}: empty file (expected an OpenCV FileStorage YAML or XML rig)")
+    if b"\x00" in raw:
+        raise ValueError(f"{path}: not a UTF-8 text file (binary data)")
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a UTF-8 text file (byte {exc.start} is not UTF-8)") from None
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:
@@ -631,7 +669,7 @@ def _read_filestorage(path: Path) -> Any:
     try:
         if not fs.isOpened():
             raise ValueError(f"{path}: OpenCV could not open the file")
-        return _node_value(fs.root(), str(path))
+        return _node_value(fs.root(), f"{path}:")
     finally:
         fs.release()
 

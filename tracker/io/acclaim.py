@@ -38,7 +38,12 @@ it is dropped with a :class:`TruncatedFrameWarning` naming it (a capture that st
 mid-write, like the last frame of CMU ``64_golf01.amc``); anywhere else the file is
 refused with a ``ValueError``, since dropping frames in the middle would change the
 timing.  Unknown bone names, wrong value counts, non-numeric or non-finite values, frame
-numbers out of sequence and files without frames are refused (``ValueError``).
+numbers out of sequence and files without frames are refused (``ValueError``), and so are
+absurd values (:mod:`tracker.io.sequence`): an angle beyond 1e4 degrees (the AMC's joint
+and root rotations, the ASF's ``axis`` and ``orientation``), a length or position beyond
+1e5 file units (the AMC's root translation, the ASF's ``position``, ``direction`` and bone
+``length``), a negative bone length, a ``:units length`` outside [1e-5, 1e5] and a frame
+number of more than 18 digits.
 
 **Speed.**  The AMC body is tokenised in one pass and, when every frame has the layout of
 the first one (the usual case), converted with a handful of numpy calls; otherwise a
@@ -61,7 +66,7 @@ from tracker import body
 from tracker.io import cache as _cache
 from tracker.io._rotations import euler, rotate_columns
 from tracker.io.index import index_entry_for
-from tracker.io.sequence import Sequence
+from tracker.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
 
 __all__ = [
     "LANDMARK_BONES",
@@ -78,7 +83,7 @@ __all__ = [
     "load_amc",
 ]
 
-PARSER_VERSION = "acclaim-1"
+PARSER_VERSION = "acclaim-2"
 INCH = 0.0254
 DEFAULT_FPS = 120.0
 
@@ -222,7 +227,9 @@ class Skeleton:
                                  f"body model needs for the joint '{joint}'")
 
 
-def _floats(tokens: list[str], path: str, lineno: int, what: str, n: int | None = None) -> list[float]:
+def _floats(tokens: list[str], path: str, lineno: int, what: str, n: int | None = None,
+            bound: tuple[float, str] | None = None) -> list[float]:
+    """The numbers of a line; with ``bound = (limit, unit)`` finite and at most ``limit``."""
     if n is not None and len(tokens) != n:
         raise ValueError(f"{path}:{lineno}: '{what}' needs {n} numbers, got {len(tokens)}")
     try:
@@ -230,7 +237,22 @@ def _floats(tokens: list[str], path: str, lineno: int, what: str, n: int | None 
     except ValueError:
         raise ValueError(f"{path}:{lineno}: '{what}' has a non-numeric value in "
                          f"{' '.join(tokens)!r}") from None
+    if bound is not None:
+        if not all(map(math.isfinite, vals)):
+            raise ValueError(f"{path}:{lineno}: '{what}' has a NaN or infinite value")
+        limit, unit = bound
+        far = next((v for v in vals if abs(v) > limit), None)
+        if far is not None:
+            raise ValueError(f"{path}:{lineno}: '{what}' value {far:g} is beyond {limit:g} {unit}")
     return vals
+
+
+def _angle_bound(unit: str) -> tuple[float, str]:
+    """(limit, unit) of an angle in ``unit`` ("deg" or "rad"): :data:`MAX_ANGLE_DEG` degrees."""
+    return (MAX_ANGLE_DEG, "degrees") if unit == "deg" else (math.radians(MAX_ANGLE_DEG), "radians")
+
+
+_LENGTH_BOUND = (MAX_FILE_LENGTH, "length units")
 
 
 def _parse_limits(tokens: list[str], path: str, lineno: int) -> list[tuple[float, float]]:
@@ -297,8 +319,10 @@ def read_asf(path: str | Path) -> Skeleton:
         if section == "units":
             if key == "length":
                 (length_unit,) = _floats(tok[1:], src, lineno, "length", 1)
-                if length_unit <= 0:
-                    raise ValueError(f"{src}:{lineno}: units length must be positive")
+                if not 1 / MAX_FILE_LENGTH <= length_unit <= MAX_FILE_LENGTH:
+                    raise ValueError(f"{src}:{lineno}: units length must be between "
+                                     f"{1 / MAX_FILE_LENGTH:g} and {MAX_FILE_LENGTH:g}, "
+                                     f"got {length_unit:g}")
             elif key == "angle":
                 if len(tok) != 2 or tok[1].lower() not in ("deg", "rad"):
                     raise ValueError(f"{src}:{lineno}: units angle must be 'deg' or 'rad'")
@@ -316,9 +340,10 @@ def read_asf(path: str | Path) -> Skeleton:
                     raise ValueError(f"{src}:{lineno}: root axis must be an order like XYZ")
                 root_axis = tok[1].lower()
             elif key == "position":
-                root_pos = _floats(tok[1:], src, lineno, "position", 3)
+                root_pos = _floats(tok[1:], src, lineno, "position", 3, _LENGTH_BOUND)
             elif key == "orientation":
-                root_ori = _floats(tok[1:], src, lineno, "orientation", 3)
+                root_ori = _floats(tok[1:], src, lineno, "orientation", 3,
+                                   _angle_bound(angle_unit))
         elif section == "bonedata":
             if key == "begin":
                 if cur is not None:
@@ -336,14 +361,16 @@ def read_asf(path: str | Path) -> Skeleton:
             elif key == "name":
                 cur["name"] = tok[1] if len(tok) > 1 else ""
             elif key == "direction":
-                cur["direction"] = _floats(tok[1:], src, lineno, "direction", 3)
+                cur["direction"] = _floats(tok[1:], src, lineno, "direction", 3, _LENGTH_BOUND)
             elif key == "length":
-                (cur["length"],) = _floats(tok[1:], src, lineno, "length", 1)
+                (cur["length"],) = _floats(tok[1:], src, lineno, "length", 1, _LENGTH_BOUND)
+                if cur["length"] < 0:
+                    raise ValueError(f"{src}:{lineno}: bone length must not be negative")
             elif key == "axis":
                 if len(tok) != 5 or sorted(tok[4].lower()) != ["x", "y", "z"]:
                     raise ValueError(f"{src}:{lineno}: axis needs three angles and an order "
                                      f"like XYZ, got {line!r}")
-                cur["axis"] = _floats(tok[1:4], src, lineno, "axis", 3)
+                cur["axis"] = _floats(tok[1:4], src, lineno, "axis", 3, _angle_bound(angle_unit))
                 cur["axis_order"] = tok[4].lower()
             elif key == "dof":
                 dof = tuple(t.lower() for t in tok[1:])
@@ -510,8 +537,39 @@ def _moving(skel: Skeleton) -> list[bytes]:
     return [b"root"] + [b.encode() for b, v in skel.bones.items() if v.dof]
 
 
-def _amc_fast(lines: list[bytes], data: bytes, start: int, skel: Skeleton):
-    """Vectorised reading when every frame repeats the first frame's layout; else None."""
+_MAX_FRAME_DIGITS = 18  # frame numbers below 10**18 fit in 64 bits
+
+
+class _Bounds:
+    """The largest absolute value of every AMC channel, in the file's units."""
+
+    def __init__(self, skel: Skeleton, unit: str):
+        angle = _angle_bound(unit)
+        self.channels = {b.encode(): v.dof for b, v in skel.bones.items()}
+        self.channels[b"root"] = skel.root_order
+        self.limits = {
+            name: [(_LENGTH_BOUND if ch[0] == "t" else angle) for ch in chans]
+            for name, chans in self.channels.items()
+        }
+
+    def row(self, layout: list[tuple[bytes, int]]) -> np.ndarray:
+        """Limits of the value columns of a frame with this layout."""
+        return np.array([lim for name, _ in layout for lim, _ in self.limits[name]])
+
+    def check(self, name: bytes, vals: list[float], src: str, lineno: int, frame: int) -> None:
+        for v, ch, (limit, unit) in zip(vals, self.channels[name], self.limits[name]):
+            if abs(v) > limit:
+                raise ValueError(f"{src}:{lineno}: value {v:g} of '{name.decode('latin-1')}' {ch} "
+                                 f"in frame {frame} is beyond {limit:g} {unit}")
+
+
+def _amc_fast(lines: list[bytes], data: bytes, start: int, skel: Skeleton,
+              bounds: _Bounds | None = None):
+    """Vectorised reading when every frame repeats the first frame's layout; else None.
+
+    ``bounds`` defaults to those of the skeleton's angle unit.
+    """
+    bounds = bounds or _Bounds(skel, skel.angle_unit)
     counts = _channel_counts(skel)
     layout: list[tuple[bytes, int]] = []
     for raw in lines[start + 1:]:
@@ -540,6 +598,8 @@ def _amc_fast(lines: list[bytes], data: bytes, start: int, skel: Skeleton):
         col += 1 + k
     if not (table[:, name_cols] == np.array(names, dtype=object)).all():
         return None
+    if len(table[0, 0]) > _MAX_FRAME_DIGITS or len(table[-1, 0]) > _MAX_FRAME_DIGITS:
+        return None
     first = int(table[0, 0])
     expected = np.array([str(i).encode() for i in range(first, first + T)], dtype=object)
     if not (table[:, 0] == expected).all():
@@ -548,7 +608,7 @@ def _amc_fast(lines: list[bytes], data: bytes, start: int, skel: Skeleton):
         values = np.array(table[:, value_cols].ravel().tolist(), dtype=float).reshape(T, -1)
     except ValueError:
         return None
-    if not np.isfinite(values).all():
+    if not (np.abs(values) <= bounds.row(layout)).all():  # also False for NaN
         return None
     out, col = {}, 0
     for n, k in layout:
@@ -557,8 +617,10 @@ def _amc_fast(lines: list[bytes], data: bytes, start: int, skel: Skeleton):
     return np.arange(first, first + T), out, []
 
 
-def _amc_lines(lines: list[bytes], start: int, skel: Skeleton, src: str):
+def _amc_lines(lines: list[bytes], start: int, skel: Skeleton, src: str,
+               bounds: _Bounds | None = None):
     """Line-by-line reading: the general case and the precise error messages."""
+    bounds = bounds or _Bounds(skel, skel.angle_unit)
     counts = _channel_counts(skel)
     moving = _moving(skel)
     frames: list[int] = []
@@ -576,6 +638,9 @@ def _amc_lines(lines: list[bytes], start: int, skel: Skeleton, src: str):
         if not tok or tok[0].startswith(b"#"):
             continue
         if len(tok) == 1 and _is_int(tok[0]):
+            if len(tok[0]) > _MAX_FRAME_DIGITS:
+                raise ValueError(f"{src}:{lineno}: frame number of {len(tok[0])} digits (at most "
+                                 f"{_MAX_FRAME_DIGITS})")
             num = int(tok[0])
             if frames and num != frames[-1] + 1:
                 raise ValueError(f"{src}:{lineno}: frame number {num} follows frame "
@@ -611,6 +676,7 @@ def _amc_lines(lines: list[bytes], start: int, skel: Skeleton, src: str):
         if not all(map(math.isfinite, vals)):
             raise ValueError(f"{src}:{lineno}: NaN or infinite value for bone '{sname}' in "
                              f"frame {frames[-1]}")
+        bounds.check(name, vals, src, lineno, frames[-1])
         cur[name] = vals
     if not rows:
         raise ValueError(f"{src}: the AMC file has no frames")
@@ -674,11 +740,12 @@ def read_amc(path: str | Path, skeleton: Skeleton, *, fast: bool = True) -> AMCM
 def _read_amc_bytes(data: bytes, src: str, skel: Skeleton, fast: bool = True) -> AMCMotion:
     lines = data.splitlines()
     start, unit = _amc_header(lines, src)
-    res = _amc_fast(lines, data, start, skel) if fast else None
-    if res is None:
-        res = _amc_lines(lines, start, skel, src)
-    frames, raw, notes = res
     unit = unit or skel.angle_unit
+    bounds = _Bounds(skel, unit)
+    res = _amc_fast(lines, data, start, skel, bounds) if fast else None
+    if res is None:
+        res = _amc_lines(lines, start, skel, src, bounds)
+    frames, raw, notes = res
     a_scale = np.pi / 180.0 if unit == "deg" else 1.0
     root = raw.pop("root").copy()
     for j, ch in enumerate(skel.root_order):

@@ -7,6 +7,10 @@ usual BVH conventions: the rotation channels of a joint are applied in the order
 as intrinsic rotations (``Zrotation Xrotation Yrotation`` gives ``Rz Rx Ry``); a joint's
 position channels, where present, *replace* the matching components of its ``OFFSET``
 (exporters that give every joint six channels write the offset there); angles in degrees.
+Absurd values are refused, naming the line (:mod:`tracker.io.sequence`): a rotation beyond
+1e4 degrees, an ``OFFSET`` or position channel beyond 1e5 file units, a ``Frame Time``
+outside [1e-6, 1e4] seconds, a ``CHANNELS`` count other than 0 to 6, and a hierarchy nested
+more than 256 joints deep.
 
 :func:`load_bvh` maps the file's joints onto the 15-joint body model by name
 (:data:`JOINT_ALIASES`: this project's own names, then the names of the cgspeed / CMU
@@ -31,6 +35,7 @@ gimbal lock for an upright body turning about the vertical).
 """
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +45,7 @@ from scipy.spatial.transform import Rotation
 
 from tracker import body
 from tracker.io._rotations import minimal_rotation, rotate_columns
-from tracker.io.sequence import Sequence
+from tracker.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
 
 __all__ = ["BVHMotion", "read_bvh", "load_bvh", "write_bvh", "JOINT_ALIASES", "UNIT_SCALES"]
 
@@ -71,6 +76,8 @@ _WRITER_UNITS = 0.01  # this module writes centimetres
 _ROT_ORDER = "yxz"
 _CHANNEL_AXES = {"xrotation": "x", "yrotation": "y", "zrotation": "z"}
 _POSITION_AXES = {"xposition": 0, "yposition": 1, "zposition": 2}
+_MAX_DEPTH = 256  # joints nested deeper than this are refused (no skeleton has them)
+_FRAME_TIME = (1e-6, 1e4)  # seconds
 
 
 @dataclass
@@ -178,13 +185,18 @@ class _Tokens:
         if tok.upper() != word.upper():
             raise ValueError(f"{self.src}:{line}: expected {word!r}, got {tok!r}")
 
-    def number(self, what: str) -> float:
+    def number(self, what: str, limit: float | None = None) -> float:
         line = self.line()
         tok = self.next(what)
         try:
-            return float(tok)
+            value = float(tok)
         except ValueError:
             raise ValueError(f"{self.src}:{line}: {what} must be a number, got {tok!r}") from None
+        if limit is not None and not math.isfinite(value):
+            raise ValueError(f"{self.src}:{line}: {what} must be a finite number, got {tok!r}")
+        if limit is not None and abs(value) > limit:
+            raise ValueError(f"{self.src}:{line}: {what} {value:g} is beyond {limit:g} file units")
+        return value
 
 
 def read_bvh(path: str | Path) -> BVHMotion:
@@ -196,8 +208,8 @@ def read_bvh(path: str | Path) -> BVHMotion:
         No such file.
     ValueError
         A malformed hierarchy, a frame line whose number of values is not the number of
-        channels of the hierarchy, a non-numeric value, or a frame count different from
-        ``Frames:``; the message names the line.
+        channels of the hierarchy, a non-numeric, infinite or absurd value (module notes),
+        or a frame count different from ``Frames:``; the message names the line.
     """
     path = Path(path)
     src = str(path)
@@ -215,7 +227,9 @@ def read_bvh(path: str | Path) -> BVHMotion:
     channels: list[tuple[str, ...]] = []
     end_site: list[bool] = []
 
-    def joint(parent: int, is_end: bool) -> None:
+    def joint(parent: int, is_end: bool, depth: int = 0) -> None:
+        if depth > _MAX_DEPTH:
+            raise ValueError(f"{src}:{toks.line()}: joints nested more than {_MAX_DEPTH} deep")
         if is_end:
             toks.expect("Site")
             name = f"{names[parent]}_end"
@@ -228,24 +242,24 @@ def read_bvh(path: str | Path) -> BVHMotion:
         channels.append(())
         toks.expect("{")
         toks.expect("OFFSET")
-        offsets.append([toks.number("OFFSET") for _ in range(3)])
+        offsets.append([toks.number("OFFSET", MAX_FILE_LENGTH) for _ in range(3)])
         while True:
             line = toks.line()
             tok = toks.next("'}'")
             up = tok.upper()
             if up == "CHANNELS" and not is_end:
                 n = toks.number("the channel count")
-                if n != int(n) or n < 0:
-                    raise ValueError(f"{src}:{line}: bad channel count {n}")
+                if not 0 <= n <= 6 or n != int(n):  # NaN and infinities fail the first test
+                    raise ValueError(f"{src}:{line}: bad channel count {n:g} (0 to 6)")
                 chans = tuple(toks.next("a channel name").lower() for _ in range(int(n)))
                 bad = [c for c in chans if c not in _CHANNEL_AXES and c not in _POSITION_AXES]
                 if bad:
                     raise ValueError(f"{src}:{line}: unknown channel {bad[0]!r}")
                 channels[j] = chans
             elif up == "JOINT" and not is_end:
-                joint(j, False)
+                joint(j, False, depth + 1)
             elif up == "END" and not is_end:
-                joint(j, True)
+                joint(j, True, depth + 1)
             elif up == "}":
                 break
             else:
@@ -279,8 +293,9 @@ def read_bvh(path: str | Path) -> BVHMotion:
     except ValueError:
         raise ValueError(f"{src}:{header['frames'][1]}: bad 'Frames:' or 'Frame Time:' "
                          "value") from None
-    if not (frame_time > 0 and np.isfinite(frame_time)):
-        raise ValueError(f"{src}:{header['frame time'][1]}: Frame Time must be positive")
+    if not _FRAME_TIME[0] <= frame_time <= _FRAME_TIME[1]:
+        raise ValueError(f"{src}:{header['frame time'][1]}: Frame Time must be between "
+                         f"{_FRAME_TIME[0]:g} and {_FRAME_TIME[1]:g} seconds, got {frame_time:g}")
     rows = [(n, l) for n, l in enumerate(lines[i:], i + 1) if l.strip()]
     flat = " ".join(l for _, l in rows).split()
     if len(flat) != len(rows) * n_channels:
@@ -305,6 +320,14 @@ def read_bvh(path: str | Path) -> BVHMotion:
     bad = ~np.isfinite(values).all(axis=1)
     if bad.any():
         raise ValueError(f"{src}:{rows[int(np.flatnonzero(bad)[0])][0]}: NaN or infinite value")
+    kinds = [c in _POSITION_AXES for chans in channels for c in chans]
+    limits = np.where(kinds, MAX_FILE_LENGTH, MAX_ANGLE_DEG)
+    far = np.abs(values) > limits
+    if far.any():
+        r, c = (int(i[0]) for i in np.nonzero(far))
+        unit = "file units" if kinds[c] else "degrees"
+        raise ValueError(f"{src}:{rows[r][0]}: value {values[r, c]:g} (channel {c + 1}) is beyond "
+                         f"{limits[c]:g} {unit}")
     return BVHMotion(src, tuple(names), np.asarray(parents), np.asarray(offsets, float),
                      tuple(channels), np.asarray(end_site), frame_time, values)
 

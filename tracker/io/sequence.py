@@ -3,8 +3,14 @@
 A sequence is a recording brought to the body model of :mod:`tracker.body`: joint
 positions ``(T, 15, 3)`` in metres, Y up, in the model's joint order, with joint 0 at the
 hip centre (the midpoint of the two hip joints), plus the frame rate and where it came
-from.  Readers validate on construction, so a ``Sequence`` never holds NaN, infinite or
-empty data: the error names the file and the first bad frame.
+from.  Readers validate on construction, so a ``Sequence`` never holds NaN, infinite,
+absurdly large (beyond :data:`MAX_POSITION_M`) or empty data: the error names the file and
+the first bad frame.
+
+**Bounds of the readers.**  No capture has a joint angle beyond :data:`MAX_ANGLE_DEG`
+degrees or a length or position beyond :data:`MAX_FILE_LENGTH` file units (100 m in
+millimetres); such values come from damaged files and would overflow the kinematics, so the
+mocap readers refuse them, naming the file and the line.
 """
 from __future__ import annotations
 
@@ -15,7 +21,14 @@ import numpy as np
 
 from tracker import body
 
-__all__ = ["Sequence", "describe"]
+__all__ = ["MAX_ANGLE_DEG", "MAX_FILE_LENGTH", "MAX_POSITION_M", "Sequence", "describe"]
+
+#: Largest joint angle (degrees, either sign) a mocap reader accepts.
+MAX_ANGLE_DEG = 1e4
+#: Largest length or position (file units, either sign) a mocap reader accepts.
+MAX_FILE_LENGTH = 1e5
+#: Largest joint coordinate (metres, either sign) a :class:`Sequence` accepts.
+MAX_POSITION_M = 1e5
 
 
 @dataclass(eq=False)
@@ -41,9 +54,9 @@ class Sequence:
     Raises
     ------
     ValueError
-        Wrong shape, no frames, NaN or infinite coordinates, a zero-length bone (naming
-        the source and the first bad frame), or a frame rate that is not a positive
-        finite number.
+        Wrong shape, no frames, NaN or infinite coordinates, coordinates beyond
+        :data:`MAX_POSITION_M` metres, a zero-length bone (naming the source and the first
+        bad frame), or a frame rate that is not a positive finite number.
     """
 
     positions: np.ndarray
@@ -57,7 +70,13 @@ class Sequence:
 
     def __post_init__(self) -> None:
         what = self.source or self.name or "sequence"
-        p = body.recentre_pelvis(body.check_positions(self.positions, what))
+        p = body.check_positions(self.positions, what)
+        far = (np.abs(p) > MAX_POSITION_M).any(axis=(1, 2))
+        if far.any():
+            f = int(np.flatnonzero(far)[0])
+            raise ValueError(f"{what}: frame {f} has coordinates beyond {MAX_POSITION_M:g} m "
+                             f"({int(far.sum())} such frames in all)")
+        p = body.recentre_pelvis(p)
         lengths = np.linalg.norm(p[:, body.BONE_CHILDREN] - p[:, body.BONE_PARENTS], axis=-1)
         zero = lengths < 1e-6
         if zero.any():
