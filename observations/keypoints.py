@@ -482,6 +482,10 @@ def simulate(
     return Keypoints2D(uv, visible, None, settings, rig.names, outlier & visible, swapped & visible)
 
 
+#: Residuals are clipped to this many pixels before squaring (no float32 overflow).
+RESIDUAL_CLIP_PX = 1e6
+
+
 class KeypointLikelihood:
     """Robust likelihood of 3D joints given 2D detections (module docstring, equation).
 
@@ -589,6 +593,11 @@ class KeypointLikelihood:
         obs = uv.astype(self.dtype)
         u -= obs[:, :, 0, None]
         v -= obs[:, :, 1, None]
+        # a pose projected near a camera's plane lands ~1e20 px away, whose square
+        # overflows single precision; any residual beyond 1e6 px has the same term (the
+        # keypoint's Gaussian is zero there to every digit), so clip before squaring
+        np.clip(u, -RESIDUAL_CLIP_PX, RESIDUAL_CLIP_PX, out=u)
+        np.clip(v, -RESIDUAL_CLIP_PX, RESIDUAL_CLIP_PX, out=v)
         u *= u
         v *= v
         u += v  # squared residual, pixels^2

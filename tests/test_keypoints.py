@@ -442,3 +442,27 @@ def test_particle_count_and_blocking_do_not_change_the_result(rig):
     np.testing.assert_allclose(lik.log_likelihood(big, uv, vis), full, rtol=0)
     lik.chunk = 10  # blocks of particles, with a remainder of 4
     np.testing.assert_allclose(lik.log_likelihood(big, uv, vis), full, rtol=1e-6)
+
+
+def test_a_pose_far_off_a_distorting_camera_scores_without_overflow():
+    """A joint far off a camera's axis lands where the lens polynomial has blown up, ~1e28
+    px away; the squared residual would overflow single precision.  It scores as any
+    far-off joint does, quietly."""
+    import warnings
+
+    from observations.camera import Camera
+
+    K = [[1000.0, 0.0, 500.0], [0.0, 1000.0, 500.0], [0.0, 0.0, 1.0]]
+    dist = [0.1, 0.01, 0.0, 0.0, 0.001]
+    rig = CameraRig([Camera(K, np.eye(3), np.zeros(3), dist=dist, name="a"),
+                     Camera(K, np.eye(3), [0.0, 0.0, 3.0], dist=dist, name="b")])
+    lik = KeypointLikelihood(rig, 5.0, 0.05)
+    joints = np.zeros((2, 15, 3))
+    joints[:, :, 2] = 1.0
+    joints[0, :, 0] = 1e4                    # x / z = 1e4: the polynomial gives ~1e28 px
+    joints[1, :, 0] = 10.0                   # x / z = 10: far off too, finite squares
+    uv = np.full((2, 15, 2), 500.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ll = lik.log_likelihood(joints, uv, np.ones((2, 15), bool))
+    assert np.all(np.isfinite(ll)) and ll[0] == pytest.approx(ll[1], abs=1e-6)
