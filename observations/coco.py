@@ -82,12 +82,12 @@ The file is written to a temporary file in the same folder and moved into place 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Iterator, NamedTuple, Sequence
 
 import numpy as np
+
+from .atomic import atomic_write_text
 
 __all__ = [
     "COCO17_NAMES",
@@ -231,31 +231,6 @@ def parse_error(exc: BaseException) -> str:
     if "integer string conversion" in text:
         return "an integer of more than 4300 digits"
     return text.splitlines()[0] if text else type(exc).__name__
-
-
-def atomic_write_text(path, text: str, *, fsync: bool = True) -> Path:
-    """Write ``text`` (UTF-8) to a temporary file next to ``path``, then ``os.replace`` it.
-
-    A reader sees the old file or the whole new one, never a part.  ``fsync`` also flushes
-    the data to the disk before the rename (safe against a crash, slower for many files).
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            if fsync:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
 
 
 def _number_list(value, n: int, where: str) -> np.ndarray:

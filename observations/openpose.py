@@ -62,6 +62,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .atomic import atomic_write_text
 from .coco import (
     MAX_FRAMES,
     N_JOINTS,
@@ -69,7 +70,6 @@ from .coco import (
     _checked_pixels,
     _joint_arrays,
     _number_list,
-    atomic_write_text,
     coco17_to_joints,
     joints_to_coco17,
     read_json_file,

@@ -104,21 +104,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import secrets
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from .atomic import atomic_write_text
 from .camera import MAX_TRANSLATION_M, Camera, CameraRig, _centre_distance, read_json
 from .coco import parse_error
 
 __all__ = [
     "KEY_ALIASES",
     "SUFFIXES",
-    "atomic_write_text",
     "opencv_text",
     "read_opencv_rig",
     "read_rig",
@@ -239,28 +237,6 @@ def write_rig(rig: CameraRig, path) -> Path:
     else:
         text = opencv_text(rig, "xml" if suffix == ".xml" else "yaml")
     return atomic_write_text(path, text)
-
-
-def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder.
-
-    The temporary file replaces ``path`` with ``os.replace`` once complete, so ``path``
-    holds either its old content or the new one, never a part.  The new file gets the
-    usual permissions (``0o666`` less the umask).
-    """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
 
 
 # -- one camera from a mapping of keys ----------------------------------------------------

@@ -204,6 +204,8 @@ class GFMMPrior:
     fps : float or None
         Frame rate of the training data; stored with the model.
     random_state : int, Generator or None
+        Seeds the subsample and the mixture's fit; default 0, so a fit is reproducible
+        as every other part is (``None`` draws fresh entropy).
     verbose : int
     inflation : float
         Variance multiplier of the conditional velocity distribution: every ``C_k``
@@ -242,7 +244,7 @@ class GFMMPrior:
         reg_covar: float = 1e-2,
         subsample: float = 1.0,
         fps: float | None = None,
-        random_state=None,
+        random_state=0,
         verbose: int = 0,
         inflation: float = 1.0,
         mixture_params: dict | None = None,

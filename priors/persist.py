@@ -18,13 +18,13 @@ __all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior", "pack", "un
 def save_arrays(path: str | Path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
     """Write ``arrays`` and ``metadata`` (as the JSON string ``metadata``) to ``path``,
     atomically: a full disk or a killed process leaves any earlier file at ``path`` as it
-    was (:func:`tracker.io.atomic.atomic_write`)."""
+    was (:func:`observations.atomic.atomic_write`)."""
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"{path}: a model file must end in .npz")
     if not path.parent.exists():
         raise FileNotFoundError(f"{path.parent}: no such directory")
-    from tracker.io.atomic import atomic_write
+    from observations.atomic import atomic_write
 
     with atomic_write(path, "wb") as f:      # a failed write leaves the old model whole
         np.savez(f, metadata=np.array(json.dumps(metadata)), **arrays)

@@ -1,4 +1,4 @@
-"""TrackEstimates and its files (npz, csv, BVH, TRC), and atomic writing (tracker.io.atomic)."""
+"""TrackEstimates and its files (npz, csv, BVH, TRC), and atomic writing (observations.atomic)."""
 from __future__ import annotations
 
 import errno
@@ -13,8 +13,9 @@ import pytest
 
 from tracker import body
 from tracker.estimates import TrackEstimates, cloud_spread, read_trc
-from tracker.io import atomic, load_bvh, load_sequence
-from tracker.io.atomic import atomic_path, atomic_save_npz, atomic_write, atomic_write_text
+from observations import atomic
+from tracker.io import load_bvh, load_sequence
+from observations.atomic import atomic_path, atomic_save_npz, atomic_write, atomic_write_text
 from tracker.synthetic import generate_motion, make_subject
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or

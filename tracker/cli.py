@@ -135,7 +135,7 @@ def cmd_loglik(args) -> int:
     if info["dropped_train"] or info["dropped_test"]:
         print(f"\nimplausible steps dropped: {info['dropped_train']} train, {info['dropped_test']} test")
     if json_out:
-        from tracker.io.atomic import atomic_write_text
+        from observations.atomic import atomic_write_text
         from tracker.runstore import dumps_json
 
         atomic_write_text(json_out, dumps_json({"rows": [r.as_dict() for r in rows], **info,
@@ -445,7 +445,7 @@ def cmd_track(args) -> int:
     if outputs["rrd"]:
         print(f"wrote {outputs['rrd']}")
     if outputs["json"]:
-        from tracker.io.atomic import atomic_write_text
+        from observations.atomic import atomic_write_text
         from tracker.runstore import dumps_json
 
         atomic_write_text(outputs["json"], dumps_json({"sequence": args.sequence, "keypoints": args.keypoints,
@@ -1020,7 +1020,7 @@ def main(argv=None) -> int:
         _err(str(exc))
         return 1
     except OSError as exc:        # a write that failed after the checks (a disk filled meanwhile)
-        _err(str(exc))            # the writers name their file (tracker.io.atomic)
+        _err(str(exc))            # the writers name their file (observations.atomic)
         return 1
     except KeyboardInterrupt:
         _err("interrupted")

@@ -6,7 +6,7 @@ each joint, the root pose and bone directions of the estimate, the effective sam
 and flags for degenerate and re-seeded frames; plus the frame rate, the bone lengths the
 tracker used and JSON-ready metadata (settings, source files).
 
-Files (every writer is atomic, :mod:`tracker.io.atomic`: an existing file is replaced
+Files (every writer is atomic, :mod:`observations.atomic`: an existing file is replaced
 whole or not at all):
 
 * ``.npz`` (:meth:`TrackEstimates.save` / :meth:`TrackEstimates.load`): every array, the
@@ -37,7 +37,7 @@ import numpy as np
 
 from tracker import body
 from tracker.io import bvh as _bvh
-from tracker.io.atomic import atomic_path, atomic_save_npz, atomic_write_text
+from observations.atomic import atomic_path, atomic_save_npz, atomic_write_text
 from tracker.io.sequence import Sequence
 
 __all__ = ["TrackEstimates", "read_trc", "cloud_spread", "FORMAT", "VERSION", "TRC_UNITS"]

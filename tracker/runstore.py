@@ -2,7 +2,7 @@
 
 A comparison (``kinetrack compare``) is many independent runs: one prior, recording,
 scenario, particle count and seed each.  :class:`RunStore` keeps every finished run as
-one small JSON file in ``OUT/runs/``, written atomically (:mod:`tracker.io.atomic`) the
+one small JSON file in ``OUT/runs/``, written atomically (:mod:`observations.atomic`) the
 moment the run ends, under a name that is the hash of its settings.  So:
 
 - an interrupted comparison (Ctrl-C, a killed process, a lost machine) loses at most
@@ -29,7 +29,7 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
-from tracker.io.atomic import atomic_write_text
+from observations.atomic import atomic_write_text
 
 __all__ = ["RunStore", "json_safe", "dumps_json"]
 

@@ -34,7 +34,7 @@ def write_simulation(prep: Prepared, scenario, seed: int, out_dir, frames: int |
     ``out_dir`` (module docstring).  Returns the written paths by role."""
     from observations.coco import write_coco_json
     from tracker.io import npz
-    from tracker.io.atomic import atomic_save_npz
+    from observations.atomic import atomic_save_npz
     from tracker.tracking import simulated_detections
 
     t = len(prep.positions) if frames is None else min(int(frames), len(prep.positions))

@@ -34,7 +34,6 @@ change with the prior or the particle count.
 from __future__ import annotations
 
 import copy
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence as Seq
@@ -603,7 +602,7 @@ def write_outputs(rows: Seq[dict], out_dir: Path, config: dict, expected: dict |
     with ``expected`` (:func:`expected_runs`) every cell says whether it is complete.
     Non-finite figures are written as ``null`` (strict JSON).
     """
-    from tracker.io.atomic import atomic_path, atomic_write_text
+    from observations.atomic import atomic_path, atomic_write_text
     from tracker.runstore import dumps_json
 
     out_dir = Path(out_dir)

@@ -146,7 +146,8 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "wb", *,
-                 encoding: str | None = None, newline: str | None = None) -> Iterator[IO[Any]]:
+                 encoding: str | None = None, newline: str | None = None,
+                 fsync: bool = True) -> Iterator[IO[Any]]:
     """Open ``path`` for writing, atomically: a context manager yielding the file object.
 
     The data go to a temporary file in the same folder
@@ -163,6 +164,10 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb", *,
         and mean the same: the temporary file is always new).
     encoding, newline : str, optional
         For text mode, as for :func:`open`; the encoding defaults to UTF-8.
+    fsync : bool
+        Flush the data (and the folder's entry) to the disk before and after the rename
+        (default): safe against a crash, slower for many small files.  Without it the
+        rename is still atomic for every reader.
 
     Yields
     ------
@@ -201,7 +206,8 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb", *,
             with f:
                 yield f
                 f.flush()
-                os.fsync(f.fileno())
+                if fsync:
+                    os.fsync(f.fileno())
             os.chmod(name, _target_mode(path))
             os.replace(name, path)
         except OSError as exc:
@@ -214,17 +220,18 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "wb", *,
             f.close()
         _remove(name)
         raise
-    _fsync_folder(folder)
+    if fsync:
+        _fsync_folder(folder)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str, *, encoding: str = "utf-8",
-                      newline: str | None = "\n") -> Path:
+                      newline: str | None = "\n", fsync: bool = True) -> Path:
     """Write ``text`` to ``path`` atomically (see :func:`atomic_write`); return the path.
 
     ``newline="\\n"`` (default) writes line ends as given on every platform.
     """
     path = Path(path)
-    with atomic_write(path, "w", encoding=encoding, newline=newline) as f:
+    with atomic_write(path, "w", encoding=encoding, newline=newline, fsync=fsync) as f:
         f.write(text)
     return path
 
