@@ -114,10 +114,11 @@ def load_prior(path: str | Path, bones: Sequence[str] | None = None):
     from priors.factored import FactoredGFMM
     from priors.kinematic import GFMMPrior
     from priors.momentum import MomentumPrior
+    from priors.tangent_gmm import TangentGMMPrior
 
     meta, _ = read_metadata(path)
     classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion,
-               "factored": FactoredGFMM, "momentum": MomentumPrior}
+               "factored": FactoredGFMM, "momentum": MomentumPrior, "sklearn": TangentGMMPrior}
     if meta["kind"] not in classes:
         raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
     return classes[meta["kind"]].load(path, bones=bones)

@@ -18,13 +18,19 @@ can be compared with and without one.
 """
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Sequence
+
 import numpy as np
 
-from priors.base import HeavyTail, ProductOfFactors, check_pairs, checked_groups, resolve_manifold
+from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
+                         manifold_from_state, manifold_state, resolve_manifold)
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
 
 __all__ = ["TangentGMMPrior"]
+
+FORMAT_VERSION = 1
 
 
 class TangentGMMPrior(HeavyTail, ProductOfFactors):
@@ -50,11 +56,17 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         (:class:`priors.base.HeavyTail`); 0: none.  Used by ``sample`` and ``log_prob``.
     tail_inflation : float
         ``W >= 1``: the wide component's variance over the prior's own.
+    fps : float or None
+        Frame rate of the training pairs; stored with the model, and a track at another
+        rate is refused (:func:`priors.base.check_frame_rate`).
     """
+
+    kind = "sklearn"
 
     def __init__(self, manifold=None, n_components: int = 20, structure: str = "bone",
                  velocity_scale: float = 30.0, reg_covar: float = 1e-4, random_state=0,
-                 inflation: float = 1.0, tail_weight: float = 0.0, tail_inflation: float = 16.0) -> None:
+                 inflation: float = 1.0, tail_weight: float = 0.0, tail_inflation: float = 16.0,
+                 fps: float | None = None) -> None:
         self.manifold = manifold
         self.n_components = n_components
         self.structure = structure
@@ -64,6 +76,7 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         self.inflation = inflation
         self.tail_weight = tail_weight
         self.tail_inflation = tail_inflation
+        self.fps = fps
 
     def _groups(self, m: BoneSpheres) -> list[np.ndarray]:
         if self.structure == "full":
@@ -91,16 +104,65 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         y = self.plane_.log(poses, np.broadcast_to(mean, poses.shape))
         u = self.velocity_scale * m.log(next_poses, poses)
         self.manifold_, self.mean_ = m, mean
-        self.groups_ = self._groups(m)
-        self.parts_ = []
-        for g in self.groups_:
+        mixtures = []
+        for g in self._groups(m):
             gm = GaussianMixture(min(self.n_components, len(y)), covariance_type="full",
                                  reg_covar=self.reg_covar, random_state=self.random_state)
             gm.fit(np.hstack([y[:, g], u[:, g]]))
-            d = len(g)
-            self.parts_.append((gm.means_[:, :d], ConditionalGaussians(gm.weights_, gm.means_[:, d:],
-                                                                      gm.covariances_, d)))
+            mixtures.append((gm.weights_, gm.means_, gm.covariances_))
+        self._set_mixtures(m, mean, self._groups(m), mixtures)
         return self
+
+    def _set_mixtures(self, m: BoneSpheres, mean: np.ndarray, groups, mixtures) -> None:
+        """The fitted state from each group's joint mixture ``(weights, means, covariances)``
+        over ``[y, s v]`` (what :meth:`fit` found, or :meth:`load` read)."""
+        self.manifold_, self.mean_ = m, mean
+        self.plane_ = BoneSpheres(mean, m.frames(mean), m.coords, names=m.names)
+        self.groups_ = [np.asarray(g, dtype=int) for g in groups]
+        self.mixtures_ = [tuple(np.asarray(a, dtype=float) for a in mix) for mix in mixtures]
+        self.parts_ = []
+        for g, (w, mu, cov) in zip(self.groups_, self.mixtures_):
+            d = len(g)
+            self.parts_.append((mu[:, :d], ConditionalGaussians(w, mu[:, d:], cov, d)))
+
+    # -- persistence --------------------------------------------------------------
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted prior to ``path`` (``.npz`` with a JSON metadata record)."""
+        from priors.persist import save_arrays
+
+        if not hasattr(self, "parts_"):
+            raise ValueError("this TangentGMMPrior is not fitted yet; call fit first")
+        structure = self.structure if isinstance(self.structure, str) else [list(map(int, g)) for g in self.structure]
+        meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+                "fps": self.fps, "velocity_scale": float(self.velocity_scale), "structure": structure,
+                "n_components": int(self.n_components), "reg_covar": float(self.reg_covar),
+                "inflation": checked_inflation(self.inflation), "tail_weight": float(self.tail_weight),
+                "tail_inflation": float(self.tail_inflation), "n_groups": len(self.groups_)}
+        arrays = {"mean": self.mean_, **manifold_state(self.manifold_)}
+        for i, (g, (w, mu, cov)) in enumerate(zip(self.groups_, self.mixtures_)):
+            arrays.update({f"g{i}_coords": g, f"g{i}_weights": w, f"g{i}_means": mu, f"g{i}_covariances": cov})
+        return save_arrays(path, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "TangentGMMPrior":
+        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
+        from priors.persist import load_arrays
+
+        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
+        try:
+            prior = cls(n_components=meta["n_components"], structure=meta["structure"],
+                        velocity_scale=meta["velocity_scale"], reg_covar=meta["reg_covar"],
+                        inflation=meta["inflation"], tail_weight=meta["tail_weight"],
+                        tail_inflation=meta["tail_inflation"], fps=meta.get("fps"))
+            m = manifold_from_state(arrays, meta["bones"])
+            n = int(meta["n_groups"])
+            groups = [arrays[f"g{i}_coords"] for i in range(n)]
+            mixtures = [(arrays[f"g{i}_weights"], arrays[f"g{i}_means"], arrays[f"g{i}_covariances"])
+                        for i in range(n)]
+            prior._set_mixtures(m, np.asarray(arrays["mean"], float), groups, mixtures)
+        except (KeyError, IndexError, ValueError, TypeError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"{path}: corrupt {cls.kind} model ({exc})") from exc
+        return prior
 
     def _coords(self, poses):
         y = self.plane_.log(poses, np.broadcast_to(self.mean_, poses.shape))

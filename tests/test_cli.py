@@ -289,7 +289,7 @@ def test_fit_saves_a_second_order_prior_that_track_reads(tmp_path, sequence, cap
     # a saved model without a tail refuses --tail instead of ignoring it
     assert main(["track", str(sequence), "--prior", str(model), "--frames", "8", "--tail", "0.1"]) == 2
     assert "no prior here is one" in capsys.readouterr().err
-    assert main(["fit", "--prior", "sklearn+momentum", "--out", str(tmp_path / "s.npz")]) == 2
+    assert main(["fit", "--prior", "magic", "--out", str(tmp_path / "s.npz")]) == 2
     assert "cannot fit and save" in capsys.readouterr().err
     assert main(["fit", "--prior", "local+momentum", "--momentum-reset", "2", "--out",
                  str(tmp_path / "s.npz")]) == 2
@@ -384,3 +384,32 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, ca
     assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--baselines", "kalman",
                  "--out", str(tmp_path / "bad")]) == 2          # argparse names the option and the choices
     assert "argument --baselines: unknown baseline(s) ['kalman']" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("prior", ["sklearn", "sklearn-limbs+momentum"])
+def test_every_prior_track_accepts_can_be_saved_by_fit(tmp_path, sequence, prior):
+    """The scikit-learn baseline saves and loads like the others: the same densities, and
+    a track from the file gives the digits of a track fitting it anew."""
+    from priors.persist import load_prior
+    from tracker import body
+    from tracker.dataset import pose_pairs, prepare
+    from tracker.synthetic import make_corpus
+
+    model = tmp_path / "m.npz"
+    assert main(["fit", "--prior", prior, "--subjects", "synth_00", "--out", str(model)]) == 0
+    loaded = load_prior(model, bones=body.BONES)
+    from priors.base import fitted_frame_rate
+
+    assert fitted_frame_rate(loaded) == 30.0
+    pairs = pose_pairs([prepare(s, 30.0) for s in make_corpus(seconds=8.0, fps=30.0)[6:7]])
+    fresh = tmp_path / "again.npz"
+    loaded.save(fresh)
+    again = load_prior(fresh, bones=body.BONES)
+    if prior == "sklearn":
+        np.testing.assert_array_equal(loaded.log_prob(pairs.poses, pairs.next_poses),
+                                      again.log_prob(pairs.poses, pairs.next_poses))
+        run = ["track", str(sequence), "--particles", "20", "--frames", "6", "--train", "synth_00", "--json"]
+        assert main(run + [str(tmp_path / "a.json"), "--prior", str(model)]) == 0   # same root model
+        assert main(run + [str(tmp_path / "b.json"), "--prior", "sklearn"]) == 0
+        a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+        assert a["mpjpe_mm"] == b["mpjpe_mm"]

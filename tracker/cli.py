@@ -146,8 +146,8 @@ def cmd_loglik(args) -> int:
 
 # -- tracking -----------------------------------------------------------------------
 PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "limbs", "sklearn", "sklearn-limbs")
-#: The priors ``kinetrack fit`` can save (the scikit-learn baseline cannot).
-SAVABLE_PRIORS = ("diffusion", "local", "gfmm", "factored", "limbs")
+#: The priors ``kinetrack fit`` can save.
+SAVABLE_PRIORS = PRIOR_CHOICES          # every prior track accepts
 # A particle filter proposes from the prior, and a sharper conditional serves it better
 # than the one of best held-out density: on the shared corpus (two held-out subjects, 4
 # cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
@@ -185,7 +185,7 @@ def _named_prior(kind, args):
 
         return TangentGMMPrior(body.fitted_pose_manifold, n_components=20,
                                structure="bone" if kind == "sklearn" else limb_groups(),
-                               random_state=args.seed)
+                               random_state=args.seed, fps=args.fps)
     return make_prior(kind, **_gfmm_options(args), verbose=1 if kind == "gfmm" else 0)
 
 
