@@ -327,11 +327,15 @@ def test_save_and_load_round_trip(tmp_path, base):
 
 
 def test_a_prior_that_cannot_be_saved_says_so(tmp_path):
-    from priors.tangent_gmm import TangentGMMPrior
+    from priors.diffusion import LocalDiffusion
+
+    class Unsaveable(LocalDiffusion):
+        """A first-order prior of a user's, without a ``save``."""
+        save = None
 
     subj = make_subject(2)
     tr = pose_triples([prepare(generate(subj, "walk", 3.0, 30.0, np.random.default_rng(0)), None)])
-    prior = MomentumPrior(TangentGMMPrior(body.fitted_pose_manifold, 2, "bone", random_state=0))
+    prior = MomentumPrior(Unsaveable(body.fitted_pose_manifold))
     prior.fit(tr.poses, tr.next_poses, tr.previous_poses)
     with pytest.raises(ValueError, match="cannot be saved"):
         prior.save(tmp_path / "m.npz")
