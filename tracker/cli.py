@@ -46,6 +46,7 @@ def load_recordings(data: str | None, subjects=None, fps: float = 30.0, seconds:
     if data is None:
         from tracker.synthetic import make_corpus
 
+        _info("no --data: the built-in procedural motions (synth_00 ... synth_05), not real motion capture")
         seqs = make_corpus(seconds=seconds, fps=fps)
     else:
         from tracker.io import load_corpus
@@ -61,13 +62,10 @@ def load_recordings(data: str | None, subjects=None, fps: float = 30.0, seconds:
 
 def _prepared(seqs, fps, progress=True):
     from tracker.dataset import prepare
+    from tracker.progress import progress as bar
 
-    out = []
-    for i, s in enumerate(seqs):
-        out.append(prepare(s, fps))
-        if progress and len(seqs) > 20 and (i + 1) % 20 == 0:
-            _info(f"  prepared {i + 1}/{len(seqs)} recordings")
-    return out
+    return [prepare(s, fps) for s in (bar(seqs, "preparing", unit="recording") if progress and len(seqs) > 20
+                                      else seqs)]
 
 
 # -- data ---------------------------------------------------------------------------
@@ -102,9 +100,65 @@ def cmd_data_convert(args) -> int:
 
 
 # -- priors -------------------------------------------------------------------------
+#: The shipped prior (priors.pretrained): the limb prior with the tail and inflation the
+#: tracking measurements chose (docs/results/tracking.md).
+PRETRAINED_PRIOR = dict(prior="limbs", tail=0.1, inflation=2.0, fps=30.0)
+
+
+def _describe_provenance(prov: dict | None) -> str:
+    if not prov:
+        return "no provenance recorded"
+    return (f"{prov.get('prior')} fitted on {len(prov.get('subjects', []))} CMU subjects, "
+            f"{prov.get('pairs')} pose pairs at {prov.get('fps'):g} frames/s, kinetrack {prov.get('kinetrack')}")
+
+
+def _fit_pretrained(args) -> int:
+    """``kinetrack fit --pretrained``: the shipped prior, rebuilt from ``--data``."""
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    from priors.persist import save_prior
+    from priors.pretrained import HELD_OUT, PRETRAINED
+    from tracker.dataset import pose_pairs
+
+    if args.data is None:
+        raise ValueError("--pretrained: give --data DIR, a mocap corpus with CMU subjects (cmu_*)")
+    if args.prior is not None or args.fps != PRETRAINED_PRIOR["fps"]:
+        raise ValueError(f"--pretrained fixes the prior ({PRETRAINED_PRIOR['prior']}) and the frame rate "
+                         f"({PRETRAINED_PRIOR['fps']:g}); leave out --prior and --fps")
+    out = _check_writable(args.out or str(PRETRAINED), "--out")
+    seqs = [s for s in load_recordings(args.data, None, args.fps)
+            if s.subject.startswith("cmu_") and s.subject not in HELD_OUT]
+    if not seqs:
+        raise ValueError(f"--data {args.data}: no CMU recordings (subjects cmu_*) outside {list(HELD_OUT)}")
+    subjects = sorted({s.subject for s in seqs})
+    _info(f"fitting the shipped prior on {len(seqs)} recordings of {len(subjects)} CMU subjects "
+          f"({', '.join(subjects)}; held out: {', '.join(HELD_OUT)})")
+    prepared = _prepared(seqs, args.fps)
+    args.prior, args.tail, args.inflation = PRETRAINED_PRIOR["prior"], PRETRAINED_PRIOR["tail"], PRETRAINED_PRIOR["inflation"]
+    prior = _fit_named_prior(args.prior, prepared, args)
+    _inflate([prior], args)
+    try:
+        kt = version("kinetrack")
+    except PackageNotFoundError:
+        kt = "unknown"
+    prov = {"prior": args.prior, "tail": args.tail, "inflation": args.inflation, "fps": args.fps,
+            "subjects": subjects, "held_out": list(HELD_OUT), "recordings": [s.name for s in seqs],
+            "pairs": int(len(pose_pairs(prepared).poses)), "seed": args.seed, "data": "CMU motion capture "
+            "(mocap.cs.cmu.edu; free to use)", "kinetrack": kt, "python": platform.python_version(),
+            "command": "kinetrack fit --pretrained --data DIR"}
+    save_prior(prior, out, provenance=prov)
+    print(f"wrote {out} ({_describe_provenance(prov)})")
+    return 0
+
+
 def cmd_fit(args) -> int:
     from tracker.experiments import MOMENTUM
 
+    if args.pretrained:
+        return _fit_pretrained(args)
+    if args.prior is None or args.out is None:
+        raise ValueError("fit needs --prior NAME and --out MODEL.npz (or --pretrained)")
     if args.prior.removesuffix(MOMENTUM) not in SAVABLE_PRIORS:
         raise ValueError(f"--prior: cannot fit and save {args.prior!r}; choose from {SAVABLE_PRIORS}, "
                          f"each optionally with {MOMENTUM!r} (a second-order prior)")
@@ -263,24 +317,11 @@ def _gfmm_options(args) -> dict:
     return opts
 
 
-def _progress_bar(label: str):
-    """A one-line progress display on stderr for long loops."""
-    import time as _time
+def _progress_bar(label: str, unit: str = "run"):
+    """One bar on stderr for a long loop (:func:`tracker.progress.progress_bar`)."""
+    from tracker.progress import progress_bar
 
-    start = _time.perf_counter()
-
-    def show(done: int, total: int) -> None:
-        if not sys.stderr.isatty() and done not in (total,) and done % max(1, total // 10):
-            return
-        frac = done / max(total, 1)
-        el = _time.perf_counter() - start
-        eta = el / frac - el if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        end = "\n" if done >= total or not sys.stderr.isatty() else "\r"
-        print(f"{label} [{bar:<30}] {done}/{total}  {el:5.0f}s elapsed, ~{eta:4.0f}s left",
-              end=end, file=sys.stderr, flush=True)
-
-    return show
+    return progress_bar(label, unit)
 
 
 def _scenario_from_args(args):
@@ -337,7 +378,7 @@ def cmd_track(args) -> int:
     from tracker.pipeline import track_detections
     from tracker.tracking import fit_root_model, run_summary, track_prepared
 
-    _check_tail(args, [args.prior])
+    _check_tail(args, [args.prior or "pretrained.npz"])
     real = bool(args.keypoints or args.rig)
     if real and args.sequence:
         raise ValueError("give a recording to simulate detections from, or --keypoints and --rig, not both "
@@ -365,7 +406,8 @@ def cmd_track(args) -> int:
                          "ablation")
     truth_path = args.truth or args.sequence
     prep = prepare(load_sequence(truth_path, fps=args.seq_fps), args.fps) if truth_path else None
-    model_file = args.prior.endswith(".npz")
+    pretrained = args.prior is None
+    model_file = pretrained or args.prior.endswith(".npz")
     if not model_file:
         _check_prior_name(args.prior, "--prior")
     train = None
@@ -380,13 +422,21 @@ def cmd_track(args) -> int:
         from priors.base import check_frame_rate
         from priors.persist import load_prior
 
-        prior = load_prior(args.prior, bones=body.BONES)
-        check_frame_rate(prior, args.fps, f"--prior {args.prior}", "--fps")
+        if pretrained:
+            from priors.pretrained import PRETRAINED, load_pretrained
+
+            prior = load_pretrained(bones=body.BONES)
+            _info(f"prior: the shipped pretrained prior ({_describe_provenance(prior.provenance_)}); "
+                  "--prior chooses another")
+            check_frame_rate(prior, args.fps, f"the shipped prior {PRETRAINED.name}", "--fps")
+        else:
+            prior = load_prior(args.prior, bones=body.BONES)
+            check_frame_rate(prior, args.fps, f"--prior {args.prior}", "--fps")
     else:
         prior = _fit_named_prior(args.prior, train, args)
     _inflate([prior], args)
     root_model = fit_root_model(train) if train else None
-    bar = _progress_bar("tracking " + (prep.name if prep is not None else Path(args.keypoints).name))
+    bar = _progress_bar("tracking " + (prep.name if prep is not None else Path(args.keypoints).name), "frame")
     settings = dict(n_particles=args.particles, proposal=args.proposal, moves=args.moves,
                     anneal_layers=args.anneal, rrd=outputs["rrd"], log_particles=args.log_particles, progress=bar,
                     smooth=args.smooth)
@@ -423,7 +473,7 @@ def cmd_track(args) -> int:
                                       moves=args.moves, smooth=args.smooth)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if args.oracle_root else "root tracked from the detections"
-    print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior}, {how}")
+    print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior or 'pretrained'}, {how}")
     if "mpjpe_mm" in summary:
         print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
     if "smoothed_mpjpe_mm" in summary:
@@ -436,7 +486,7 @@ def cmd_track(args) -> int:
         print(f"  moves: {args.moves} sweeps per frame, acceptance {summary['move_acceptance']:.2f}")
     print(f"  speed {summary['fps']:.1f} frames/s")
     if not args.oracle_root:
-        meta = {"prior": args.prior, "particles": args.particles, "seed": args.seed,
+        meta = {"prior": args.prior or "pretrained", "particles": args.particles, "seed": args.seed,
                 "source": args.keypoints or args.sequence}
         for path in _write_track(args, res, args.fps, meta):
             print(f"wrote {path}")
@@ -449,7 +499,7 @@ def cmd_track(args) -> int:
         from tracker.runstore import dumps_json
 
         atomic_write_text(outputs["json"], dumps_json({"sequence": args.sequence, "keypoints": args.keypoints,
-                                                       "prior": args.prior, "particles": args.particles,
+                                                       "prior": args.prior or "pretrained", "particles": args.particles,
                                                        "seed": args.seed, **summary}) + "\n")
         print(f"wrote {outputs['json']}")
     return _lost_track_status(summary)
@@ -840,13 +890,16 @@ def build_parser() -> argparse.ArgumentParser:
     fit = sub.add_parser("fit", help="fit one prior and save it")
     common_fit(fit)
     fit.add_argument("--subjects", nargs="+", default=None)
-    fit.add_argument("--prior", required=True,
+    fit.add_argument("--pretrained", action="store_true",
+                     help="rebuild the shipped prior (priors.pretrained): the recommended prior on the CMU "
+                          "subjects of --data at 30 frames/s, written to --out or into the package")
+    fit.add_argument("--prior", default=None,
                      help="gfmm, diffusion, local, factored (per bone) or limbs (per limb), each "
                           "optionally with +momentum (the second-order prior on it, fitted on pose "
                           "triples)")
     fit.add_argument("--momentum-reset", default="0.25",
                      help="for NAME+momentum: the weight of the first-order component, in [0, 1] or 'fit'")
-    fit.add_argument("--out", required=True)
+    fit.add_argument("--out", default=None, help="the model file to write (.npz)")
     fit.set_defaults(func=cmd_fit)
 
     ll = sub.add_parser("loglik", help="held-out log-likelihood of every prior (paper Table 2)")
@@ -895,9 +948,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("sequence", nargs="?", default=None,
                     help="a recording (.amc, .bvh, .cdf, .npz) to simulate detections from; it only scores "
                          "the track (without --oracle-root)")
-    tr.add_argument("--prior", required=True,
+    tr.add_argument("--prior", default=None,
                     help="MODEL.npz, or diffusion|local|gfmm|factored|limbs|sklearn|sklearn-limbs to "
-                         "fit now; NAME+momentum fits the second-order prior on NAME (priors.momentum)")
+                         "fit now; NAME+momentum fits the second-order prior on NAME (priors.momentum); "
+                         "default: the shipped pretrained prior (priors.pretrained)")
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=real(0, lo_open=True), default=None, help="frame rate of an AMC without an index")

@@ -14,7 +14,6 @@ the environment variable ``KINETRACK_DATA`` points (:func:`default_data_root`).
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Iterable
 
@@ -93,7 +92,7 @@ def load_corpus(
         Frame rate for every file, overriding the index (use it only for a corpus
         recorded at one rate); default: the index, else each reader's default.
     progress : bool
-        Print one line per file to stderr.
+        Draw one progress bar on stderr (:func:`tracker.progress.progress`).
 
     Returns
     -------
@@ -101,12 +100,14 @@ def load_corpus(
         In index order (else sorted by path).
     """
     items = corpus_files(root, subjects)
+    if progress:
+        from tracker.progress import progress as bar
+
+        items = bar(items, f"reading {Path(root).name}")
     out = []
-    for k, (p, kw) in enumerate(items, start=1):
+    for p, kw in items:
         if fps is not None:
             kw = {**kw, "fps": fps}
-        if progress:
-            print(f"[{k}/{len(items)}] {p}", file=sys.stderr, flush=True)
         f = kw.pop("fps", None)
         out.append(load_sequence(p, f, **kw))
     return out
