@@ -84,9 +84,17 @@ def load_arrays(path, kind: str, version: int, bones: Sequence[str] | None = Non
     return meta, arrays
 
 
-def save_prior(prior, path: str | Path) -> Path:
-    """Save any fitted kinetrack prior (each implements ``save``)."""
-    return prior.save(path)
+def save_prior(prior, path: str | Path, provenance: dict | None = None) -> Path:
+    """Save any fitted kinetrack prior (each implements ``save``), atomically.
+
+    ``provenance`` (what it was fitted on and how: subjects, frame rate, settings, the
+    kinetrack version) is stored in the metadata record and comes back as the loaded
+    prior's ``provenance_``.
+    """
+    if provenance is None:
+        return prior.save(path)
+    meta, arrays = pack(prior)
+    return save_arrays(path, {**meta, "provenance": provenance}, arrays)
 
 
 def pack(prior) -> tuple[dict, dict[str, np.ndarray]]:
@@ -121,4 +129,6 @@ def load_prior(path: str | Path, bones: Sequence[str] | None = None):
                "factored": FactoredGFMM, "momentum": MomentumPrior, "sklearn": TangentGMMPrior}
     if meta["kind"] not in classes:
         raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
-    return classes[meta["kind"]].load(path, bones=bones)
+    prior = classes[meta["kind"]].load(path, bones=bones)
+    prior.provenance_ = meta.get("provenance")
+    return prior
