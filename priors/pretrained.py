@@ -1,43 +1,63 @@
-"""The motion prior that ships with kinetrack, for tracking without fitting first.
+"""The motion priors that ship with kinetrack, for tracking without fitting first.
 
-:data:`PRETRAINED` is the recommended prior (one geodesic mixture per limb, with the
-heavy tail and the inflation the tracking measurements chose; ``kinetrack fit
---pretrained`` says exactly which) fitted on the CMU subjects of the project's motion
-capture at 30 frames/s.  CMU's licence allows redistributing what is derived from it;
-HDM05 (CC BY-SA) is left out of the shipped file, and so is ``cmu_131``, the CMU subject
+:data:`SHIPPED` names one file per prior a tracking preset uses (:mod:`tracker.presets`):
+the per-bone diffusion of ``recommended`` and ``realtime`` (``local``) and the limb prior
+(``limbs``), each fitted with its tracking settings on the CMU subjects of the project's
+motion capture at 30 frames/s, and saved at its fitted width (inflation 1, no tail: a
+preset sets its own).  CMU's licence allows redistributing what is derived from it;
+HDM05 (CC BY-SA) is left out of the shipped files, and so is ``cmu_131``, the CMU subject
 the tracking results are measured on, so that those figures stay on a recording no
-training touched.  The file's metadata holds its provenance (subjects, recordings, frame
-rate, settings, kinetrack version): :func:`provenance`.
+training touched.  Each file's metadata holds its provenance (subjects, recordings,
+frame rate, settings, kinetrack version): :func:`provenance`.  ``kinetrack fit
+--pretrained --data DIR`` rebuilds them.
 
-``kinetrack track`` and :class:`tracker.Tracker` use it when no prior is given; a track
-at another frame rate than its 30 frames/s is refused (:func:`priors.base.check_frame_rate`).
+``kinetrack track`` and :class:`tracker.Tracker` use the preset's shipped prior when no
+prior is given; a track at another frame rate than 30 frames/s is refused
+(:func:`priors.base.check_frame_rate`).
 """
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Sequence
 
-__all__ = ["PRETRAINED", "HELD_OUT", "load_pretrained", "provenance"]
+__all__ = ["SHIPPED", "FPS", "HELD_OUT", "path", "load_pretrained", "provenance"]
 
-PRETRAINED = Path(__file__).resolve().parent / "data" / "recommended_cmu_30fps.npz"
-
-#: CMU subjects kept out of the shipped prior (the held-out recordings of docs/results).
+DATA = Path(__file__).resolve().parent / "data"
+#: Frame rate of every shipped prior.
+FPS = 30.0
+#: Prior name -> shipped file.
+SHIPPED = {name: DATA / f"{name}_cmu_30fps.npz" for name in ("local", "limbs")}
+#: CMU subjects kept out of the shipped priors (the held-out recordings of docs/results).
 HELD_OUT = ("cmu_131",)
 
 
-def load_pretrained(bones: Sequence[str] | None = None):
-    """The shipped prior (``FileNotFoundError`` naming the rebuild command if absent)."""
+def path(name: str) -> Path | None:
+    """The shipped file of the prior ``name``, or ``None`` when none ships (or it is missing)."""
+    p = SHIPPED.get(name)
+    return p if p is not None and p.is_file() else None
+
+
+def load_pretrained(name: str, bones: Sequence[str] | None = None):
+    """The shipped prior ``name``; ``ValueError`` naming what ships, ``FileNotFoundError``
+    naming the rebuild command when the file is missing."""
     from priors.persist import load_prior
 
-    if not PRETRAINED.is_file():
-        raise FileNotFoundError(f"{PRETRAINED}: the shipped prior is missing; rebuild it with "
+    if name not in SHIPPED:
+        raise ValueError(f"no shipped prior {name!r}; kinetrack ships {', '.join(SHIPPED)}")
+    if path(name) is None:
+        raise FileNotFoundError(f"{SHIPPED[name]}: the shipped prior is missing; rebuild it with "
                                 "kinetrack fit --pretrained --data DIR (the CMU subjects of a mocap corpus)")
-    return load_prior(PRETRAINED, bones=bones)
+    prior = load_prior(SHIPPED[name], bones=bones)
+    if getattr(prior, "fps", None) is None:     # a diffusion stores no rate: the file's is known
+        prior.fps = FPS
+    return prior
 
 
-def provenance() -> dict:
-    """What the shipped prior was fitted on and how (its metadata's ``provenance``)."""
+def provenance(name: str) -> dict:
+    """What the shipped prior ``name`` was fitted on and how (its metadata's ``provenance``)."""
     from priors.persist import read_metadata
 
-    meta, _ = read_metadata(PRETRAINED)
+    if path(name) is None:
+        raise FileNotFoundError(f"no shipped prior {name!r} here")
+    meta, _ = read_metadata(SHIPPED[name])
     return dict(meta.get("provenance") or {})

@@ -8,23 +8,33 @@ import numpy as np
 import pytest
 
 from priors.base import fitted_frame_rate
-from priors.pretrained import HELD_OUT, PRETRAINED, load_pretrained, provenance
+from priors.pretrained import HELD_OUT, SHIPPED, load_pretrained, provenance
 from tracker import body
 from tracker.cli import main
 from tracker.io import save_npz
 from tracker.synthetic import generate, make_subject
 
 
-def test_the_shipped_prior_is_small_and_says_what_it_was_fitted_on():
-    assert PRETRAINED.is_file() and PRETRAINED.stat().st_size < 2_000_000
-    prov = provenance()
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_the_shipped_priors_are_small_and_say_what_they_were_fitted_on(name):
+    assert SHIPPED[name].is_file() and SHIPPED[name].stat().st_size < 2_000_000
+    prov = provenance(name)
+    assert prov["prior"] == name
     assert prov["subjects"] and all(s.startswith("cmu_") for s in prov["subjects"])   # no HDM05 (CC BY-SA)
     assert not set(prov["subjects"]) & set(HELD_OUT)
     assert prov["fps"] == 30.0 and prov["kinetrack"] and prov["pairs"] > 5000
-    prior = load_pretrained(bones=body.BONES)
-    assert fitted_frame_rate(prior) == 30.0
-    assert prior.tail_weight == prov["tail"] and prior.inflation == prov["inflation"]
+    prior = load_pretrained(name, bones=body.BONES)
+    assert prior.inflation == 1.0 and getattr(prior, "tail_weight", 0.0) == 0.0    # a preset sets its width
     assert prior.provenance_ == prov
+
+
+def test_every_preset_prior_that_ships_matches_the_rate():
+    from tracker import presets
+
+    shipped = [p for p in presets.PRESETS.values() if p.prior in SHIPPED]
+    assert {p.name for p in shipped} >= {"recommended", "realtime"}
+    for p in shipped:
+        assert fitted_frame_rate(load_pretrained(p.prior)) in (None, 30.0)
 
 
 def test_track_without_a_prior_uses_the_shipped_one(tmp_path, capsys):
@@ -33,21 +43,30 @@ def test_track_without_a_prior_uses_the_shipped_one(tmp_path, capsys):
     out = tmp_path / "t.json"
     assert main(["track", str(seq), "--particles", "20", "--frames", "6", "--json", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "prior: the shipped pretrained prior (limbs fitted on" in err and "no --data" not in err
-    assert json.loads(out.read_text())["prior"] == "pretrained"
+    assert "settings: preset recommended: prior local (inflation 2), 20 particles" in err
+    assert "prior: the shipped pretrained prior (local fitted on" in err and "no --data" not in err
+    assert json.loads(out.read_text())["prior"] == "local (shipped)"
     # at another frame rate it is refused, saying both
     assert main(["track", str(seq), "--particles", "20", "--frames", "6", "--fps", "60"]) == 2
     assert "fitted at 30 frames/s, but the tracking runs at 60" in capsys.readouterr().err
+    # a preset whose prior does not ship fits it, saying on what
+    assert main(["track", str(seq), "--preset", "paper", "--particles", "20", "--frames", "6",
+                 "--max-components", "3"]) == 0
+    err = capsys.readouterr().err
+    assert "settings: preset paper: prior gfmm, 20 particles, bootstrap" in err and "no --data" in err
+    assert main(["track", str(seq), "--preset", "fastest"]) == 2
+    assert "unknown preset 'fastest'; choose from recommended, realtime, paper" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("extra, message", [
     ([], "--pretrained: give --data DIR"),
-    (["--data", "DATA", "--prior", "gfmm"], "leave out --prior and --fps"),
-    (["--data", "DATA", "--fps", "60"], "leave out --prior and --fps"),
+    (["--data", "DATA", "--prior", "gfmm"], "leave out --prior, --fps and --out"),
+    (["--data", "DATA", "--fps", "60"], "leave out --prior, --fps and --out"),
+    (["--data", "DATA", "--out", "OUT"], "leave out --prior, --fps and --out"),
 ])
 def test_rebuilding_the_shipped_prior_takes_only_its_own_settings(tmp_path, capsys, extra, message):
-    args = ["fit", "--pretrained", "--out", str(tmp_path / "p.npz")] + [str(tmp_path) if a == "DATA" else a
-                                                                       for a in extra]
+    args = ["fit", "--pretrained"] + [str(tmp_path) if a == "DATA" else str(tmp_path / "p.npz") if a == "OUT"
+                                      else a for a in extra]
     assert main(args) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "p.npz").exists()

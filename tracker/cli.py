@@ -100,11 +100,6 @@ def cmd_data_convert(args) -> int:
 
 
 # -- priors -------------------------------------------------------------------------
-#: The shipped prior (priors.pretrained): the limb prior with the tail and inflation the
-#: tracking measurements chose (docs/results/tracking.md).
-PRETRAINED_PRIOR = dict(prior="limbs", tail=0.1, inflation=2.0, fps=30.0)
-
-
 def _describe_provenance(prov: dict | None) -> str:
     if not prov:
         return "no provenance recorded"
@@ -113,42 +108,42 @@ def _describe_provenance(prov: dict | None) -> str:
 
 
 def _fit_pretrained(args) -> int:
-    """``kinetrack fit --pretrained``: the shipped prior, rebuilt from ``--data``."""
+    """``kinetrack fit --pretrained``: every shipped prior (priors.pretrained), rebuilt
+    from the CMU subjects of ``--data``."""
     import platform
     from importlib.metadata import PackageNotFoundError, version
 
     from priors.persist import save_prior
-    from priors.pretrained import HELD_OUT, PRETRAINED
+    from priors.pretrained import FPS, HELD_OUT, SHIPPED
     from tracker.dataset import pose_pairs
 
     if args.data is None:
         raise ValueError("--pretrained: give --data DIR, a mocap corpus with CMU subjects (cmu_*)")
-    if args.prior is not None or args.fps != PRETRAINED_PRIOR["fps"]:
-        raise ValueError(f"--pretrained fixes the prior ({PRETRAINED_PRIOR['prior']}) and the frame rate "
-                         f"({PRETRAINED_PRIOR['fps']:g}); leave out --prior and --fps")
-    out = _check_writable(args.out or str(PRETRAINED), "--out")
+    if args.prior is not None or args.fps != FPS or args.out is not None:
+        raise ValueError(f"--pretrained fixes the priors ({', '.join(SHIPPED)}), the frame rate ({FPS:g}) and "
+                         "the files (priors/data/); leave out --prior, --fps and --out")
+    outs = {name: _check_writable(str(path), "--pretrained") for name, path in SHIPPED.items()}
     seqs = [s for s in load_recordings(args.data, None, args.fps)
             if s.subject.startswith("cmu_") and s.subject not in HELD_OUT]
     if not seqs:
         raise ValueError(f"--data {args.data}: no CMU recordings (subjects cmu_*) outside {list(HELD_OUT)}")
     subjects = sorted({s.subject for s in seqs})
-    _info(f"fitting the shipped prior on {len(seqs)} recordings of {len(subjects)} CMU subjects "
+    _info(f"fitting the shipped priors on {len(seqs)} recordings of {len(subjects)} CMU subjects "
           f"({', '.join(subjects)}; held out: {', '.join(HELD_OUT)})")
     prepared = _prepared(seqs, args.fps)
-    args.prior, args.tail, args.inflation = PRETRAINED_PRIOR["prior"], PRETRAINED_PRIOR["tail"], PRETRAINED_PRIOR["inflation"]
-    prior = _fit_named_prior(args.prior, prepared, args)
-    _inflate([prior], args)
     try:
         kt = version("kinetrack")
     except PackageNotFoundError:
         kt = "unknown"
-    prov = {"prior": args.prior, "tail": args.tail, "inflation": args.inflation, "fps": args.fps,
-            "subjects": subjects, "held_out": list(HELD_OUT), "recordings": [s.name for s in seqs],
-            "pairs": int(len(pose_pairs(prepared).poses)), "seed": args.seed, "data": "CMU motion capture "
-            "(mocap.cs.cmu.edu; free to use)", "kinetrack": kt, "python": platform.python_version(),
-            "command": "kinetrack fit --pretrained --data DIR"}
-    save_prior(prior, out, provenance=prov)
-    print(f"wrote {out} ({_describe_provenance(prov)})")
+    for name, out in outs.items():
+        prior = _fit_named_prior(name, prepared, args)
+        prov = {"prior": name, "fps": args.fps, "subjects": subjects, "held_out": list(HELD_OUT),
+                "recordings": [s.name for s in seqs], "pairs": int(len(pose_pairs(prepared).poses)),
+                "seed": args.seed, "data": "CMU motion capture (mocap.cs.cmu.edu; free to use)",
+                "kinetrack": kt, "python": platform.python_version(),
+                "command": "kinetrack fit --pretrained --data DIR"}
+        save_prior(prior, out, provenance=prov)
+        print(f"wrote {out} ({_describe_provenance(prov)})")
     return 0
 
 
@@ -199,25 +194,12 @@ def cmd_loglik(args) -> int:
 
 
 # -- tracking -----------------------------------------------------------------------
-PRIOR_CHOICES = ("diffusion", "local", "gfmm", "factored", "limbs", "sklearn", "sklearn-limbs")
-#: The priors ``kinetrack fit`` can save.
-SAVABLE_PRIORS = PRIOR_CHOICES          # every prior track accepts
-# A particle filter proposes from the prior, and a sharper conditional serves it better
-# than the one of best held-out density: on the shared corpus (two held-out subjects, 4
-# cameras, 100 particles) the GFMM with a covariance floor of 1e-6 and no shrinkage
-# tracked to 92.7 mm, with the density-optimal floor 1e-2 (see
-# priors.kinematic.GFMMPrior) to 107.2 mm.
+# The priors by name and their tracking settings live in tracker.presets, the one source
+# for the command line, the Python API and the benchmarks.
+from tracker.presets import (FACTORED_PARAMS, LIMB_PARAMS, PRIOR_CHOICES, SAVABLE_PRIORS,  # noqa: E402
+                             TAILED, TRACKING_REG_COVAR, _TAIL_OWNERS)
+
 TRACKING_COMMANDS = ("track", "compare", "demo")
-TAILED = ("factored", "limbs", "sklearn", "sklearn-limbs")   # priors.base.HeavyTail: taking --tail
-_TAIL_OWNERS = f"only the products of mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
-# The per-bone product of geodesic mixtures as measured in the README: 20 components at
-# the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
-FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
-# One geodesic mixture per limb (tracker.body.LIMBS), otherwise as the per-bone product; a
-# limb's mixture (up to three bones, pose x velocity dimension 12) starts its MML search
-# from 30 components.
-LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf")
-TRACKING_REG_COVAR = 1e-6
 
 
 def _named_prior(kind, args):
@@ -378,7 +360,17 @@ def cmd_track(args) -> int:
     from tracker.pipeline import track_detections
     from tracker.tracking import fit_root_model, run_summary, track_prepared
 
-    _check_tail(args, [args.prior or "pretrained.npz"])
+    from tracker import presets
+
+    given_prior = args.prior
+    preset = presets.resolve(args.preset, particles=args.particles, proposal=args.proposal, moves=args.moves,
+                             anneal=args.anneal, tail=args.tail, inflation=args.inflation, smooth=args.smooth,
+                             prior=args.prior)
+    args.particles, args.proposal, args.moves = preset.n_particles, preset.proposal, preset.moves
+    args.anneal, args.smooth, args.tail, args.inflation = preset.anneal, preset.smooth, preset.tail, preset.inflation
+    args.prior = preset.prior
+    _info(f"settings: preset {preset.summary()}")
+    _check_tail(args, [args.prior])
     real = bool(args.keypoints or args.rig)
     if real and args.sequence:
         raise ValueError("give a recording to simulate detections from, or --keypoints and --rig, not both "
@@ -406,7 +398,9 @@ def cmd_track(args) -> int:
                          "ablation")
     truth_path = args.truth or args.sequence
     prep = prepare(load_sequence(truth_path, fps=args.seq_fps), args.fps) if truth_path else None
-    pretrained = args.prior is None
+    from priors import pretrained as shipped
+
+    pretrained = given_prior is None and not args.data and not args.train and shipped.path(args.prior) is not None
     model_file = pretrained or args.prior.endswith(".npz")
     if not model_file:
         _check_prior_name(args.prior, "--prior")
@@ -423,12 +417,10 @@ def cmd_track(args) -> int:
         from priors.persist import load_prior
 
         if pretrained:
-            from priors.pretrained import PRETRAINED, load_pretrained
-
-            prior = load_pretrained(bones=body.BONES)
+            prior = shipped.load_pretrained(args.prior, bones=body.BONES)
             _info(f"prior: the shipped pretrained prior ({_describe_provenance(prior.provenance_)}); "
-                  "--prior chooses another")
-            check_frame_rate(prior, args.fps, f"the shipped prior {PRETRAINED.name}", "--fps")
+                  "--prior or --data chooses another")
+            check_frame_rate(prior, args.fps, f"the shipped prior {shipped.SHIPPED[args.prior].name}", "--fps")
         else:
             prior = load_prior(args.prior, bones=body.BONES)
             check_frame_rate(prior, args.fps, f"--prior {args.prior}", "--fps")
@@ -473,7 +465,8 @@ def cmd_track(args) -> int:
                                       moves=args.moves, smooth=args.smooth)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if args.oracle_root else "root tracked from the detections"
-    print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {args.prior or 'pretrained'}, {how}")
+    label = f"{args.prior} (shipped)" if pretrained else args.prior
+    print(f"{name}: {summary['frames']} frames, {args.particles} particles, prior {label}, {how}")
     if "mpjpe_mm" in summary:
         print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
     if "smoothed_mpjpe_mm" in summary:
@@ -486,7 +479,7 @@ def cmd_track(args) -> int:
         print(f"  moves: {args.moves} sweeps per frame, acceptance {summary['move_acceptance']:.2f}")
     print(f"  speed {summary['fps']:.1f} frames/s")
     if not args.oracle_root:
-        meta = {"prior": args.prior or "pretrained", "particles": args.particles, "seed": args.seed,
+        meta = {"prior": label, "preset": preset.name, "particles": args.particles, "seed": args.seed,
                 "source": args.keypoints or args.sequence}
         for path in _write_track(args, res, args.fps, meta):
             print(f"wrote {path}")
@@ -499,7 +492,8 @@ def cmd_track(args) -> int:
         from tracker.runstore import dumps_json
 
         atomic_write_text(outputs["json"], dumps_json({"sequence": args.sequence, "keypoints": args.keypoints,
-                                                       "prior": args.prior or "pretrained", "particles": args.particles,
+                                                       "prior": label, "preset": preset.settings(),
+                                                       "particles": args.particles,
                                                        "seed": args.seed, **summary}) + "\n")
         print(f"wrote {outputs['json']}")
     return _lost_track_status(summary)
@@ -955,7 +949,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--train", nargs="+", default=None,
                     help="training subjects when fitting now (default: all but the tracked subject)")
     tr.add_argument("--seq-fps", type=real(0, lo_open=True), default=None, help="frame rate of an AMC without an index")
-    tr.add_argument("--particles", type=integer(1), default=500, help="particles (default 500)")
+    tr.add_argument("--preset", default="recommended",
+                    help="a named setting of prior, particles, proposal and moves (tracker.presets: "
+                         "recommended, realtime, paper; default recommended); single flags override it")
+    tr.add_argument("--particles", type=integer(1), default=None, help="particles (default: the preset's)")
+    tr.set_defaults(proposal=None, moves=None, anneal=None)          # None: the preset's
     tr.add_argument("--cameras", type=integer(1, 64), default=4, help="simulated cameras (default 4)")
     tr.add_argument("--noise-px", type=real(0, 1000, lo_open=True), default=5.0, help="detector noise, mean pixels (default 5)")
     tr.add_argument("--dropout", type=real(0, 1, hi_open=True), default=0.1, help="simulated missed detections (default 0.1)")
@@ -1064,7 +1062,7 @@ def main(argv=None) -> int:
             checked_inflation(args.inflation)          # before any work
         if getattr(args, "momentum_reset", None) is not None:
             args.momentum_reset = _reset(args.momentum_reset)          # before any work
-        if getattr(args, "proposal", None) == "partitioned" and getattr(args, "anneal", 0) > 0:
+        if getattr(args, "proposal", None) == "partitioned" and (getattr(args, "anneal", 0) or 0) > 0:
             raise ValueError("--proposal partitioned does not combine with --anneal")
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, ImportError) as exc:

@@ -58,6 +58,12 @@ the weights stay valid and the copies spread over the posterior.  This is where 
 acts beyond proposing: every move is accepted by likelihood *times prior density*.  The
 estimate is then the weighted mean of the moved particles.
 
+**Stepping.**  :meth:`ParticleFilter.start` makes the state of a track before its first
+frame (:class:`FilterState`) and :meth:`ParticleFilter.step` tracks one more frame with
+it, returning that frame's :class:`FrameRecord`; :meth:`ParticleFilter.run` is exactly
+that loop over a sequence, so a stream of frames tracked one by one gives the numbers of
+a run over the same frames.
+
 **Degenerate frames.**  If every new log-weight is zero, NaN or -inf (every detection
 missing or absurd), the frame keeps the previous weights, the estimate carries the
 particles forward, and the frame is marked degenerate; no NaN ever reaches an estimate.
@@ -76,7 +82,8 @@ from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
 from tracker.root import ConstantVelocityRoot, RootState, rotvec_between
 from tracker import resampling
 
-__all__ = ["ParticleFilter", "TrackResult", "InitialState", "ParticleHistory", "PROPOSALS"]
+__all__ = ["ParticleFilter", "TrackResult", "InitialState", "ParticleHistory", "FilterState", "FrameRecord",
+           "PROPOSALS"]
 
 PROPOSALS = ("bootstrap", "partitioned")
 
@@ -190,6 +197,109 @@ class ParticleHistory:
         self.rotation[k], self.translation[k] = root.rotation, root.translation
         self.omega[k], self.velocity[k] = root.omega, root.velocity
         self.directions[k], self.previous[k], self.joints[k], self.weights[k] = dirs, previous, joints, weights
+
+
+@dataclass(eq=False)
+class FilterState:
+    """A running track: what :meth:`ParticleFilter.step` needs of the frames before.
+
+    Made by :meth:`ParticleFilter.start` and advanced in place by every step.
+
+    Attributes
+    ----------
+    rng : numpy.random.Generator
+        The track's random stream.
+    root : RootState
+        Every particle's root.
+    dirs : (N, 14, 3)
+        Every particle's bone directions.
+    last : (N, 14, 6)
+        The directions of the two frames before, side by side (a second-order prior's
+        memory; the first frame repeats the initial directions).
+    logw : (N,)
+        Normalised log-weights.
+    steps : (M,) or None
+        The random-walk step of each of the ``M`` bone moves of a sweep
+        (:meth:`ParticleFilter._move_blocks`; radians), adapted frame by frame.
+    root_step : (3,) or None
+        The root moves' steps in units of the root model's noise (translation, rotation,
+        swivel), adapted frame by frame.
+    history : ParticleHistory or None
+        Every frame's final particles, when kept.
+    frame : int
+        Frames tracked so far: the index of the next frame.
+    n_resamples : int
+        Frames whose weighting resampled.
+    prev_est : (15, 3) or None
+        The estimate of the frame before (stands in for a non-finite one).
+    """
+
+    rng: np.random.Generator
+    root: RootState
+    dirs: np.ndarray
+    last: np.ndarray
+    logw: np.ndarray
+    steps: np.ndarray | None = None
+    root_step: np.ndarray | None = None
+    history: "ParticleHistory | None" = None
+    frame: int = 0
+    n_resamples: int = 0
+    prev_est: np.ndarray | None = None
+
+
+@dataclass(eq=False)
+class FrameRecord:
+    """What :meth:`ParticleFilter.step` says of one frame.
+
+    Attributes
+    ----------
+    frame : int
+        The frame's index in the track (from 0).
+    estimate : (15, 3)
+        Weighted-mean joints, metres.
+    best : (15, 3)
+        Joints of the highest-weight particle.
+    ess : float
+        Effective sample size after weighting (partitioned: the mean over the groups).
+    log_evidence : float
+        The frame's log-evidence increment.
+    degenerate : bool
+        The frame's weights were unusable (the particles were carried forward).
+    spread : (15,)
+        Each joint's spread in the cloud the estimate is the mean of, metres.
+    acceptance : (M,) or None
+        Acceptance rate of each bone move (None at frame 0 and without moves).
+    root_observed : bool
+        The root proposal drew on a root seen in the detections.
+    reseeded : bool
+        Part of the cloud was re-seeded from the detections after this frame.
+    reprojection_px : float
+        Median reprojection error of the estimate (NaN without a reseeder).
+    resampled : bool
+        The weighting resampled.
+    particles : (N, 15, 3) or None
+        The scored proposals' joints (for a log; :meth:`ParticleFilter.run` drops them).
+    weights : (N,) or None
+        Their normalised whole-body weights.
+    seconds : float
+        Wall time of the step.
+    """
+
+    frame: int
+    estimate: np.ndarray
+    best: np.ndarray
+    ess: float
+    log_evidence: float
+    degenerate: bool
+    spread: np.ndarray
+    acceptance: np.ndarray | None = None
+    root_observed: bool = False
+    reseeded: bool = False
+    reprojection_px: float = float("nan")
+    resampled: bool = False
+    particles: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    seconds: float = 0.0
 
 
 class ParticleFilter:
@@ -708,6 +818,171 @@ class ParticleFilter:
         return root, dirs, last
 
     # -- the run ------------------------------------------------------------------
+    def start(
+        self,
+        init: InitialState,
+        rng: np.random.Generator,
+        init_noise: float = 0.0,
+        keep_history: bool = False,
+        n_frames: int | None = None,
+    ) -> FilterState:
+        """The state of a track before its first frame, for :meth:`step`.
+
+        Parameters
+        ----------
+        init : InitialState
+            State at frame 0.
+        rng : numpy.random.Generator
+            The track's random stream; :meth:`step` draws from the same one.
+        init_noise : float
+            Spread of the initial particles (as in :meth:`run`).
+        keep_history : bool
+            Keep every frame's final particles in ``state.history``; needs ``n_frames``.
+        n_frames : int, optional
+            Frames the track will have (only for ``keep_history``).
+        """
+        if keep_history and (n_frames is None or int(n_frames) < 1):
+            raise ValueError("keep_history: the particle history needs n_frames, the length of the track")
+        n = self.n_particles
+        root = RootState.repeat(init.rotation, init.translation, n, init.omega, init.velocity)
+        dirs = np.repeat(np.asarray(init.directions, float)[None], n, axis=0)
+        if init_noise > 0:
+            root, dirs = self._jitter(root, dirs, rng, init_noise, 1.0)
+        # the directions of the two frames before, side by side: a second-order prior starts at rest
+        last = np.concatenate([dirs, dirs], axis=-1)
+        steps = root_step = None
+        if self.moves:
+            self._prepare_moves()
+            steps = np.full(len(self._blocks), self.anneal_sigma)
+            root_step = np.array([1.0, 1.0, 5.0])
+        history = ParticleHistory.empty(int(n_frames), n, dirs.shape[1]) if keep_history else None
+        return FilterState(rng=rng, root=root, dirs=dirs, last=last, logw=np.full(n, -np.log(n)), steps=steps,
+                           root_step=root_step, history=history)
+
+    def step(
+        self,
+        state: FilterState,
+        uv: np.ndarray,
+        visible: np.ndarray,
+        confidence: np.ndarray | None = None,
+        root: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> FrameRecord:
+        """Track one more frame: propagate, weight, resample, move (module docstring).
+
+        ``state`` (from :meth:`start`) is advanced in place; :meth:`run` is :meth:`start`
+        and one call of this per frame, so stepping gives the same numbers as a run.
+
+        Parameters
+        ----------
+        state : FilterState
+        uv : (C, 15, 2)
+            The frame's keypoints in pixels.
+        visible : (C, 15) bool
+        confidence : (C, 15), optional
+        root : (rotation (3, 3), translation (3,)), optional
+            The true root of this frame ("known root"; :meth:`run`'s ``root_truth``).
+
+        Returns
+        -------
+        FrameRecord
+            The frame's estimate, spread, ESS, log-evidence increment and flags.
+        """
+        uv = np.asarray(uv, dtype=float)
+        vis = np.asarray(visible, dtype=bool)
+        if uv.ndim != 3 or uv.shape[1:] != (15, 2) or vis.shape != uv.shape[:2]:
+            raise ValueError(f"a frame's keypoints must be uv (C, 15, 2) with visible (C, 15); got "
+                             f"{uv.shape} and {vis.shape}")
+        if root is None and self.root_model is None:
+            raise ValueError("give a root_model to the filter, or the true root (root_truth)")
+        if state.history is not None and state.frame >= len(state.history.weights):
+            raise ValueError(f"the particle history was started for {len(state.history.weights)} frames")
+        t0 = time.perf_counter()
+        k, n, rng = state.frame, self.n_particles, state.rng
+        dirs, last, logw = state.dirs, state.last, state.logw
+        root_state = state.root
+        c = confidence
+        if k > 0:
+            new = (self.prior.sample(dirs, rng, previous=last[..., :3]) if getattr(self.prior, "order", 1) == 2
+                   else self.prior.sample(dirs, rng))
+            last, dirs = np.concatenate([dirs, last[..., :3]], axis=-1), new
+        corr = None
+        root_observed = False
+        if root is not None:
+            root_state = RootState.repeat(np.asarray(root[0], float), np.asarray(root[1], float), n)
+        elif k > 0 and self.root_proposal is not None:
+            root_state, corr, root_observed = self.root_proposal.propose(
+                root_state, rng, uv, vis, c, dirs, self.body.lengths)
+        elif k > 0 and self.root_model is not None:
+            root_state = self.root_model.sample(root_state, rng)
+        if self.proposal == "partitioned":
+            root_state, dirs, last, f = self._partitioned(root_state, dirs, last, logw, uv, vis, c, rng, corr)
+            logw = np.full(n, -np.log(n))
+        else:
+            fixed = root_state if root is not None else None
+            root_state, dirs, last, logw, f = self._bootstrap(root_state, dirs, last, logw, uv, vis, c, rng, fixed,
+                                                              state.prev_est, corr)
+        acceptance = None
+        if self.moves and k > 0:
+            self._root_step = state.root_step        # adapted in place by the moves
+            root_state, dirs, joints, ll, acceptance = self._move(
+                root_state, dirs, last, uv, vis, c, rng, state.steps, fixed_root=root is not None)
+            w, _ = resampling.normalise_log_weights(logw)
+            f["estimate"] = np.einsum("n,njd->jd", w, joints)
+            post = np.where(np.isfinite(ll), logw + ll, -np.inf)
+            f["best"] = joints[int(np.argmax(post))]
+        if self.moves and k > 0:
+            cloud, cw = joints, w
+        elif self.proposal == "partitioned":
+            cloud, cw = self.body.joints(root_state.rotation, root_state.translation, dirs), np.full(n, 1.0 / n)
+        else:
+            cloud, cw = f["joints"], f["weights"]
+        spread = _spread(cloud, cw, f["estimate"])
+        reseeded, reprojection = False, float("nan")
+        if self.reseeder is not None:
+            lost = self.reseeder.lost(f["estimate"], uv, vis)
+            reprojection = self.reseeder.last_error_px
+            pose = self.reseeder.pose(f["estimate"], uv, vis, c) if lost else None
+            if pose is not None:
+                root_state, dirs, last = self._reseed(root_state, dirs, last, pose, rng)
+                logw = np.full(n, -np.log(n))
+                reseeded = True
+        if state.history is not None:    # the state after the frame (resampled, moved) and its weights
+            final = (joints if self.moves and k > 0
+                     else self.body.joints(root_state.rotation, root_state.translation, dirs))
+            state.history.record(k, root_state, dirs, last[..., :3], final,
+                                 resampling.normalise_log_weights(logw)[0])
+        state.root, state.dirs, state.last, state.logw = root_state, dirs, last, logw
+        state.n_resamples += int(f["resampled"])
+        state.prev_est = f["estimate"]
+        state.frame = k + 1
+        return FrameRecord(frame=k, estimate=f["estimate"], best=f["best"], ess=f["ess"],
+                           log_evidence=f["log_evidence"], degenerate=f["degenerate"], spread=spread,
+                           acceptance=acceptance, root_observed=bool(root_observed), reseeded=reseeded,
+                           reprojection_px=reprojection, resampled=bool(f["resampled"]),
+                           particles=f["joints"], weights=f["weights"], seconds=time.perf_counter() - t0)
+
+    def result(self, state: FilterState, records: list[FrameRecord]) -> TrackResult:
+        """The :class:`TrackResult` of a track's frames (``records``, in order, the
+        returns of :meth:`step` on ``state``)."""
+        n_frames = len(records)
+        out = dict(
+            estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
+            ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
+            degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
+            acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
+            root_observed=np.zeros(n_frames, dtype=bool), spread=np.empty((n_frames, 15)),
+            reseeded=np.zeros(n_frames, dtype=bool), reprojection_px=np.full(n_frames, np.nan),
+        )
+        for k, r in enumerate(records):
+            out["estimates"][k], out["best"][k], out["spread"][k] = r.estimate, r.best, r.spread
+            out["ess"][k], out["log_evidence"][k], out["degenerate"][k] = r.ess, r.log_evidence, r.degenerate
+            out["seconds"][k], out["root_observed"][k], out["reseeded"][k] = r.seconds, r.root_observed, r.reseeded
+            out["reprojection_px"][k] = r.reprojection_px
+            if r.acceptance is not None:
+                out["acceptance"][k] = r.acceptance
+        return TrackResult(n_resamples=state.n_resamples, n_particles=self.n_particles, history=state.history,
+                           lengths=self.body.lengths.copy(), **out)
+
     def run(
         self,
         keypoints,
@@ -720,7 +995,7 @@ class ParticleFilter:
         progress: Callable[[int, int], None] | None = None,
         keep_history: bool = False,
     ) -> TrackResult:
-        """Track a sequence of 2D keypoints.
+        """Track a sequence of 2D keypoints: :meth:`start`, then :meth:`step` on every frame.
 
         Parameters
         ----------
@@ -760,91 +1035,21 @@ class ParticleFilter:
             rt_rot, rt_trans = (np.asarray(a, float) for a in root_truth)
             if len(rt_rot) < n_frames or len(rt_trans) < n_frames:
                 raise ValueError("root_truth has fewer frames than the keypoints")
-        n = self.n_particles
-        root = RootState.repeat(init.rotation, init.translation, n, init.omega, init.velocity)
-        dirs = np.repeat(np.asarray(init.directions, float)[None], n, axis=0)
-        if init_noise > 0:
-            root, dirs = self._jitter(root, dirs, rng, init_noise, 1.0)
-        # the directions of the two frames before, side by side: a second-order prior starts at rest
-        last = np.concatenate([dirs, dirs], axis=-1)
-        if self.moves:
-            self._prepare_moves()
-            steps = np.full(len(self._blocks), self.anneal_sigma)
-            self._root_step = np.array([1.0, 1.0, 5.0])
-        second_order = getattr(self.prior, "order", 1) == 2
-        logw = np.full(n, -np.log(n))
-        out = dict(
-            estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
-            ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
-            degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
-            acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
-            root_observed=np.zeros(n_frames, dtype=bool), spread=np.empty((n_frames, 15)),
-            reseeded=np.zeros(n_frames, dtype=bool), reprojection_px=np.full(n_frames, np.nan),
-        )
-        n_resamples = 0
-        prev_est = None
-        history = ParticleHistory.empty(n_frames, n, dirs.shape[1]) if keep_history else None
+        state = self.start(init, rng, init_noise=init_noise, keep_history=keep_history, n_frames=n_frames)
+        records = []
         for k in range(n_frames):
             t0 = time.perf_counter()
-            if k > 0:
-                new = (self.prior.sample(dirs, rng, previous=last[..., :3]) if second_order
-                       else self.prior.sample(dirs, rng))
-                last, dirs = np.concatenate([dirs, last[..., :3]], axis=-1), new
-            c = None if conf is None else conf[:, k]
-            corr = None
-            if root_truth is not None:
-                root = RootState.repeat(rt_rot[k], rt_trans[k], n)
-            elif k > 0 and self.root_proposal is not None:
-                root, corr, out["root_observed"][k] = self.root_proposal.propose(
-                    root, rng, uv[:, k], vis[:, k], c, dirs, self.body.lengths)
-            elif k > 0 and self.root_model is not None:
-                root = self.root_model.sample(root, rng)
-            if self.proposal == "partitioned":
-                root, dirs, last, f = self._partitioned(root, dirs, last, logw, uv[:, k], vis[:, k], c, rng,
-                                                        corr)
-                logw = np.full(n, -np.log(n))
-            else:
-                fixed = root if root_truth is not None else None
-                root, dirs, last, logw, f = self._bootstrap(root, dirs, last, logw, uv[:, k], vis[:, k],
-                                                            c, rng, fixed, prev_est, corr)
-            if self.moves and k > 0:
-                root, dirs, joints, ll, out["acceptance"][k] = self._move(
-                    root, dirs, last, uv[:, k], vis[:, k], c, rng, steps, fixed_root=root_truth is not None)
-                w, _ = resampling.normalise_log_weights(logw)
-                f["estimate"] = np.einsum("n,njd->jd", w, joints)
-                post = np.where(np.isfinite(ll), logw + ll, -np.inf)
-                f["best"] = joints[int(np.argmax(post))]
-            if self.moves and k > 0:
-                cloud, cw = joints, w
-            elif self.proposal == "partitioned":
-                cloud, cw = self.body.joints(root.rotation, root.translation, dirs), np.full(n, 1.0 / n)
-            else:
-                cloud, cw = f["joints"], f["weights"]
-            out["spread"][k] = _spread(cloud, cw, f["estimate"])
-            if self.reseeder is not None:
-                lost = self.reseeder.lost(f["estimate"], uv[:, k], vis[:, k])
-                out["reprojection_px"][k] = self.reseeder.last_error_px
-                pose = self.reseeder.pose(f["estimate"], uv[:, k], vis[:, k], c) if lost else None
-                if pose is not None:
-                    root, dirs, last = self._reseed(root, dirs, last, pose, rng)
-                    logw = np.full(n, -np.log(n))
-                    out["reseeded"][k] = True
-            if history is not None:      # the state after the frame (resampled, moved) and its weights
-                final = joints if self.moves and k > 0 else self.body.joints(root.rotation, root.translation, dirs)
-                history.record(k, root, dirs, last[..., :3], final, resampling.normalise_log_weights(logw)[0])
-            n_resamples += int(f["resampled"])
-            for key in ("best", "ess", "log_evidence", "degenerate"):
-                out[key][k] = f[key]
-            out["estimates"][k] = f["estimate"]
+            r = self.step(state, uv[:, k], vis[:, k], None if conf is None else conf[:, k],
+                          root=None if root_truth is None else (rt_rot[k], rt_trans[k]))
             if log is not None:
-                log(k, estimate=f["estimate"], particles=f["joints"], weights=f["weights"], ess=f["ess"],
-                    log_evidence=f["log_evidence"], truth=None if truth is None else truth[k])
-            prev_est = f["estimate"]
-            out["seconds"][k] = time.perf_counter() - t0
+                log(k, estimate=r.estimate, particles=r.particles, weights=r.weights, ess=r.ess,
+                    log_evidence=r.log_evidence, truth=None if truth is None else truth[k])
+            r.particles = r.weights = None         # every frame's cloud is not kept
+            r.seconds = time.perf_counter() - t0
+            records.append(r)
             if progress is not None:
                 progress(k + 1, n_frames)
-        return TrackResult(n_resamples=n_resamples, n_particles=n, history=history,
-                           lengths=self.body.lengths.copy(), **out)
+        return self.result(state, records)
 
 
 def _spread(joints: np.ndarray, weights: np.ndarray, estimate: np.ndarray) -> np.ndarray:

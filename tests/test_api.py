@@ -1,0 +1,279 @@
+"""The Python API: the README's example as written, a live stream stepped frame by frame
+giving the numbers of a whole track, cameras matched by name, the output files, the checks."""
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from observations import CameraRig, Keypoints2D
+from observations.keypoints import Keypoints2D as BaseKeypoints2D
+from tracker import Tracker, presets
+from tracker.api import START_FRAMES, START_LIMIT, builtin_prior
+from tracker.estimates import TrackEstimates
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+#: The README's Python example, exactly as it is to be shown there.
+README_EXAMPLE = """\
+from tracker import Tracker, load_sequence, presets
+from observations import CameraRig, Keypoints2D
+tracker = Tracker.from_preset("recommended", rig=CameraRig.load("rig.toml"))
+result = tracker.track(Keypoints2D.load("detections/"), rrd="run.rrd")
+result.save("track.npz"); print(result.summary())
+"""
+
+N_FRAMES = 24
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    """A procedural walk's simulated detections written as a user's files, and a small prior."""
+    from tracker.dataset import prepare
+    from tracker.simulation import write_simulation
+    from tracker.synthetic import generate, make_corpus, make_subject
+    from tracker.tracking import SCENARIOS
+
+    root = tmp_path_factory.mktemp("sim")
+    rec = prepare(generate(make_subject(11), "walk", 1.5, 30.0, np.random.default_rng(0)), 30.0)
+    write_simulation(rec, SCENARIOS["multiview"], 0, root, N_FRAMES)
+    train = [prepare(s, 30.0) for s in make_corpus(n_subjects=2, seconds=2.0)]
+    prior = presets.fit_prior("local", train)
+    rig = CameraRig.load(root / "rig.toml")
+    return root, rig, prior, train
+
+
+def _tracker(sim, **kw):
+    _, rig, prior, _ = sim
+    return Tracker.from_preset("recommended", rig=rig, prior=prior, n_particles=20, moves=2, verbose=0, **kw)
+
+
+def _user_folder(sim, where: Path) -> None:
+    """``rig.toml`` and ``detections/`` (the COCO files alone), as a user would have them."""
+    root = sim[0]
+    shutil.copy(root / "rig.toml", where / "rig.toml")
+    (where / "detections").mkdir()
+    for name in sim[1].names:
+        shutil.copy(root / f"{name}.json", where / "detections" / f"{name}.json")
+
+
+def test_the_readme_example_runs_as_written(sim, tmp_path, monkeypatch, capsys):
+    _user_folder(sim, tmp_path)
+    # a small recommended preset keeps the test fast; the example itself is unchanged
+    fast = presets.get("recommended").replace(prior="local", tail=None, n_particles=20, moves=1)
+    monkeypatch.setitem(presets.PRESETS, "recommended", fast)
+    monkeypatch.setenv("KINETRACK_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    runs = []
+    for _ in range(2):                   # the shipped prior, the same track twice
+        exec(compile(README_EXAMPLE, "README.md", "exec"), {})
+        runs.append(TrackEstimates.load(tmp_path / "track.npz"))
+    out = capsys.readouterr().out
+    assert f"{N_FRAMES} frames, preset recommended: prior local" in out and "frames/s" in out
+    assert (tmp_path / "run.rrd").stat().st_size > 0
+    assert not (tmp_path / "cache" / "priors").exists()      # the shipped prior: nothing fitted
+    assert np.array_equal(runs[0].joints, runs[1].joints)
+    assert runs[0].meta["preset"] == "recommended" and runs[0].joints.shape == (N_FRAMES, 15, 3)
+
+
+def test_the_readme_shows_this_example():
+    text = README.read_text()
+    if "Tracker.from_preset" not in text:
+        pytest.skip("the README does not show the Python API yet")
+    assert README_EXAMPLE in text
+
+
+def test_stepping_gives_the_track_to_the_last_digit(sim):
+    root, rig, _, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig)
+    tracker = _tracker(sim)
+    whole = tracker.track(kp).result
+    steps = [tracker.step(kp.frame(k)) for k in range(kp.n_frames)]
+    assert all(s is None for s in steps[:START_FRAMES - 1])
+    assert [s.frame for s in steps[START_FRAMES - 1:]] == list(range(START_FRAMES - 1, N_FRAMES))
+    assert tracker.started
+    stepped = tracker.result().result
+    for name in ("estimates", "best", "spread", "ess", "log_evidence", "degenerate", "reseeded", "acceptance",
+                 "reprojection_px", "root_observed", "lengths"):
+        assert np.array_equal(getattr(whole, name), getattr(stepped, name), equal_nan=True), name
+    assert whole.n_resamples == stepped.n_resamples
+    for s in steps[START_FRAMES - 1:]:
+        assert np.array_equal(s.joints, whole.estimates[s.frame]) and s.ess == whole.ess[s.frame]
+    # a stream yields every frame, the start's together, in order
+    streamed = list(tracker.reset().stream(kp.frame(k) for k in range(kp.n_frames)))
+    assert [e.frame for e in streamed] == list(range(N_FRAMES))
+    assert np.array_equal(np.stack([e.joints for e in streamed]), whole.estimates)
+
+
+def test_frames_in_every_form_give_the_same_track(sim):
+    root, rig, _, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig)
+    tuples = _tracker(sim)
+    arrays = _tracker(sim)
+    for k in range(12):
+        uv, vis, conf = kp.frame(k)
+        a = tuples.step((uv, vis, conf))
+        b = arrays.step(np.concatenate([np.where(vis[..., None], uv, np.nan), conf[..., None]], axis=-1))
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.array_equal(a.joints, b.joints)
+    with pytest.raises(ValueError, match=r"frame: expected uv \(4, 15, 2\)"):
+        tuples.step(np.zeros((3, 15, 2)))
+
+
+def test_cameras_are_matched_to_the_rig_by_name(sim, tmp_path):
+    root, rig, _, _ = sim
+    _user_folder(sim, tmp_path)
+    named = Keypoints2D.load(root, camera_names=rig)
+    unnamed = Keypoints2D.load(tmp_path / "detections")            # sorted order, named by file
+    assert isinstance(unnamed, BaseKeypoints2D) and set(unnamed.camera_names) == set(rig.names)
+    reverse = named.camera_names[::-1]
+    shuffled = Keypoints2D(named.uv[::-1], named.visible[::-1], named.confidence[::-1], named.settings, reverse)
+    want = _tracker(sim).track(named).result.estimates
+    for kp in (unnamed, shuffled, root):                             # a path is read with the rig's names
+        assert np.array_equal(_tracker(sim).track(kp).result.estimates, want)
+    other = Keypoints2D(named.uv, named.visible, named.confidence, {}, ["a", "b", "c", "d"])
+    with pytest.raises(ValueError, match=r"cameras \['a', 'b', 'c', 'd'\] do not match the rig's cameras"):
+        _tracker(sim).track(other)
+    with pytest.raises(ValueError, match="not a UTF-8 JSON|rig"):       # rig.json is no camera's file
+        Keypoints2D.load(root)
+
+
+def test_keypoints_load_reads_every_source(sim, tmp_path):
+    root, rig, _, _ = sim
+    kp = Keypoints2D.load(root / f"{rig.names[0]}.json")
+    assert kp.n_cameras == 1 and kp.camera_names == (rig.names[0],)
+    full = Keypoints2D.load(root, camera_names=rig.names)
+    path = full.save(tmp_path / "kp.npz")
+    again = Keypoints2D.load(path)
+    assert type(again) is Keypoints2D and np.array_equal(again.uv, full.uv, equal_nan=True)
+    with pytest.raises(FileNotFoundError):
+        Keypoints2D.load(tmp_path / "missing")
+
+
+def test_the_result_files_and_summary(sim, tmp_path):
+    root, rig, _, _ = sim
+    result = _tracker(sim).track(root, truth=root / "truth.npz")
+    est = TrackEstimates.load(result.save(tmp_path / "track.npz"))
+    assert np.array_equal(est.joints, result.joints)
+    assert est.meta["preset"] == "recommended" and est.meta["prior"] == "local (given)"
+    assert est.meta["source"] == str(root)
+    assert result.save(tmp_path / "track.csv").read_text().startswith("frame,time_s,ess")
+    assert result.write_bvh(tmp_path / "track.bvh").stat().st_size > 0
+    text = result.summary()
+    assert f"{N_FRAMES} frames" in text and "MPJPE" in text and "re-seeded" in text and "ms CPU" in text
+    m = result.metrics()
+    assert m["mpjpe_mm"] < 150 and m["frames"] == N_FRAMES and m["cpu_ms_per_frame"] > 0
+    smoothed = _tracker(sim, smooth="rts").track(root)
+    assert smoothed.result.smoothed is not None and np.array_equal(smoothed.joints, smoothed.result.smoothed)
+    assert TrackEstimates.load(smoothed.save(tmp_path / "s.npz")).meta["smoothed"] == "rts"
+
+
+def test_the_api_refuses_with_the_command_lines_messages(sim):
+    _, rig, prior, _ = sim
+    with pytest.raises(ValueError, match="unknown preset 'fastest'; choose from recommended, realtime, paper"):
+        Tracker.from_preset("fastest", rig=rig)
+    with pytest.raises(ValueError, match="argument --moves: must be at least 0, got -1"):
+        Tracker.from_preset("recommended", rig=rig, moves=-1)
+    with pytest.raises(ValueError, match="argument --tail: must be in"):
+        Tracker.from_preset("recommended", rig=rig, tail=1.0)
+    with pytest.raises(ValueError, match="prior: unknown prior 'limb'"):
+        Tracker(rig, "limb")
+    with pytest.raises(ValueError, match="rig: tracking needs a CameraRig of two cameras or more"):
+        Tracker(CameraRig(list(rig)[:1]), prior)
+    with pytest.raises(ValueError, match="noise_px"):
+        Tracker(rig, prior, noise_px=-1)
+    with pytest.raises(ValueError, match="no frames tracked yet"):
+        Tracker(rig, prior).result()
+
+
+def test_a_prior_name_or_file_takes_the_preset(sim, tmp_path):
+    root, rig, prior, train = sim
+    named = Tracker(rig, "local", preset="realtime", verbose=0)
+    assert named.preset.prior == "local" and named.preset.tail is None and named.prior is None
+    named.fit(train)
+    assert type(named.prior_).__name__ == "LocalDiffusion" and named.root_model_.sigma_translation_ is not None
+    assert named.track(root).n_frames == N_FRAMES
+    path = prior.save(tmp_path / "local.npz")
+    wide = Tracker(rig, path, preset=presets.get("realtime").replace(prior="local", tail=None, inflation=3.0))
+    wide.track(root)
+    assert wide.prior_.inflation == 3.0 and prior.inflation == 1.0
+
+
+def test_a_start_waits_for_the_skeleton_and_gives_up(sim):
+    _, rig, prior, _ = sim
+    tracker = Tracker(rig, prior, preset=presets.get("realtime").replace(prior="local", tail=None))
+    blind = np.full((len(rig), 15, 2), np.nan)
+    for _ in range(START_LIMIT - 1):
+        assert tracker.step(blind) is None
+    with pytest.raises(ValueError, match=f"no start in the first {START_LIMIT} frames: cannot measure the skeleton"):
+        tracker.step(blind)
+    with pytest.raises(ValueError, match="the track has not started"):
+        tracker.result()
+
+
+def test_the_built_in_prior_is_fitted_once(tmp_path, monkeypatch):
+    monkeypatch.setenv("KINETRACK_CACHE", str(tmp_path))
+    preset = presets.get("realtime").replace(prior="local", tail=None, inflation=2.0)
+    told = []
+    first = builtin_prior(preset, say=told.append)
+    second = builtin_prior(preset, say=told.append)
+    assert len(told) == 1 and len(list((tmp_path / "priors").glob("*.npz"))) == 1
+    assert first.inflation == second.inflation == 2.0
+    x = np.asarray(first.manifold_.reference)[None].repeat(5, axis=0)
+    assert np.array_equal(first.sample(x, np.random.default_rng(0)), second.sample(x, np.random.default_rng(0)))
+    monkeypatch.setenv("KINETRACK_CACHE", "off")
+    builtin_prior(preset, say=told.append)
+    assert len(told) == 2
+
+
+def test_the_filter_steps_as_it_runs(sim):
+    """``ParticleFilter.run`` is ``start`` and one ``step`` per frame: the same numbers."""
+    from tracker.body import BodyModel
+    from tracker.filter import ParticleFilter
+    from tracker.initialise import initialise_multiview
+    from tracker.pipeline import default_root_model
+    from observations.keypoints import KeypointLikelihood
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig)
+    start = initialise_multiview(kp, rig, 5.0)
+    lik = KeypointLikelihood(rig, 5.0, 0.05)
+
+    def make():
+        return ParticleFilter(prior, lik, BodyModel(start.lengths), 30, root_model=default_root_model(),
+                              proposal="partitioned", moves=2)
+
+    ran = make().run(kp, start.state, np.random.default_rng(4), keep_history=True)
+    pf = make()
+    state = pf.start(start.state, np.random.default_rng(4), keep_history=True, n_frames=kp.n_frames)
+    records = [pf.step(state, *kp.frame(k)) for k in range(kp.n_frames)]
+    stepped = pf.result(state, records)
+    for name in ("estimates", "best", "spread", "ess", "log_evidence", "acceptance", "degenerate", "reseeded"):
+        assert np.array_equal(getattr(ran, name), getattr(stepped, name), equal_nan=True), name
+    assert np.array_equal(ran.history.joints, stepped.history.joints)
+    with pytest.raises(ValueError, match="the particle history was started for"):
+        pf.step(state, *kp.frame(0))
+    with pytest.raises(ValueError, match="keep_history: the particle history needs n_frames"):
+        pf.start(start.state, np.random.default_rng(0), keep_history=True)
+
+
+def test_the_shipped_prior_serves_the_presets_of_its_kind(sim, tmp_path, monkeypatch):
+    """A shipped prior (``priors.pretrained``; here a small limb prior stands in for the
+    file) is used, with the preset's width, for a preset of its prior at its frame rate,
+    and for no other."""
+    from priors import pretrained
+    from tracker.api import shipped_prior
+
+    train = sim[3]
+    path = presets.fit_prior("limbs", train, max_components=2).save(tmp_path / "limbs_cmu_30fps.npz")
+    monkeypatch.setitem(pretrained.SHIPPED, "limbs", path)
+    monkeypatch.delitem(pretrained.SHIPPED, "local")
+    limbs = presets.Preset("limbs", "a test's", prior="limbs", tail=0.2, inflation=3.0, n_particles=20,
+                           proposal="partitioned", moves=1)
+    got = shipped_prior(limbs)
+    assert (got.tail_weight, got.inflation) == (0.2, 3.0)
+    assert shipped_prior(limbs, fps=60.0) is None
+    assert shipped_prior(presets.get("recommended").replace(prior="local")) is None
+    tracker = Tracker(sim[1], preset=limbs, verbose=0)
+    assert tracker.track(sim[0]).n_frames == N_FRAMES and type(tracker.prior_).__name__ == "FactoredGFMM"
