@@ -148,7 +148,8 @@ def test_track_with_a_tailed_product_prior(tmp_path, sequence, prior):
     for tail in ("0", "0.2"):
         out = tmp_path / f"f{tail}.json"
         assert main(["track", str(sequence), "--prior", prior, "--train", "synth_00", "--particles", "20",
-                     "--max-components", "2", "--frames", "6", "--tail", tail, "--json", str(out)]) == 0
+                     "--max-components", "2", "--frames", "6", "--tail", tail, "--proposal", "bootstrap",
+                     "--moves", "0", "--json", str(out)]) == 0
         rec = json.loads(out.read_text())
         assert rec["frames"] == 6 and np.isfinite(rec["mpjpe_mm"])
         runs[tail] = rec["mpjpe_mm"]
