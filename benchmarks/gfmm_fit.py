@@ -7,11 +7,17 @@ per bone holding its pose and velocity coordinates (12 blocks of size 2 or 4), f
 ``--k0`` components.  By default the pairs come from the shared motion capture at 30 Hz
 (``--data``, default ``../shared/data/mocap`` or ``$KINETRACK_DATA``), subsampled at random
 without replacement; ``--synthetic`` draws them instead from a known block mixture on the
-same manifold.  Every N runs in a fresh subprocess, so the peak resident memory
-(``ru_maxrss``) is that of one fit.
+same manifold.  ``--peer`` fits instead the case the method's authors report: 4
+tangent Gaussians on (S^2)^3 (full covariances, dimension 6) drawn with a known seed
+(:func:`peer_points`), with the mixture's default settings but ``K0 = --k0``; it prints
+whether the 4 clusters were recovered.  Every N runs in a fresh subprocess, so the peak
+resident memory (``ru_maxrss``) is that of one fit.  Times are CPU seconds of the fit
+(``time.process_time``, all threads; the machine is shared) and wall seconds; the last
+line is the scaling exponent ``a`` of ``CPU ~ N^a``, fitted by least squares in log-log.
 
     python benchmarks/gfmm_fit.py [--n 5000 10000 20000] [--k0 50] [--fps 30] [--synthetic]
     python benchmarks/gfmm_fit.py --n 40000 --fps 60      # 40k pairs need the 60 Hz corpus
+    python benchmarks/gfmm_fit.py --peer                  # 4 clusters on (S^2)^3
 
 ``OPENBLAS_CORETYPE`` is removed from the environment of the fits (it slows numpy here).
 """
@@ -86,6 +92,54 @@ def synthetic_pairs(n: int, true_k: int = 12, seed: int = 0):
     return X, joint, groups
 
 
+#: Weights of the four clusters of :func:`peer_points`.
+PEER_WEIGHTS = (0.25, 0.25, 0.25, 0.25)
+
+
+def peer_points(n: int, seed: int = 0):
+    """``n`` flat points (n, 9) from 4 tangent Gaussians on (S^2)^3, the manifold, and the
+    true means (4, 9).
+
+    Means: the frame references (the three coordinate axes) moved by ``N(0, 0.6^2)``
+    tangent offsets per coordinate (1.1-2.3 rad between means); covariances ``A A^T +
+    0.01 I`` with ``A_ij ~ N(0, 0.08^2)`` (0.15-0.3 rad per coordinate), full; weights
+    :data:`PEER_WEIGHTS`.  Labels are drawn per point.
+    """
+    from priors.manifold import BoneSpheres, ProductManifold, tangent_basis
+
+    ref = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    spheres = BoneSpheres(ref, tangent_basis(ref), np.eye(6))
+    flat = ProductManifold([spheres])
+    rng = np.random.default_rng(seed)
+    k = len(PEER_WEIGHTS)
+    mus = spheres.exp(rng.normal(scale=0.6, size=(k, 6)), np.broadcast_to(ref, (k, 3, 3))).reshape(k, 9)
+    a = rng.normal(scale=0.08, size=(k, 6, 6))
+    chol = np.linalg.cholesky(a @ np.swapaxes(a, 1, 2) + 0.01 * np.eye(6))
+    lab = rng.choice(k, size=n, p=PEER_WEIGHTS)
+    v = np.einsum("nij,nj->ni", chol[lab], rng.standard_normal((n, 6)))
+    X = np.empty((n, 9))
+    for c in range(k):
+        i = lab == c
+        X[i] = flat.exp(v[i], mus[c][None])
+    return X, spheres, mus
+
+
+def one_peer(n: int, k0: int) -> dict:
+    from priors.gfmm import GeodesicMixture
+
+    X, spheres, mus = peer_points(n)
+    t, c = time.perf_counter(), time.process_time()
+    g = GeodesicMixture(spheres, max_components=k0, random_state=0, verbose=1).fit(X)
+    cpu, sec = time.process_time() - c, time.perf_counter() - t
+    # recovered: one fitted mean within 0.1 rad of every true mean
+    d = spheres.dist(g.means_.reshape(-1, 1, 3, 3), mus.reshape(1, -1, 3, 3))
+    found = g.n_components_ == len(mus) and bool(np.all(d.min(axis=0) < 0.1))
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return {"n": n, "k0": k0, "seconds": sec, "cpu_seconds": cpu, "peak_rss_mb": rss,
+            "n_components": g.n_components_, "rounds": len(g.history_), "em_iterations": g.n_iter_,
+            "mean_loglik": g.log_likelihood_ / n, "loglik": g.log_likelihood_, "recovered": found}
+
+
 def one(n: int, k0: int, pairs: str | None) -> dict:
     from priors.gfmm import GeodesicMixture
     from tracker.body import fitted_pose_manifold
@@ -100,14 +154,14 @@ def one(n: int, k0: int, pairs: str | None) -> dict:
         X = joint.join([x, VELOCITY_SCALE * pm.log(y, x)])
     else:
         X, joint, groups = synthetic_pairs(n)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     g = GeodesicMixture(joint, max_components=k0, covariance="block", groups=groups,
                         random_state=0, verbose=1).fit(X)
-    sec = time.perf_counter() - t
+    cpu, sec = time.process_time() - c, time.perf_counter() - t
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    return {"n": n, "k0": k0, "seconds": sec, "peak_rss_mb": rss, "n_components": g.n_components_,
-            "rounds": len(g.history_), "em_iterations": g.n_iter_,
-            "mean_loglik": g.log_likelihood_ / n}
+    return {"n": n, "k0": k0, "seconds": sec, "cpu_seconds": cpu, "peak_rss_mb": rss,
+            "n_components": g.n_components_, "rounds": len(g.history_), "em_iterations": g.n_iter_,
+            "mean_loglik": g.log_likelihood_ / n, "loglik": g.log_likelihood_}
 
 
 def main() -> None:
@@ -116,19 +170,23 @@ def main() -> None:
     ap.add_argument("--k0", type=int, default=50)
     ap.add_argument("--data", type=Path, default=None)
     ap.add_argument("--fps", type=float, default=30.0,
-                    help="working rate of the corpus (30 Hz gives about 23,700 pairs; 60 Hz about twice that)")
+                    help="working rate of the corpus (30 Hz: about 23,700 pairs; 60 Hz about twice that)")
     ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--peer", action="store_true",
+                    help="4 clusters on (S^2)^3 (peer_points), the mixture's default settings")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--pairs", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.one:
-        print(json.dumps(one(a.one, a.k0, a.pairs)))
+        print(json.dumps(one_peer(a.one, a.k0) if a.peer else one(a.one, a.k0, a.pairs)))
         return
     env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
     with tempfile.TemporaryDirectory() as tmp:
-        extra: list[str] = []
+        extra: list[str] = ["--peer"] if a.peer else []
         ns = a.n
-        if not a.synthetic:
+        if a.peer:
+            print("4 tangent Gaussians on (S^2)^3, full covariances, seed 0")
+        elif not a.synthetic:
             data = a.data or Path(os.environ.get("KINETRACK_DATA", ROOT / ".." / "shared" / "data" / "mocap"))
             if not data.is_dir():
                 raise SystemExit(f"{data}: no motion capture folder (pass --data or --synthetic)")
@@ -139,8 +197,9 @@ def main() -> None:
                 print(f"(N above {total} skipped)")
             ns = [n for n in ns if n <= total]
             extra = ["--pairs", str(path)]
-        print(f"{'N':>7} {'K0':>4} {'K':>4} {'rounds':>6} {'EM it':>6} {'seconds':>8} {'peak MB':>8} "
-              f"{'loglik/pt':>10}")
+        print(f"{'N':>7} {'K0':>4} {'K':>4} {'rounds':>6} {'EM it':>6} {'CPU s':>8} {'wall s':>8} "
+              f"{'peak MB':>8} {'loglik':>11} {'loglik/pt':>10}" + ("  recovered" if a.peer else ""))
+        rows = []
         for n in ns:
             out = subprocess.run([sys.executable, __file__, "--one", str(n), "--k0", str(a.k0), *extra],
                                  env=env, capture_output=True, text=True)
@@ -148,9 +207,15 @@ def main() -> None:
                 sys.stderr.write(out.stderr)
                 raise SystemExit(out.returncode)
             r = json.loads(out.stdout.strip().splitlines()[-1])
+            rows.append(r)
             print(f"{r['n']:>7} {r['k0']:>4} {r['n_components']:>4} {r['rounds']:>6} "
-                  f"{r['em_iterations']:>6} {r['seconds']:>8.1f} {r['peak_rss_mb']:>8.0f} "
-                  f"{r['mean_loglik']:>10.3f}", flush=True)
+                  f"{r['em_iterations']:>6} {r['cpu_seconds']:>8.1f} {r['seconds']:>8.1f} "
+                  f"{r['peak_rss_mb']:>8.0f} {r['loglik']:>11.1f} {r['mean_loglik']:>10.3f}"
+                  + (f"  {'yes' if r['recovered'] else 'no'}" if a.peer else ""), flush=True)
+        if len(rows) > 1:
+            ln, lt = np.log([r["n"] for r in rows]), np.log([r["cpu_seconds"] for r in rows])
+            print(f"scaling exponent (CPU ~ N^a over N = {', '.join(str(r['n']) for r in rows)}): "
+                  f"a = {np.polyfit(ln, lt, 1)[0]:.2f}")
 
 
 if __name__ == "__main__":

@@ -20,16 +20,30 @@ EM runs from ``K0 = max_components`` components.  The weight update is the MML o
 
 so a component supported by fewer than ``N_p / 2`` effective points (``N_p`` free
 parameters per component) is annihilated, together with its responsibilities.  The mean
-is the weighted Frechet (Karcher) mean on ``M``, started at the previous mean; the
-covariance is the weighted second moment of the tangent vectors at the new mean
-(structured, optionally shrunk, floored).  When EM has converged at ``K`` components the
-message length
+moves by one weighted Karcher step from the previous mean towards the weighted Frechet
+mean on ``M`` (``mean_max_iter`` steps at most); the covariance is the weighted second
+moment of the tangent vectors at the new mean (structured, optionally shrunk, floored).
+When EM has converged at ``K`` components the message length
 
     L = N_p/2 sum_k log(N alpha_k / 12) + K/2 log(N/12) + K (N_p + 1)/2 - log-lik
 
 (Figueiredo and Jain, eq. 15) is recorded, the weakest component is removed, and EM runs
-again.  The model of lowest ``L`` is returned (ties go to the smaller model); the search
-stops at ``min_components`` or after ``n_stall`` removals without a lower ``L``.
+again.  The model of lowest ``L`` is kept (ties go to the smaller model); the search
+stops at ``min_components`` or after ``n_stall`` removals without a lower ``L``.  EM in
+the rounds of the search stops at the tolerance ``search_tol``; the model kept is then
+run on to ``tol`` and returned.
+
+**Cost.**  Every EM iteration works on all pairs of points and components at once,
+without a Python loop over either: one all-pairs log map gives the tangent vectors
+``log_{mu_k}(x_n)`` of every point at every new mean (compiled for spheres,
+:func:`priors.kernels.log_pairs`); from them one batched product per covariance
+structure class gives every component's second moments, and, with the new covariances,
+batched products give every density, the posterior and the gradient of the next Karcher
+step.  Three choices cut what only confirms the model chosen (measured in
+``docs/results/speed.md``): one Karcher step per M-step (a generalised EM with the same
+fixed points, since the step vanishes exactly at the Frechet mean), the looser
+``search_tol`` in the rounds of the search (their message lengths only rank the
+candidates; the one kept is converged at ``tol``), and the stall rule ``n_stall``.
 
 **Where this differs from the authors' Matlab code** (see the project's reference
 notes).  Densities, responsibilities and the log-likelihood are evaluated in the log
@@ -39,10 +53,13 @@ offsets).  ``N_p`` counts the free parameters of the chosen structure (a block o
 the responsibility columns of annihilated components are dropped with them.  Shrinkage
 uses the component's effective count ``n_k``.  The convergence test is on the mean
 log-likelihood per point, relative above one nat and absolute below (it does not stall
-when the log-likelihood is near zero).  Samples come from every component, in random order.
+when the log-likelihood is near zero).  The mean takes one Karcher step per M-step, where
+the authors iterate it to convergence; the rounds of the search stop at a looser
+tolerance than the model returned.  Samples come from every component, in random order.
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 import warnings
@@ -50,19 +67,22 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.special import logsumexp
 
+from priors.kernels import block_mahalanobis, block_moments
 from priors.manifold import BoneSpheres, ProductManifold
 
 __all__ = ["GeodesicMixture", "ConvergenceWarning", "NotFittedError"]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
-#: Bound on ``K * n * max(ambient_dim, dim)`` per E-step chunk (float64 elements).
-_CHUNK_ELEMENTS = 2**21
-#: In the mean and covariance updates a component drops the points whose responsibility
-#: is at most ``_SUPPORT_MASS * n_k / N``; together they carry at most this fraction of
-#: its mass, so the update is exact to that relative precision and costs ``O(n_k)``.
-_SUPPORT_MASS = 1e-8
+#: Bound on ``K * n * max(ambient_dim, dim)`` per chunk of points of the all-pairs log
+#: map (float64 elements, 2 MB): the passes over one chunk's tangent vectors (second
+#: moments, densities, gradients) then run from cache (limb prior, 24k pairs: 11% faster
+#: than at 16 MB).
+_CHUNK_ELEMENTS = 2**18
+#: The fit keeps the tangent vectors of every point at every component mean when they
+#: are at most this many float64 elements, ``K N D`` (128 MB); above, each EM iteration
+#: computes them twice, for the second moments and for the densities.
+_KEEP_ELEMENTS = 2**24
 #: Largest ``|project(x) - x|`` accepted for a point "on the manifold".
 _ON_MANIFOLD_ATOL = 1e-5
 
@@ -122,7 +142,6 @@ class _Structure:
         idx = self.classes[c]
         return idx.shape[0] == 1 and np.array_equal(idx[0], np.arange(self.dim))
 
-
 def _make_structure(covariance: str, groups, dim: int) -> _Structure:
     if covariance not in _COVARIANCES:
         raise ValueError(f"covariance must be one of {_COVARIANCES}, got {covariance!r}")
@@ -168,32 +187,65 @@ def _mahalanobis(v: np.ndarray, prec: Sequence[np.ndarray], st: _Structure) -> n
         elif st.is_identity_block(c):  # full covariance: one batched GEMM
             y = np.matmul(v, p[:, 0])
             out += np.einsum("knd,knd->kn", y, y)
-        else:
-            vg = np.moveaxis(v[..., idx], 2, 1)  # (K, G, n, s)
-            y = np.matmul(vg, p)
-            out += np.einsum("kgns,kgns->kn", y, y)
+        else:  # blocks: a compiled loop over (K, n, G)
+            out += block_mahalanobis(np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(p, dtype=float),
+                                     np.ascontiguousarray(idx, dtype=np.int64))
     return out
 
 
-def _second_moments(v: np.ndarray, w: np.ndarray, st: _Structure) -> tuple[list[np.ndarray], float]:
-    """Structured ``sum_n w_n v_n v_n^T`` for one component, and ``sum_n w_n |P(v_n v_n^T)|_F^2``.
+def _batched_second_moments(v: np.ndarray, r: np.ndarray, st: _Structure,
+                            fourth: bool = True) -> tuple[list[np.ndarray], np.ndarray]:
+    """Structured ``S_k = sum_n r_kn v_kn v_kn^T`` of every component at once, and
+    ``F_k = sum_n r_kn |P(v_kn v_kn^T)|_F^2``.
 
-    ``v`` (m, D), ``w`` (m,).  Returns blocks ``(G, s, s)`` per class and the weighted sum of
-    squared Frobenius norms of the structured outer products (needed by Ledoit-Wolf).
+    ``v`` (K, n, D) tangent vectors of every point at every component mean, ``r`` (K, n)
+    weights.  Returns blocks ``(K, G, s, s)`` per structure class and ``F`` (K,) (zeros
+    unless ``fourth``: only Ledoit-Wolf shrinkage needs it; for a block ``|v_g v_g^T|_F^2
+    = |v_g|^4``).  One contraction per class: diagonal entries one batched
+    matrix-vector product, a full covariance one batched GEMM ``(V * r)^T V``, other
+    blocks one compiled pass (:func:`priors.kernels.block_moments`).
     """
-    blocks, fourth = [], 0.0
-    for idx in st.classes:
-        vg = v[:, idx]                                    # (m, G, s)
+    blocks, f = [], np.zeros(v.shape[0])
+    for c, idx in enumerate(st.classes):
         if idx.shape[1] == 1:
-            sq = vg[..., 0] ** 2                          # (m, G)
-            blocks.append((w @ sq)[:, None, None])
-            fourth += float(w @ np.sum(sq * sq, axis=1))
+            sq = v[..., idx[:, 0]] ** 2                                  # (K, n, G)
+            blocks.append(np.matmul(r[:, None, :], sq)[:, 0, :, None, None])
+            if fourth:
+                f += np.einsum("kn,kn->k", r, np.sum(sq * sq, axis=2))
+        elif st.is_identity_block(c):
+            blocks.append(np.matmul(np.swapaxes(v * r[..., None], 1, 2), v)[:, None])
+            if fourth:
+                nrm2 = np.einsum("knd,knd->kn", v, v)
+                f += np.einsum("kn,kn->k", r, nrm2 * nrm2)
         else:
-            vt = np.moveaxis(vg, 0, 1)                    # (G, m, s)
-            blocks.append(np.matmul(np.swapaxes(vt * w[None, :, None], 1, 2), vt))
-            nrm2 = np.sum(vg * vg, axis=2)                # (m, G)
-            fourth += float(w @ np.sum(nrm2 * nrm2, axis=1))
-    return blocks, fourth
+            b, f4 = block_moments(np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(r, dtype=float),
+                                  np.ascontiguousarray(idx, dtype=np.int64), fourth)
+            blocks.append(b)
+            f += f4
+    return blocks, f
+
+
+def _second_moments(v: np.ndarray, w: np.ndarray, st: _Structure) -> tuple[list[np.ndarray], float]:
+    """:func:`_batched_second_moments` of one component: ``v`` (m, D), ``w`` (m,); blocks
+    ``(G, s, s)`` per class and the float ``sum_n w_n |P(v_n v_n^T)|_F^2``."""
+    blocks, fourth = _batched_second_moments(v[None], w[None], st)
+    return [b[0] for b in blocks], float(fourth[0])
+
+
+def _log_normalise(lw: np.ndarray, axis: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """``log sum_k exp(lw_k)`` along ``axis`` of a 2-d ``lw`` and the normalised ``exp``.
+
+    A max shift per point, then one ``exp`` pass serves both (scipy's ``logsumexp``
+    computes the exponentials, and the responsibilities would need them again).  Terms
+    more than ~745 nats below a point's largest underflow to zero, far below the last bit
+    of the sum.
+    """
+    top = lw.max(axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)     # a point at -inf everywhere stays -inf
+    e = np.exp(lw - top)
+    tot = e.sum(axis=axis, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.squeeze(top + np.log(tot), axis=axis), e / tot
 
 
 def _block_trace(blocks: Sequence[np.ndarray]) -> np.ndarray:
@@ -284,6 +336,23 @@ def _precision_factors(cov: Sequence[np.ndarray]) -> tuple[list[np.ndarray], np.
     return prec, np.asarray(logdet)
 
 
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread (through ``threadpoolctl``, when it is
+    installed; it comes with scikit-learn).
+
+    The fit's products are tall and thin (``n x D`` tangent vectors times ``D x D``
+    factors, chunk by chunk), where BLAS threads gain little; OpenBLAS starts them above
+    a size (here from ``D = 12``), and with another job on the cores they spin: the
+    Mahalanobis product of 14 components, 8,738 points, ``D = 12`` took 115 ms of CPU
+    time with two threads against 3.5 ms with one, and the wall time was worse too.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - depends on the environment
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def _as_flat(manifold):
     """A bare :class:`BoneSpheres` takes points ``(..., B, 3)``; wrap it to work on flat vectors."""
     if isinstance(manifold, BoneSpheres):
@@ -329,17 +398,34 @@ class GeodesicMixture:
     max_iter : int
         EM iterations (M-step + E-step) per removal round.
     n_stall : int
-        Stop after this many removal rounds in a row without a lower message length.
+        Stop after this many removal rounds in a row without a lower message length (the
+        authors' ``stopiterations``): the rounds after the best model only confirm it.
+    search_tol : float or None
+        The convergence tolerance (as ``tol``) of EM in the rounds of the search, the
+        first and every removal round; the model of lowest message length is then run on
+        to ``tol``, within its round's ``max_iter`` iterations (its round's record of
+        :attr:`history_` holds the result).  Their message lengths
+        only rank the candidates, and a round stopped early ends as the next removal
+        would continue it; on the (S^2)^3 benchmark the search takes fewer iterations
+        and returns the same model (see ``docs/results/speed.md``).  ``None``: every round
+        runs to ``tol``.
     mean_tol, mean_max_iter : float, int
-        Tolerance (radians of a step) and iteration cap of the Frechet mean in each M-step.
+        Tolerance (radians of a step) and cap of the Karcher steps of the mean in each
+        M-step.  Default one step from the previous mean: a generalised EM whose fixed
+        points are those of the exact M-step (the step vanishes at the weighted Frechet
+        mean); the first step comes from the E-step's tangent vectors, every further one
+        costs an all-pairs log map.
     init : {"kmeans++", "random"} or ndarray, shape (K0, ambient_dim)
         Initial means: k-means++ seeding with geodesic distances, distinct random data
         points, or given points.
     random_state : int, numpy.random.Generator or None
         Source of all randomness of the fit (a Generator is used, and advanced, as is).
+        Default 0: a fit is reproducible unless asked otherwise; ``None`` draws fresh
+        entropy.
     verbose : int
         ``1``: one line per removal round on stderr (components, log-likelihood, message
-        length, iterations, seconds); ``2``: also one line per EM iteration.
+        length, iterations, seconds); ``2``: also one line per EM iteration, and one for
+        the EM of the model chosen on to ``tol``.
 
     Attributes
     ----------
@@ -374,13 +460,14 @@ class GeodesicMixture:
     would, kills many components at the start that would survive once a neighbour's
     points are redistributed (on real pose data: 36 of 50 in the first iteration).
 
-    The M-step of a component uses only its *support*, the points whose responsibility
-    exceeds ``1e-8 n_k / N`` (together the others carry at most ``1e-8`` of its mass), so
-    its Frechet mean and covariance cost ``O(n_k)`` rather than ``O(N)``.  The tangent
-    vectors of the support at the new mean also give the new log densities of those
-    points; the E-step recomputes all ``N x K`` densities only every
-    ``_full_e_every`` (10) iterations, before accepting convergence, and at the end of
-    every round.  The log-likelihoods reported, compared and stored are exact.
+    One iteration, every component at once: the M-step takes the Karcher step of every
+    mean from the gradients ``g_k = sum_n r_nk log_{mu_k}(x_n)`` that the E-step summed,
+    maps every point to every new mean (``K x N`` tangent vectors, chunked over points;
+    kept in memory up to :data:`_KEEP_ELEMENTS`, else computed again by the E-step) and
+    sums the structured second moments; the E-step evaluates every density from those
+    tangent vectors and the new precision factors.  Every E-step is exact, so the
+    log-likelihoods reported, compared and stored are exact.  BLAS runs on one thread
+    during the fit (:func:`_one_blas_thread`).
 
     The covariance is the weighted second moment of ``log_{mu_k}(x_n)`` without
     subtracting its weighted mean: it is the maximum-likelihood covariance of a
@@ -394,9 +481,6 @@ class GeodesicMixture:
     the volume), so small cells start with a sensible, positive-definite covariance.
     """
 
-    #: Iterations between full E-steps (support-only density updates in between).
-    _full_e_every: int = 10
-
     def __init__(
         self,
         manifold,
@@ -409,10 +493,11 @@ class GeodesicMixture:
         tol: float = 1e-6,
         max_iter: int = 300,
         n_stall: int = 5,
+        search_tol: float | None = 1e-3,
         mean_tol: float = 1e-9,
-        mean_max_iter: int = 30,
+        mean_max_iter: int = 1,
         init: str | np.ndarray = "kmeans++",
-        random_state: int | np.random.Generator | None = None,
+        random_state: int | np.random.Generator | None = 0,
         verbose: int = 0,
     ) -> None:
         self.manifold = manifold
@@ -425,6 +510,7 @@ class GeodesicMixture:
         self.tol = tol
         self.max_iter = max_iter
         self.n_stall = n_stall
+        self.search_tol = search_tol
         self.mean_tol = mean_tol
         self.mean_max_iter = mean_max_iter
         self.init = init
@@ -459,8 +545,10 @@ class GeodesicMixture:
                                  f"min_components={self.min_components}")
         if self.shrinkage not in _SHRINKAGES:
             raise ValueError(f"shrinkage must be one of {_SHRINKAGES}, got {self.shrinkage!r}")
-        for name in ("reg_covar", "tol", "mean_tol"):
+        for name in ("reg_covar", "tol", "mean_tol", "search_tol"):
             v = getattr(self, name)
+            if name == "search_tol" and v is None:
+                continue
             if not (np.isscalar(v) and np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         if isinstance(self.init, str) and self.init not in _INITS:
@@ -489,21 +577,23 @@ class GeodesicMixture:
             raise NotFittedError("this GeodesicMixture is not fitted yet; call fit first")
 
     # -- densities --------------------------------------------------------------------
+    def _tangents(self, X: np.ndarray, means: np.ndarray):
+        """``log_{mu_k}(x_n)`` of every point at every mean, chunk by chunk: pairs
+        ``(slice of points, (K, n, D))``, each chunk within :data:`_CHUNK_ELEMENTS`."""
+        m = _as_flat(self.manifold)
+        n, k = X.shape[0], means.shape[0]
+        step = max(1, _CHUNK_ELEMENTS // (k * max(int(self.manifold.dim), X.shape[1])))
+        for s in range(0, n, step):
+            v = m.log(X[None, s:s + step], means[:, None])                  # (K, n, D)
+            yield slice(s, s + step), np.ascontiguousarray(v, dtype=float)
+
     def _log_gauss(self, X: np.ndarray, means: np.ndarray, prec: Sequence[np.ndarray],
                    logdet: np.ndarray, st: _Structure) -> np.ndarray:
-        """``log N(log_{mu_k}(x_n); 0, Sigma_k)`` for every point and component: (N, K).
-
-        Chunked over points so that the tangent vectors of one chunk, ``(K, n, D)``, stay
-        within :data:`_CHUNK_ELEMENTS`.
-        """
-        m = _as_flat(self.manifold)
-        n, k, d = X.shape[0], means.shape[0], st.dim
-        step = max(1, _CHUNK_ELEMENTS // (k * max(d, X.shape[1])))
-        out = np.empty((n, k))
-        const = logdet - 0.5 * d * _LOG_2PI
-        for s in range(0, n, step):
-            v = m.log(X[None, s:s + step], means[:, None])        # (K, n, D)
-            out[s:s + step] = (const[:, None] - 0.5 * _mahalanobis(v, prec, st)).T
+        """``log N(log_{mu_k}(x_n); 0, Sigma_k)`` for every point and component: (N, K)."""
+        out = np.empty((X.shape[0], means.shape[0]))
+        const = logdet - 0.5 * st.dim * _LOG_2PI
+        for sl, v in self._tangents(X, means):
+            out[sl] = (const[:, None] - 0.5 * _mahalanobis(v, prec, st)).T
         return out
 
     def _fitted_arrays(self):
@@ -528,7 +618,7 @@ class GeodesicMixture:
 
     def score_samples(self, X) -> np.ndarray:
         """Log density ``log sum_k alpha_k N(log_{mu_k}(x); 0, Sigma_k)`` of every point, (N,)."""
-        return logsumexp(self._weighted(X), axis=1)
+        return _log_normalise(self._weighted(X))[0]
 
     def score(self, X) -> float:
         """Mean log density per point (nats)."""
@@ -536,8 +626,7 @@ class GeodesicMixture:
 
     def predict_proba(self, X) -> np.ndarray:
         """Responsibilities ``p(k | x)``, shape (N, K)."""
-        lw = self._weighted(X)
-        return np.exp(lw - logsumexp(lw, axis=1, keepdims=True))
+        return _log_normalise(self._weighted(X))[1]
 
     def predict(self, X) -> np.ndarray:
         """Most responsible component of every point, shape (N,)."""
@@ -577,25 +666,27 @@ class GeodesicMixture:
         prec, logdet = _precision_factors(cov)
         return _Params(weights, means, cov, prec, logdet)
 
-    def _full_log_dens(self, X, p: _Params) -> np.ndarray:
-        return self._log_gauss(X, p.means, p.prec, p.logdet, self._st)
+    def _e_step(self, X, p: _Params, tangents=None) -> tuple[float, np.ndarray, np.ndarray]:
+        """Exact E-step: log-likelihood, responsibilities ``r`` (K, N) (component-major, as
+        the M-step reads them) and the unnormalised Karcher gradients ``g_k = sum_n r_kn
+        log_{mu_k}(x_n)`` (K, D).
 
-    @staticmethod
-    def _posterior(logd: np.ndarray, weights: np.ndarray) -> tuple[float, np.ndarray]:
-        """Log-likelihood and responsibilities from log component densities (N, K)."""
-        lw = logd + np.log(weights)
-        norm = logsumexp(lw, axis=1)
-        return float(norm.sum()), np.exp(lw - norm[:, None])
-
-    def _component_update(self, X, r, mean, nk):
-        """Frechet mean and structured second moment of one component from its support."""
-        m, n = _as_flat(self.manifold), X.shape[0]
-        sup = np.flatnonzero(r > _SUPPORT_MASS * nk / n)
-        xs, ws = X[sup], r[sup]
-        mu = m.mean(xs, ws[None], mean[None], self.mean_tol, self.mean_max_iter)[0]
-        v = m.log(xs, mu[None])                                    # (m, D)
-        blocks, fourth = _second_moments(v, ws, self._st)
-        return mu, blocks, fourth, sup, v
+        ``tangents``: the chunks of :meth:`_tangents` at ``p.means`` if the M-step kept
+        them (else they are computed here).  Per chunk, every component at once: the
+        Mahalanobis distances (:func:`_mahalanobis`), the posterior of the chunk's points
+        (:func:`_log_normalise`), and their share of every gradient in one batched
+        matrix-vector product; so the next M-step's first Karcher step needs no log map
+        of its own.
+        """
+        n, k = X.shape[0], p.weights.size
+        resp, grad, ll = np.empty((k, n)), np.zeros((k, self._st.dim)), 0.0
+        const = (p.logdet - 0.5 * self._st.dim * _LOG_2PI + np.log(p.weights))[:, None]
+        for sl, v in (self._tangents(X, p.means) if tangents is None else tangents):
+            norm, r = _log_normalise(const - 0.5 * _mahalanobis(v, p.prec, self._st), axis=0)
+            resp[:, sl] = r
+            ll += float(norm.sum())
+            grad += np.matmul(r[:, None, :], v)[:, 0]
+        return ll, resp, grad
 
     def _covariances(self, blocks, fourth, nk) -> list[np.ndarray]:
         """Second moments -> covariances: divide by ``n_k``, shrink, floor."""
@@ -622,45 +713,64 @@ class GeodesicMixture:
             kill = int(waiting[np.argmin(nk[waiting])])
         return w, kill
 
-    def _m_step(self, X, resp, p: _Params) -> tuple[_Params, np.ndarray, list]:
-        """One M-step from responsibilities (N, K).
+    def _m_step(self, X, resp, grad, p: _Params) -> tuple[_Params, np.ndarray, list | None]:
+        """One M-step of every component at once, from responsibilities (K, N) and the
+        Karcher gradients of the E-step (K, D).
 
-        Returns the new parameters, the indices of the kept components, and for every
-        kept component ``(support, log densities of the support at the new parameters)``
-        (``None`` for a component without responsibility).
+        Means: one Karcher step ``mu_k <- exp_{mu_k}(g_k / n_k)`` from the previous means
+        (then up to ``mean_max_iter - 1`` more, all components together, by the
+        manifold's ``mean``).  Covariances: the structured second moments of the tangent
+        vectors of every point at every new mean, one contraction per structure class
+        (:func:`_batched_second_moments`).  Returns the new parameters, the indices of the
+        kept components, and those tangent vectors (chunks of :meth:`_tangents`) when they
+        fit in :data:`_KEEP_ELEMENTS`, for the E-step (``None`` otherwise).
         """
-        nk = resp.sum(axis=0)
+        nk = resp.sum(axis=1)
         w, kill = self._mml_weights(nk, p.weights)
         keep = np.arange(nk.size) if kill is None else np.delete(np.arange(nk.size), kill)
         w, nk = w[keep], nk[keep]
-        means = p.means[keep].copy()
-        per_class = [[] for _ in self._st.classes]
-        fourth = np.zeros(keep.size)
+        r = resp if kill is None else resp[keep]
         empty = nk <= 0  # no responsibility left at all: the component keeps its parameters
-        tangent = []
-        for j, k in enumerate(keep):
-            if empty[j]:
-                blocks = [np.zeros_like(b[k]) for b in p.cov]
-                tangent.append(None)
-            else:
-                means[j], blocks, fourth[j], sup, v = self._component_update(X, resp[:, k], p.means[k], nk[j])
-                tangent.append((sup, v))
-            for c, b in enumerate(blocks):
-                per_class[c].append(b)
-        cov = self._covariances([np.stack(b) for b in per_class], fourth, np.where(empty, 1.0, nk))
+        safe = np.where(empty, 1.0, nk)
+        m = _as_flat(self.manifold)
+        means = m.exp(grad[keep] / safe[:, None], p.means[keep])
+        if self.mean_max_iter > 1:
+            means = m.mean(X, r, means, self.mean_tol, self.mean_max_iter - 1)
+        means[empty] = p.means[keep[empty]]
+        lw = self.shrinkage == "ledoit_wolf"
+        blocks, fourth = None, 0.0
+        kept = [] if keep.size * X.shape[0] * self._st.dim <= _KEEP_ELEMENTS else None
+        for sl, v in self._tangents(X, means):
+            b, f = _batched_second_moments(v, r[:, sl], self._st, fourth=lw)
+            blocks = b if blocks is None else [a + c for a, c in zip(blocks, b)]
+            fourth = fourth + f
+            if kept is not None:
+                kept.append((sl, v))
+        cov = self._covariances(blocks, fourth, safe)
         for c, b in enumerate(cov):
             b[empty] = p.cov[c][keep[empty]]
-        new = self._make_params(w / w.sum(), means, cov)
-        const = new.logdet - 0.5 * self._st.dim * _LOG_2PI
-        support = []
-        for j, t in enumerate(tangent):
-            if t is None:
-                support.append(None)
-                continue
-            sup, v = t
-            maha = _mahalanobis(v[None], [q[j:j + 1] for q in new.prec], self._st)[0]
-            support.append((sup, const[j] - 0.5 * maha))
-        return new, keep, support
+        return self._make_params(w / w.sum(), means, cov), keep, kept
+
+    def _record(self, p: _Params, ll: float, it: int, conv: bool, n: int, t0: float, what: str,
+                into: dict | None = None, show: bool | None = None) -> float:
+        """Append the record of a round to :attr:`history_` (or update ``into``, adding the
+        iterations and seconds), print it if ``show`` (default: if verbose); returns the
+        time it was taken."""
+        t1 = time.perf_counter()
+        rec = {"n_components": int(p.weights.size), "log_likelihood": ll,
+               "message_length": self._message_length(p.weights, ll, n), "n_iter": it,
+               "converged": conv, "seconds": t1 - t0}
+        if into is None:
+            self.history_.append(rec)
+        else:
+            rec["n_iter"] += into["n_iter"]
+            rec["seconds"] += into["seconds"]
+            into.update(rec)
+        if self.verbose if show is None else show:
+            print(f"[GeodesicMixture] {what}: {p.weights.size} components, log-lik {ll:.4f}, "
+                  f"message length {rec['message_length']:.4f}, {it} iterations"
+                  f"{'' if conv else ' (not converged)'}, {t1 - t0:.2f} s", file=sys.stderr)
+        return t1
 
     def _message_length(self, weights: np.ndarray, loglik: float, n: int) -> float:
         k, n_p = weights.size, self._n_p
@@ -713,56 +823,36 @@ class GeodesicMixture:
         cov = _add_diagonal([np.stack(b) for b in per_class], np.full(k0, float(self.reg_covar)))
         return self._make_params(np.full(k0, 1.0 / k0), means, cov)
 
-    def _em(self, X, p: _Params, logd: np.ndarray, rnd: int):
-        """EM at the current components until convergence or ``max_iter``.
+    def _em(self, X, p: _Params, tangents, rnd: int, tol: float, max_iter: int):
+        """EM at the current components until convergence at ``tol`` or ``max_iter``
+        iterations.
 
-        ``logd`` (N, K) holds the exact log component densities of ``p``.  Between full
-        E-steps only the densities of every component's support (the points its M-step
-        used, see :data:`_SUPPORT_MASS`) are refreshed; they come for free from the
-        M-step's tangent vectors.  The entries outside the supports carry responsibilities
-        below ``1e-8 n_k / N`` and are recomputed by a full E-step every
-        :attr:`_full_e_every` iterations, before convergence is accepted, and at the end
-        of the round, so the log-likelihood returned (and tested) is exact.
+        ``tangents``: the tangent vectors of the points at ``p.means`` if kept (else
+        ``None``).  Every iteration is an M-step (:meth:`_m_step`) and an exact E-step
+        (:meth:`_e_step`), so the log-likelihood tested and returned is exact.
 
-        Returns the parameters, their exact log densities, the log-likelihood, the
-        number of iterations and whether the convergence test passed.
+        Returns the parameters, their kept tangent vectors (or ``None``), the
+        log-likelihood, the number of iterations and whether the convergence test passed.
         """
         n = X.shape[0]
 
         def small(a, b):
-            return abs(a - b) / n <= self.tol * max(1.0, abs(a) / n)
+            return abs(a - b) / n <= tol * max(1.0, abs(a) / n)
 
-        ll, resp = self._posterior(logd, p.weights)
-        prev, exact, since_full = ll, True, 0
-        converged, it = False, 0
-        for it in range(1, self.max_iter + 1):
-            p, keep, support = self._m_step(X, resp, p)
-            killed = keep.size < logd.shape[1]
-            logd = logd[:, keep]
-            since_full += 1
-            if since_full >= self._full_e_every:
-                logd, exact, since_full = self._full_log_dens(X, p), True, 0
-            else:
-                for j, su in enumerate(support):
-                    if su is not None:
-                        logd[su[0], j] = su[1]
-                exact = False
-            ll, resp = self._posterior(logd, p.weights)
+        ll, resp, grad = self._e_step(X, p, tangents)
+        prev, converged, it = ll, False, 0
+        for it in range(1, max_iter + 1):
+            p, keep, tangents = self._m_step(X, resp, grad, p)
+            killed = keep.size < resp.shape[0]
+            ll, resp, grad = self._e_step(X, p, tangents)
             if self.verbose >= 2:
                 print(f"[GeodesicMixture]   round {rnd} iter {it}: {p.weights.size} components, "
-                      f"mean log-lik {ll / n:.6f}{'' if exact else ' (support update)'}", file=sys.stderr)
+                      f"mean log-lik {ll / n:.6f}", file=sys.stderr)
             if not killed and small(ll, prev):
-                if not exact:  # accept only on exact densities
-                    logd, exact, since_full = self._full_log_dens(X, p), True, 0
-                    ll, resp = self._posterior(logd, p.weights)
-                if small(ll, prev):
-                    converged = True
-                    break
+                converged = True
+                break
             prev = ll
-        if not exact:
-            logd = self._full_log_dens(X, p)
-            ll, _ = self._posterior(logd, p.weights)
-        return p, logd, ll, it, converged
+        return p, tangents, ll, it, converged
 
     def fit(self, X) -> "GeodesicMixture":
         """Fit the mixture to points ``X`` (N, ambient_dim); returns ``self``.
@@ -793,36 +883,54 @@ class GeodesicMixture:
                                  f"min_components <= K0 <= N, got shape {np.shape(self.init)}")
         rng = np.random.default_rng(self.random_state)
 
+        with _one_blas_thread():
+            self._search(X, k0, rng)
+        if not self.converged_:
+            warnings.warn(
+                f"EM did not converge within max_iter={self.max_iter} iterations in the round of "
+                f"the returned model ({self.n_components_} components); increase max_iter or tol",
+                ConvergenceWarning, stacklevel=2)
+        return self
+
+    def _search(self, X, k0: int, rng) -> None:
+        """EM from ``k0`` components, the removal rounds, the model chosen run on to
+        ``tol``; sets the fitted attributes."""
+        n = X.shape[0]
         t0 = time.perf_counter()
         p = self._initialize(X, k0, rng)
-        logd = self._full_log_dens(X, p)
+        tangents = None
         self.history_ = []
+        search_tol = self.tol if self.search_tol is None else max(self.tol, self.search_tol)
         best, best_l, stall, total_iter = None, np.inf, 0, 0
         rnd = 0
         while True:
             rnd += 1
-            p, logd, ll, it, conv = self._em(X, p, logd, rnd)
+            p, tangents, ll, it, conv = self._em(X, p, tangents, rnd, search_tol, self.max_iter)
             total_iter += it
-            length = self._message_length(p.weights, ll, n)
-            t1 = time.perf_counter()
-            self.history_.append({"n_components": int(p.weights.size), "log_likelihood": ll,
-                                  "message_length": length, "n_iter": it, "converged": conv,
-                                  "seconds": t1 - t0})
-            if self.verbose:
-                print(f"[GeodesicMixture] round {rnd}: {p.weights.size} components, log-lik {ll:.4f}, "
-                      f"message length {length:.4f}, {it} iterations{'' if conv else ' (not converged)'}, "
-                      f"{t1 - t0:.2f} s", file=sys.stderr)
-            t0 = t1
+            t0 = self._record(p, ll, it, conv, n, t0, f"round {rnd}")
+            length = self.history_[-1]["message_length"]
             if best is None or length <= best_l:
-                best, best_l, best_ll, best_conv = p, length, ll, conv
+                best, best_l, best_ll, best_conv, best_round = p, length, ll, conv, rnd
                 stall = 0
             else:
                 stall += 1
             if p.weights.size <= self.min_components or stall >= self.n_stall:
                 break
-            # remove the weakest component; the others' densities are unchanged
+            # remove the weakest component; the others' tangent vectors are unchanged
             keep = np.delete(np.arange(p.weights.size), int(np.argmin(p.weights)))
-            p, logd = p.take(keep), logd[:, keep]
+            p = p.take(keep)
+            if tangents is not None:
+                tangents = [(sl, v[keep]) for sl, v in tangents]
+        if search_tol > self.tol:
+            # the model chosen stopped at the search's tolerance: EM on to tol, within the
+            # round's max_iter iterations
+            rec = self.history_[best_round - 1]
+            best, _, best_ll, it, best_conv = self._em(X, best, None, best_round, self.tol,
+                                                       self.max_iter - rec["n_iter"])
+            total_iter += it
+            self._record(best, best_ll, it, best_conv, n, t0, f"round {best_round} to tol", rec,
+                         self.verbose >= 2)
+            best_l = rec["message_length"]
 
         self._set_fitted(best)
         self.message_length_ = best_l
@@ -830,9 +938,3 @@ class GeodesicMixture:
         self.converged_ = best_conv
         self.n_iter_ = total_iter
         self.n_features_in_ = int(self.manifold.ambient_dim)
-        if not best_conv:
-            warnings.warn(
-                f"EM did not converge within max_iter={self.max_iter} iterations in the round of "
-                f"the returned model ({best.weights.size} components); increase max_iter or tol",
-                ConvergenceWarning, stacklevel=2)
-        return self

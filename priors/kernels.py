@@ -46,7 +46,8 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose",
-           "exp_poses", "log_poses", "logsumexp_rows"]
+           "exp_poses", "log_poses", "log_pairs", "diff_pairs", "block_moments", "block_mahalanobis",
+           "logsumexp_rows"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -54,13 +55,16 @@ _LOG_2PI = math.log(2.0 * math.pi)
 SERIAL_BELOW = 256
 
 
-def _parallel(f):
+def _parallel(f=None, *, axis: int = 0):
     """Compile ``f`` with ``parallel=True`` and without; the returned function calls the
-    serial build when its first argument has fewer than :data:`SERIAL_BELOW` rows.
+    serial build when its first argument has fewer than :data:`SERIAL_BELOW` points
+    along ``axis`` (``@_parallel(axis=1)`` for arrays ``(K, N, ...)``).
 
     The serial build is compiled from a copy of ``f`` under another name, so the two
     builds have their own entries in numba's on-disk cache.
     """
+    if f is None:
+        return functools.partial(_parallel, axis=axis)
     par = njit(cache=True, parallel=True)(f)
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
     g.__qualname__ = f.__qualname__ + "_serial"
@@ -68,7 +72,7 @@ def _parallel(f):
 
     @functools.wraps(f)
     def call(*args):
-        return (ser if args[0].shape[0] < SERIAL_BELOW else par)(*args)
+        return (ser if args[0].shape[axis] < SERIAL_BELOW else par)(*args)
 
     call.parallel, call.serial = par, ser
     return call
@@ -576,6 +580,142 @@ def log_poses(x, y, scale, reference, basis, src):
                 full[2 * b + 1] = t1 * f * scale
             for j in range(d):
                 out[i, j] = full[src[j]]
+    return out
+
+
+@njit(cache=True)
+def log_pairs(x, base, frames, ab, src, out):
+    """``log_{base_k}(x_n)`` in reduced coordinates for every point and every base point,
+    written into ``out (K, N, D)`` (which may be a slice of a wider array): the all-pairs
+    form of :meth:`priors.manifold.BoneSpheres.log`.
+
+    ``x (N, B, 3)`` points, ``base (K, B, 3)`` base points, ``frames (K, B, 2, 3)`` the
+    tangent frames at the base points, ``ab`` the bones with reduced coordinates and
+    ``src (D,)`` the full column ``2 b + axis`` of each reduced coordinate.  With
+    ``c = base . x = cos theta`` and ``t`` the projection of ``x`` on the frame (``|t| =
+    sin theta``), the coordinates are ``t theta / sin theta``: :func:`_ratio` of ``c`` up
+    to 90 degrees, and beyond, with ``phi = pi - theta``, ``theta / sin theta = pi / |t| -
+    phi / sin phi`` (``_ratio(-c)``), so no pair needs an inverse trigonometric function
+    below 90 degrees and none needs ``atan2`` (the loop's cost: 40 ms against 70 with
+    ``atan2`` for 30 means and 20,000 points on (S^2)^3).  A pair whose bone points
+    exactly opposite to its base is NaN; the result counts them, and the caller redoes
+    those with the numpy form, which picks a direction there.
+
+    Serial: a mixture's fit calls it a few times per EM iteration, hundreds of times in
+    all, and with another job on the other core every parallel region waits for both
+    threads (the (S^2)^3 benchmark of ``benchmarks/gfmm_fit.py --peer`` took 17.8 s of
+    CPU time and 45 s wall with two threads against 8.3 s and 14 s with this loop).
+    """
+    n, nb = x.shape[0], x.shape[1]
+    kk, d = base.shape[0], src.shape[0]
+    anti = 0
+    full = np.zeros(2 * nb)
+    for k in range(kk):
+        for i in range(n):
+            for q in range(ab.shape[0]):
+                b = ab[q]
+                x0, x1, x2 = x[i, b, 0], x[i, b, 1], x[i, b, 2]
+                c = base[k, b, 0] * x0 + base[k, b, 1] * x1 + base[k, b, 2] * x2
+                t0 = frames[k, b, 0, 0] * x0 + frames[k, b, 0, 1] * x1 + frames[k, b, 0, 2] * x2
+                t1 = frames[k, b, 1, 0] * x0 + frames[k, b, 1, 1] * x1 + frames[k, b, 1, 2] * x2
+                if c >= 0.0:
+                    f = _ratio(c)
+                else:
+                    s2 = t0 * t0 + t1 * t1
+                    if s2 < 1e-24:
+                        f = np.nan
+                        anti += 1
+                    else:
+                        f = math.pi / math.sqrt(s2) - _ratio(-c)
+                full[2 * b] = t0 * f
+                full[2 * b + 1] = t1 * f
+            for j in range(d):
+                out[k, i, j] = full[src[j]]
+    return anti
+
+
+@njit(cache=True)
+def diff_pairs(x, base, out):
+    """``x_n - base_k`` for points ``x (N, d)`` and base points ``base (K, d)`` into ``out
+    (K, N, d)`` (which may be a slice of a wider array): the all-pairs log map of a
+    Euclidean factor, without numpy's loop of ``d``-element rows into a strided output
+    (for ``d = 6`` three times slower)."""
+    for k in range(base.shape[0]):
+        for i in range(x.shape[0]):
+            for j in range(x.shape[1]):
+                out[k, i, j] = x[i, j] - base[k, j]
+
+
+# -- a geodesic mixture's EM over tangent vectors ``v (K, N, D)``, ``log_{mu_k}(x_n)`` -------
+# Blocks of one covariance structure class: ``idx (G, s)``, the coordinates of each of
+# ``G`` blocks of size ``s``.  numpy's batched products over ``(K, G)`` with ``s`` of 2 to
+# 4 spend their time gathering and copying (a whole-body pose x velocity model, 40
+# components, 5,000 points, 11 blocks of 4: 112 ms for the second moments and 128 ms for
+# the Mahalanobis distances against 32 and 24 ms here); a full covariance stays a BLAS
+# product in :mod:`priors.gfmm`.  Serial, as :func:`log_pairs`.
+
+
+@njit(cache=True)
+def block_moments(v, r, idx, fourth):
+    """``S[k, g] = sum_n r[k, n] v_kng v_kng^T`` with ``v_kng = v[k, n, idx[g]]``: ``(K, G,
+    s, s)``, and ``F[k] = sum_n r[k, n] sum_g |v_kng|^4`` (zeros unless ``fourth``).
+    Points of zero weight are skipped."""
+    kk, n = v.shape[0], v.shape[1]
+    gg, sb = idx.shape
+    out = np.zeros((kk, gg, sb, sb))
+    f4 = np.zeros(kk)
+    acc = np.empty((gg, sb, sb))
+    vb = np.empty(sb)
+    for k in range(kk):
+        acc[:] = 0.0
+        f = 0.0
+        for i in range(n):
+            w = r[k, i]
+            if w == 0.0:
+                continue
+            t = 0.0
+            for g in range(gg):
+                nrm = 0.0
+                for a in range(sb):
+                    x = v[k, i, idx[g, a]]
+                    vb[a] = x
+                    nrm += x * x
+                t += nrm * nrm
+                for a in range(sb):
+                    wa = w * vb[a]
+                    for c in range(a, sb):
+                        acc[g, a, c] += wa * vb[c]
+            f += w * t
+        for g in range(gg):
+            for a in range(sb):
+                for c in range(a, sb):
+                    out[k, g, a, c] = acc[g, a, c]
+                    out[k, g, c, a] = acc[g, a, c]
+        if fourth:
+            f4[k] = f
+    return out, f4
+
+
+@njit(cache=True)
+def block_mahalanobis(v, prec, idx):
+    """``sum_g |v_kng P_kg|^2`` for upper-triangular factors ``prec (K, G, s, s)``:
+    ``(K, N)``."""
+    kk, n = v.shape[0], v.shape[1]
+    gg, sb = idx.shape
+    out = np.empty((kk, n))
+    vb = np.empty(sb)
+    for k in range(kk):
+        for i in range(n):
+            m = 0.0
+            for g in range(gg):
+                for a in range(sb):
+                    vb[a] = v[k, i, idx[g, a]]
+                for c in range(sb):
+                    y = 0.0
+                    for a in range(c + 1):
+                        y += vb[a] * prec[k, g, a, c]
+                    m += y * y
+            out[k, i] = m
     return out
 
 

@@ -480,14 +480,10 @@ class BoneSpheres:
         """
         x = np.asarray(x, dtype=float)
         base = np.asarray(base, dtype=float)
-        a = np.concatenate([base[..., None, :], self.frames(base)], axis=-2)   # (..., B, 3, 3)
         if x.ndim == 4 and base.ndim == 4 and x.shape[0] == 1 and base.shape[1] == 1:
-            # all pairs of N points and K base points: one matrix product per bone
-            k, n, b = base.shape[0], x.shape[1], self.n_bones
-            p = np.matmul(a[:, 0].transpose(1, 0, 2, 3).reshape(b, 3 * k, 3), x[0].transpose(1, 2, 0))
-            p = p.reshape(b, k, 3, n).transpose(1, 3, 0, 2)                     # (K, N, B, 3)
-        else:
-            p = np.matmul(a, x[..., None])[..., 0]                             # (..., B, 3)
+            return self._log_pairs(x[0], base[:, 0])
+        a = np.concatenate([base[..., None, :], self.frames(base)], axis=-2)   # (..., B, 3, 3)
+        p = np.matmul(a, x[..., None])[..., 0]                                 # (..., B, 3)
         c, t = p[..., 0], p[..., 1:]
         s = np.sqrt(t[..., 0] ** 2 + t[..., 1] ** 2)
         full = t / _sinc(np.arctan2(s, c))[..., None]
@@ -499,6 +495,24 @@ class BoneSpheres:
             full = full.copy()
             full[anti] = np.pi * np.einsum("mkd,md->mk", fb, d)
         return self.to_reduced(full)
+
+    def _log_pairs(self, x: np.ndarray, base: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`log` of all pairs of points ``x`` (N, B, 3) and base points ``base``
+        (K, B, 3): (K, N, D), into ``out`` if given, by the compiled loop
+        :func:`priors.kernels.log_pairs` (one pass, no ``(K, N, B, 3)`` temporaries); the
+        pairs at a bone's antipode, NaN there, are redone here with the numpy form."""
+        from priors.kernels import log_pairs
+
+        if "_active_bones" not in self.__dict__:
+            self._active_bones = np.unique(self.source // 2).astype(np.int64)
+        x, base = np.ascontiguousarray(x), np.ascontiguousarray(base)
+        if out is None:
+            out = np.empty((base.shape[0], x.shape[0], self.dim))
+        if log_pairs(x, base, np.ascontiguousarray(self.frames(base)), self._active_bones,
+                     self.source.astype(np.int64), out):
+            k, i = np.nonzero(np.isnan(out).any(axis=-1))
+            out[k, i] = self.log(x[i], base[k])
+        return out
 
     def coordinates_of(self, bones) -> np.ndarray:
         """The reduced coordinates whose bone is in ``bones`` (all for ``None``): indices into (D,)."""
@@ -683,10 +697,24 @@ class ProductManifold:
         return [v[..., a:b] for a, b in zip(self._d, self._d[1:])]
 
     def log(self, x: np.ndarray, base: np.ndarray) -> np.ndarray:
-        return np.concatenate(
-            [f.log(xi, bi) for f, xi, bi in zip(self.factors, self.split(x), self.split(base))],
-            axis=-1,
-        )
+        """Every factor's log, concatenated.  For all pairs of points ``x`` (1, N, A) and
+        base points ``base`` (K, 1, A) every factor writes its coordinates straight into
+        the ``(K, N, D)`` result."""
+        x, base = np.asarray(x, dtype=float), np.asarray(base, dtype=float)
+        if len(self.factors) > 1 and x.ndim == 3 and base.ndim == 3 and x.shape[0] == 1 and base.shape[1] == 1:
+            out = np.empty((base.shape[0], x.shape[1], self.dim))
+            for f, xi, bi, a, b in zip(self.factors, self.split(x), self.split(base), self._d, self._d[1:]):
+                if isinstance(f, BoneSpheres):
+                    f._log_pairs(xi[0], bi[:, 0], out=out[..., a:b])
+                elif isinstance(f, Euclidean):
+                    from priors.kernels import diff_pairs
+
+                    diff_pairs(np.ascontiguousarray(xi[0]), np.ascontiguousarray(bi[:, 0]), out[..., a:b])
+                else:
+                    out[..., a:b] = f.log(xi, bi)
+            return out
+        parts = [f.log(xi, bi) for f, xi, bi in zip(self.factors, self.split(x), self.split(base))]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=-1)
 
     def exp(self, v: np.ndarray, base: np.ndarray) -> np.ndarray:
         return self.join(

@@ -93,9 +93,13 @@ def test_one_gaussian_ends_at_one_component():
     x, _ = draw_mixture(rng, [1.0], mu[1:2], cov[1:2], 1200)
     g = GeodesicMixture(spheres3(), max_components=8, covariance="full", random_state=1).fit(x)
     assert g.n_components_ == 1
-    assert g.history_[0]["n_components"] == 1  # annihilated within the first EM round
     assert g.weights_ == pytest.approx([1.0])
     assert ProductManifold([spheres3()]).dist(g.means_[0], mu[1]) < 0.02
+    # run to convergence, the first EM round annihilates every component but one (with the
+    # search's looser tolerance it stops earlier, and the removal rounds finish the work)
+    exact = GeodesicMixture(spheres3(), max_components=8, covariance="full", random_state=1,
+                            search_tol=None).fit(x)
+    assert exact.history_[0]["n_components"] == 1
 
 
 def test_min_components_is_respected():
@@ -117,19 +121,21 @@ def test_too_many_initial_components_survive_as_one():
     assert g.n_components_ == 1 and np.all(np.isfinite(g.covariances_))
 
 
-def test_support_updates_match_full_e_steps():
-    # densities refreshed on the supports only (default) or fully every iteration
+def test_kept_and_recomputed_tangent_vectors_give_the_same_fit(monkeypatch):
+    # the M-step keeps the tangent vectors for the E-step when they fit in memory; above
+    # the bound the E-step maps the points again: the same arithmetic
+    import priors.gfmm as gfmm
+
     rng = np.random.default_rng(8)
     w, mu, cov = true_mixture(rng)
     x, _ = draw_mixture(rng, w, mu, cov, 900)
     a = GeodesicMixture(spheres3(), max_components=6, random_state=2).fit(x)
-    b = GeodesicMixture(spheres3(), max_components=6, random_state=2)
-    b._full_e_every = 1
-    b.fit(x)
-    assert a.n_components_ == b.n_components_
-    assert a.log_likelihood_ == pytest.approx(b.log_likelihood_, rel=1e-5)
-    np.testing.assert_allclose(a.means_, b.means_, atol=1e-4)
-    np.testing.assert_allclose(a.covariances_, b.covariances_, atol=1e-5)
+    monkeypatch.setattr(gfmm, "_KEEP_ELEMENTS", 0)
+    b = GeodesicMixture(spheres3(), max_components=6, random_state=2).fit(x)
+    assert a.n_components_ == b.n_components_ and a.n_iter_ == b.n_iter_
+    assert a.log_likelihood_ == pytest.approx(b.log_likelihood_, rel=1e-12)
+    np.testing.assert_allclose(a.means_, b.means_, atol=1e-12)
+    np.testing.assert_allclose(a.covariances_, b.covariances_, atol=1e-12)
 
 
 def test_reproducible_with_seed():
@@ -358,3 +364,168 @@ def test_product_of_sphere_and_line_with_blocks():
     for i in r:
         np.testing.assert_allclose(g.covariances_[i], cov, atol=0.004)
         assert g.covariances_[i][0, 1] == 0 and g.covariances_[i][1, 2] == 0
+
+
+# --- the vectorised EM step against a per-component reference ----------------------------
+def reference_e_step(g, x, weights, means, covs):
+    """Slow reference: every point and component with scipy, then the posterior."""
+    m = g.manifold if isinstance(g.manifold, ProductManifold) else ProductManifold([g.manifold])
+    k = len(weights)
+    v = np.stack([m.log(x, means[j][None]) for j in range(k)])                   # (K, N, D)
+    logd = np.stack([multivariate_normal.logpdf(v[j], np.zeros(v.shape[2]), covs[j]) for j in range(k)])
+    lw = logd + np.log(weights)[:, None]
+    norm = logsumexp(lw, axis=0)
+    resp = np.exp(lw - norm)
+    return float(norm.sum()), resp, np.einsum("kn,knd->kd", resp, v)
+
+
+def reference_m_step(g, x, resp, means, mask):
+    """Slow reference of one M-step, one component at a time: one Karcher step of the
+    mean, the weighted tangent second moment at the new mean restricted to the structure,
+    Ledoit-Wolf shrinkage with the effective count (when asked), the floor."""
+    m = g.manifold if isinstance(g.manifold, ProductManifold) else ProductManifold([g.manifold])
+    d = mask.shape[0]
+    nk = resp.sum(axis=1)
+    c = nk - 0.5 * g.n_parameters_per_component()
+    new_means, new_covs = [], []
+    for j in range(len(nk)):
+        r = resp[j]
+        step = r @ m.log(x, means[j][None]) / nk[j]
+        mu = m.exp(step[None], means[j][None])[0]
+        v = m.log(x, mu[None])
+        s = (v * r[:, None]).T @ v * mask / nk[j]
+        if g.shrinkage == "ledoit_wolf":
+            mu_i = np.trace(s) / d
+            d2 = np.sum((s - mu_i * np.eye(d)) ** 2)
+            outer = np.einsum("ni,nj->nij", v, v) * mask
+            b2 = min(max((r @ np.sum(outer ** 2, axis=(1, 2)) / nk[j] - np.sum(s * s)) / nk[j], 0.0), d2)
+            rho = b2 / d2
+            s = (1 - rho) * s + rho * mu_i * np.eye(d)
+        new_means.append(mu)
+        new_covs.append(s + g.reg_covar * np.eye(d))
+    return c / c.sum(), np.array(new_means), np.array(new_covs)
+
+
+def one_step_case(covariance, groups, shrinkage, manifold, d, seed=0, n=500, k=4):
+    """A mixture in mid-fit: random means among the data, random SPD covariances (zeros
+    off the structure), random weights; the estimator prepared as ``fit`` prepares it."""
+    rng = np.random.default_rng(seed)
+    g = GeodesicMixture(manifold, covariance=covariance, groups=groups, shrinkage=shrinkage, reg_covar=1e-3)
+    g._st, g._n_p = g._structure, g.n_parameters_per_component()
+    mask = g._st.mask
+    flat = manifold if isinstance(manifold, ProductManifold) else ProductManifold([manifold])
+    centre = flat.project(rng.normal(size=(1, manifold.ambient_dim)))
+    x = flat.exp(0.4 * rng.normal(size=(n, d)), centre)
+    means = x[rng.choice(n, k, replace=False)]
+    a = rng.normal(size=(k, d, d)) * 0.2
+    covs = (a @ np.swapaxes(a, 1, 2) + 0.05 * np.eye(d)) * mask
+    weights = rng.dirichlet(np.full(k, 3.0))
+    return g, x, weights, means, covs, mask
+
+
+@pytest.mark.parametrize("covariance,groups,shrinkage", [
+    ("full", None, None), ("full", None, "ledoit_wolf"), ("diag", None, None),
+    ("block", [np.array([0, 3]), np.array([1, 2, 4]), np.array([5])], "ledoit_wolf"),
+])
+def test_vectorised_em_step_equals_per_component_reference(covariance, groups, shrinkage):
+    g, x, weights, means, covs, mask = one_step_case(covariance, groups, shrinkage, spheres3(), 6)
+    p = g._make_params(weights, means, g._st.gather(covs))
+    ll, resp, grad = g._e_step(x, p)
+    ref_ll, ref_resp, ref_grad = reference_e_step(g, x, weights, means, covs)
+    assert ll == pytest.approx(ref_ll, rel=1e-11)
+    np.testing.assert_allclose(resp, ref_resp, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(resp.sum(axis=0), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(grad, ref_grad, rtol=1e-9, atol=1e-12)
+    new, keep, _ = g._m_step(x, resp, grad, p)
+    np.testing.assert_array_equal(keep, np.arange(len(weights)))    # every n_k well above N_p / 2
+    w, mu, cov = reference_m_step(g, x, ref_resp, means, mask)
+    assert new.weights.sum() == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(new.weights, w, rtol=1e-10)
+    np.testing.assert_allclose(new.means, mu, atol=1e-12)
+    np.testing.assert_allclose(g._st.scatter(new.cov), cov, rtol=1e-9, atol=1e-13)
+
+
+def test_vectorised_em_step_on_a_product_with_a_line():
+    # S^1 x S^2 x R^3 coordinates mixed in blocks: the kinematic prior's kind of manifold
+    ref = REF[:2]
+    bones = BoneSpheres(ref, tangent_basis(ref), np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]))
+    m = ProductManifold([bones, Euclidean(3)])
+    groups = [np.array([0, 3]), np.array([1, 2, 4, 5])]
+    g, x, weights, means, covs, mask = one_step_case("block", groups, "ledoit_wolf", m, 6, seed=3)
+    p = g._make_params(weights, means, g._st.gather(covs))
+    ll, resp, grad = g._e_step(x, p)
+    ref_ll, ref_resp, _ = reference_e_step(g, x, weights, means, covs)
+    assert ll == pytest.approx(ref_ll, rel=1e-11)
+    new, _, _ = g._m_step(x, resp, grad, p)
+    w, mu, cov = reference_m_step(g, x, ref_resp, means, mask)
+    np.testing.assert_allclose(new.means, mu, atol=1e-12)
+    np.testing.assert_allclose(g._st.scatter(new.cov), cov, rtol=1e-9, atol=1e-13)
+
+
+def test_weights_sum_to_one_after_every_round():
+    rng = np.random.default_rng(12)
+    w, mu, cov = true_mixture(rng)
+    x, _ = draw_mixture(rng, w, mu, cov, 900)
+    g = GeodesicMixture(spheres3(), max_components=8, random_state=0).fit(x)
+    assert g.weights_.sum() == pytest.approx(1.0, abs=1e-12) and np.all(g.weights_ > 0)
+    np.testing.assert_allclose(g.predict_proba(x).sum(axis=1), 1.0, rtol=1e-12)
+
+
+def spheres2() -> BoneSpheres:
+    """(S^2)^2 with full S^2 coordinates (dimension 4)."""
+    return BoneSpheres(REF[:2], tangent_basis(REF[:2]), np.eye(4))
+
+
+def test_recovers_three_clusters_on_two_spheres():
+    rng = np.random.default_rng(21)
+    m = spheres2()
+    flat = ProductManifold([m])
+    base = np.broadcast_to(REF[:2], (3, 2, 3))
+    mu = m.exp(np.array([[0.0, 0, 0, 0], [1.0, -0.6, 0.4, 0.9], [-0.7, 0.8, -0.9, -0.3]]), base).reshape(3, 6)
+    a = rng.normal(size=(3, 4, 4)) * 0.05
+    cov = a @ np.swapaxes(a, 1, 2) + 0.003 * np.eye(4)
+    w = np.array([0.5, 0.3, 0.2])
+    lab = rng.choice(3, size=3000, p=w)
+    x = np.empty((3000, 6))
+    for k in range(3):
+        i = lab == k
+        x[i] = flat.exp(rng.multivariate_normal(np.zeros(4), cov[k], size=i.sum()), mu[k][None])
+    g = GeodesicMixture(m, max_components=10).fit(x)
+    assert g.n_components_ == 3 and g.converged_
+    r, c = linear_sum_assignment(flat.dist(g.means_[:, None], mu[None]))
+    assert np.all(flat.dist(g.means_[r], mu[c]) < 0.02)
+    np.testing.assert_allclose(g.weights_[r], w[c], atol=0.03)
+    for i, j in zip(r, c):
+        np.testing.assert_allclose(g.covariances_[i], cov[j], atol=0.004)
+
+
+def test_search_tolerance_returns_the_model_of_the_exact_search(known):
+    g, x, _ = known
+    exact = GeodesicMixture(spheres3(), max_components=12, covariance="full", random_state=0,
+                            search_tol=None).fit(x)
+    assert exact.n_components_ == g.n_components_ and g.n_iter_ < exact.n_iter_
+    r, c = linear_sum_assignment(ProductManifold([spheres3()]).dist(g.means_[:, None], exact.means_[None]))
+    np.testing.assert_allclose(g.means_[r], exact.means_[c], atol=1e-4)
+    np.testing.assert_allclose(g.weights_[r], exact.weights_[c], atol=1e-4)
+    assert g.log_likelihood_ / len(x) == pytest.approx(exact.log_likelihood_ / len(x), abs=1e-4)
+    # the returned model's round holds its numbers after the final EM to tol
+    best = [h for h in g.history_ if h["n_components"] == g.n_components_]
+    assert len(best) == 1 and best[0]["log_likelihood"] == g.log_likelihood_ and best[0]["converged"]
+
+
+def test_seeded_by_default_and_unseeded_on_request():
+    from priors.kinematic import GFMMPrior
+
+    rng = np.random.default_rng(5)
+    w, mu, cov = true_mixture(rng)
+    x, _ = draw_mixture(rng, w, mu, cov, 600)
+    a = GeodesicMixture(spheres3(), max_components=5).fit(x)
+    b = GeodesicMixture(spheres3(), max_components=5).fit(x)
+    c = GeodesicMixture(spheres3(), max_components=5, random_state=0).fit(x)
+    for other in (b, c):
+        np.testing.assert_array_equal(a.means_, other.means_)
+        np.testing.assert_array_equal(a.covariances_, other.covariances_)
+        assert a.history_ == [dict(h, seconds=a.history_[i]["seconds"]) for i, h in enumerate(other.history_)]
+    assert GeodesicMixture(spheres3()).random_state == 0 and GFMMPrior().random_state == 0
+    fresh = GeodesicMixture(spheres3(), max_components=5, random_state=None).fit(x)   # fresh entropy
+    assert fresh.n_components_ >= 1 and fresh.weights_.sum() == pytest.approx(1.0)
