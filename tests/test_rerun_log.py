@@ -257,3 +257,20 @@ def test_bad_input_is_refused(tmp_path):
             log.log_frame(0, keypoints=run.uv[:, 0])
     with pytest.raises(ValueError, match="closed"):
         log.log_frame(1, truth=run.truth[0])
+
+
+def test_an_interrupted_recording_leaves_the_earlier_file_whole(tmp_path):
+    """The recording streams into a temporary file renamed onto the path when the logger
+    closes normally; an exception inside the ``with`` drops it, leaving no temporary file."""
+    path = tmp_path / "run.rrd"
+    with RerunLogger(path, max_particles=10, strict=True) as log:
+        log.log_frame(0, estimate=np.zeros((15, 3)))
+    first = path.read_bytes()
+    assert len(first) > 0
+    with pytest.raises(KeyboardInterrupt):
+        with RerunLogger(path, max_particles=10, strict=True) as log:
+            log.log_frame(0, estimate=np.ones((15, 3)))
+            assert path.read_bytes() == first              # the old file is still the one there
+            raise KeyboardInterrupt
+    assert path.read_bytes() == first
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]

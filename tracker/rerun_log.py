@@ -192,8 +192,13 @@ class RerunLogger:
         self._keypoints: tuple[np.ndarray, np.ndarray] | None = None
         check_writable(self.path)
 
+        # the recording streams into a temporary file beside the target, renamed onto it
+        # when the logger closes normally: an interrupted run leaves any earlier file whole
+        import secrets
+
+        self._partial = self.path.with_name(f".{self.path.name}.{secrets.token_hex(4)}.tmp")
         self._rec = rr.RecordingStream(application_id)
-        self._rec.save(str(self.path), default_blueprint=self.blueprint())
+        self._rec.save(str(self._partial), default_blueprint=self.blueprint())
         self._closed = False
         with self._strictness():
             self._log_static()
@@ -435,19 +440,30 @@ class RerunLogger:
         self.log_scalars(frame, ess=ess, log_evidence=log_evidence, **scalars)
 
     # -- lifetime ---------------------------------------------------------------------
-    def close(self) -> None:
-        """Flush and disconnect: the file is complete afterwards.  Idempotent."""
+    def close(self, keep: bool = True) -> None:
+        """Flush and disconnect, then move the finished recording onto the path (``keep``)
+        or drop it (``keep=False``: an interrupted run leaves the path as it was).
+        Idempotent."""
         if self._closed:
             return
         self._closed = True
         self._rec.flush()
         self._rec.disconnect()
+        import os
+
+        if keep:
+            try:
+                os.replace(self._partial, self.path)
+            except OSError as exc:
+                raise OSError(exc.errno, f"{self.path}: {exc.strerror}") from exc
+        else:
+            self._partial.unlink(missing_ok=True)
 
     def __enter__(self) -> "RerunLogger":
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc: object) -> None:
+        self.close(keep=exc_type is None)
 
     def __del__(self) -> None:  # a forgotten close() still completes the file
         try:
