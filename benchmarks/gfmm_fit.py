@@ -7,10 +7,10 @@ per bone holding its pose and velocity coordinates (12 blocks of size 2 or 4), f
 ``--k0`` components.  By default the pairs come from the shared motion capture at 30 Hz
 (``--data``, default ``../shared/data/mocap`` or ``$KINETRACK_DATA``), subsampled at random
 without replacement; ``--synthetic`` draws them instead from a known block mixture on the
-same manifold.  ``--peer`` fits instead the case the method's authors report: 4
-tangent Gaussians on (S^2)^3 (full covariances, dimension 6) drawn with a known seed
-(:func:`peer_points`), with the mixture's default settings but ``K0 = --k0``; it prints
-whether the 4 clusters were recovered.  Every N runs in a fresh subprocess, so the peak
+same manifold.  ``--peer`` fits instead the authors' kind of case, 4 tangent Gaussians
+on (S^2)^3 (full covariances, dimension 6), drawn here with a known seed
+(:func:`peer_points`; not the authors' own points), with the mixture's default settings
+but ``K0 = --k0``; it prints whether the 4 clusters were recovered.  Every N runs in a fresh subprocess, so the peak
 resident memory (``ru_maxrss``) is that of one fit.  Times are CPU seconds of the fit
 (``time.process_time``, all threads; the machine is shared) and wall seconds; the last
 line is the scaling exponent ``a`` of ``CPU ~ N^a``, fitted by least squares in log-log.

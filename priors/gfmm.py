@@ -404,17 +404,15 @@ class GeodesicMixture:
         The convergence tolerance (as ``tol``) of EM in the rounds of the search, the
         first and every removal round; the model of lowest message length is then run on
         to ``tol``, within its round's ``max_iter`` iterations (its round's record of
-        :attr:`history_` holds the result).  Their message lengths
-        only rank the candidates, and a round stopped early ends as the next removal
-        would continue it; on the (S^2)^3 benchmark the search takes fewer iterations
-        and returns the same model (see ``docs/results/speed.md``).  ``None``: every round
-        runs to ``tol``.
+        :attr:`history_` holds the result).  The search's message lengths only rank the
+        candidates, and what a round stopped early leaves undone the next removal round
+        continues.  ``None``: every round runs to ``tol``.
     mean_tol, mean_max_iter : float, int
         Tolerance (radians of a step) and cap of the Karcher steps of the mean in each
         M-step.  Default one step from the previous mean: a generalised EM whose fixed
         points are those of the exact M-step (the step vanishes at the weighted Frechet
-        mean); the first step comes from the E-step's tangent vectors, every further one
-        costs an all-pairs log map.
+        mean).  The first step comes from the E-step's tangent vectors; every further
+        one costs an all-pairs log map.
     init : {"kmeans++", "random"} or ndarray, shape (K0, ambient_dim)
         Initial means: k-means++ seeding with geodesic distances, distinct random data
         points, or given points.
@@ -477,8 +475,9 @@ class GeodesicMixture:
     Initial covariances: each point is assigned to its nearest initial mean; a
     component's covariance is the structured second moment of its cell at its mean,
     blended as ``(n_c S_c + D S_0) / (n_c + D)`` with ``S_0`` the diagonal of the data's
-    tangent second moment at its Frechet mean scaled by ``K0^(-2/D)`` (a cell's share of
-    the volume), so small cells start with a sensible, positive-definite covariance.
+    tangent second moment at its Frechet mean (``mean_max_iter`` Karcher steps from the
+    first initial mean) scaled by ``K0^(-2/D)`` (a cell's share of the volume), so small
+    cells start with a sensible, positive-definite covariance.
     """
 
     def __init__(
@@ -808,6 +807,7 @@ class GeodesicMixture:
         for s in range(0, n, step):
             labels[s:s + step] = np.argmin(m.dist(X[None, s:s + step], means[:, None]), axis=0)
         # global scale: diagonal tangent second moment at the Frechet mean of all data
+        # (as far as mean_max_iter Karcher steps from the first mean take it)
         mu0 = m.mean(X, np.ones((1, n)), means[:1], self.mean_tol, self.mean_max_iter)
         g = np.mean(m.log(X, mu0) ** 2, axis=0) * k0 ** (-2.0 / d)
         g = np.maximum(g, 1e-6 * float(np.mean(g)))  # no zero variance from a flat coordinate
@@ -823,15 +823,13 @@ class GeodesicMixture:
         cov = _add_diagonal([np.stack(b) for b in per_class], np.full(k0, float(self.reg_covar)))
         return self._make_params(np.full(k0, 1.0 / k0), means, cov)
 
-    def _em(self, X, p: _Params, tangents, rnd: int, tol: float, max_iter: int):
+    def _em(self, X, p: _Params, state, rnd: int, tol: float, max_iter: int):
         """EM at the current components until convergence at ``tol`` or ``max_iter``
         iterations.
 
-        ``tangents``: the tangent vectors of the points at ``p.means`` if kept (else
-        ``None``).  Every iteration is an M-step (:meth:`_m_step`) and an exact E-step
-        (:meth:`_e_step`), so the log-likelihood tested and returned is exact.
-
-        Returns the parameters, their kept tangent vectors (or ``None``), the
+        ``state``: the E-step of ``p`` (:meth:`_e_step`).  Every iteration is an M-step
+        (:meth:`_m_step`) and an exact E-step, so the log-likelihood tested and returned
+        is exact.  Returns the parameters, their kept tangent vectors (or ``None``), the
         log-likelihood, the number of iterations and whether the convergence test passed.
         """
         n = X.shape[0]
@@ -839,9 +837,10 @@ class GeodesicMixture:
         def small(a, b):
             return abs(a - b) / n <= tol * max(1.0, abs(a) / n)
 
-        ll, resp, grad = self._e_step(X, p, tangents)
-        prev, converged, it = ll, False, 0
+        ll, resp, grad = state
+        prev, converged, it, tangents = ll, False, 0, None
         for it in range(1, max_iter + 1):
+            tangents = None  # spent: freed before the M-step maps the points again
             p, keep, tangents = self._m_step(X, resp, grad, p)
             killed = keep.size < resp.shape[0]
             ll, resp, grad = self._e_step(X, p, tangents)
@@ -898,14 +897,14 @@ class GeodesicMixture:
         n = X.shape[0]
         t0 = time.perf_counter()
         p = self._initialize(X, k0, rng)
-        tangents = None
+        state = self._e_step(X, p)
         self.history_ = []
         search_tol = self.tol if self.search_tol is None else max(self.tol, self.search_tol)
         best, best_l, stall, total_iter = None, np.inf, 0, 0
         rnd = 0
         while True:
             rnd += 1
-            p, tangents, ll, it, conv = self._em(X, p, tangents, rnd, search_tol, self.max_iter)
+            p, tangents, ll, it, conv = self._em(X, p, state, rnd, search_tol, self.max_iter)
             total_iter += it
             t0 = self._record(p, ll, it, conv, n, t0, f"round {rnd}")
             length = self.history_[-1]["message_length"]
@@ -920,13 +919,16 @@ class GeodesicMixture:
             keep = np.delete(np.arange(p.weights.size), int(np.argmin(p.weights)))
             p = p.take(keep)
             if tangents is not None:
-                tangents = [(sl, v[keep]) for sl, v in tangents]
+                for i, (sl, v) in enumerate(tangents):  # chunk by chunk: one copy at a time
+                    tangents[i] = (sl, v[keep])
+            state, tangents = self._e_step(X, p, tangents), None
+        state = tangents = None
         if search_tol > self.tol:
             # the model chosen stopped at the search's tolerance: EM on to tol, within the
             # round's max_iter iterations
             rec = self.history_[best_round - 1]
-            best, _, best_ll, it, best_conv = self._em(X, best, None, best_round, self.tol,
-                                                       self.max_iter - rec["n_iter"])
+            best, _, best_ll, it, best_conv = self._em(X, best, self._e_step(X, best), best_round,
+                                                       self.tol, self.max_iter - rec["n_iter"])
             total_iter += it
             self._record(best, best_ll, it, best_conv, n, t0, f"round {best_round} to tol", rec,
                          self.verbose >= 2)

@@ -9,6 +9,11 @@ the bound of :class:`priors.pruned.PoseMarginal` leaves in play, keeping everyth
 registers: the same arithmetic as the numpy forms they replace, and the same results to
 rounding (tests compare them).
 
+The fit of a geodesic mixture (:mod:`priors.gfmm`) has loops of its own over all pairs of
+points and components: the sphere log map (:func:`log_pairs`), the Euclidean one
+(:func:`diff_pairs`), and the second moments and Mahalanobis distances of small
+covariance blocks (:func:`block_moments`, :func:`block_mahalanobis`); they are serial.
+
 Loops marked ``parallel`` split the points over numba's threads (``NUMBA_NUM_THREADS``,
 by default one per core).  Every point is computed on its own from inputs drawn before
 the loop, so results do not depend on the thread count.  Each is also compiled serial,
@@ -55,16 +60,13 @@ _LOG_2PI = math.log(2.0 * math.pi)
 SERIAL_BELOW = 256
 
 
-def _parallel(f=None, *, axis: int = 0):
+def _parallel(f):
     """Compile ``f`` with ``parallel=True`` and without; the returned function calls the
-    serial build when its first argument has fewer than :data:`SERIAL_BELOW` points
-    along ``axis`` (``@_parallel(axis=1)`` for arrays ``(K, N, ...)``).
+    serial build when its first argument has fewer than :data:`SERIAL_BELOW` rows.
 
     The serial build is compiled from a copy of ``f`` under another name, so the two
     builds have their own entries in numba's on-disk cache.
     """
-    if f is None:
-        return functools.partial(_parallel, axis=axis)
     par = njit(cache=True, parallel=True)(f)
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__ + "_serial", f.__defaults__, f.__closure__)
     g.__qualname__ = f.__qualname__ + "_serial"
@@ -72,7 +74,7 @@ def _parallel(f=None, *, axis: int = 0):
 
     @functools.wraps(f)
     def call(*args):
-        return (ser if args[0].shape[axis] < SERIAL_BELOW else par)(*args)
+        return (ser if args[0].shape[0] < SERIAL_BELOW else par)(*args)
 
     call.parallel, call.serial = par, ser
     return call
