@@ -11,7 +11,7 @@ sys.path.insert(0, str(ROOT))
 
 def corpus_root() -> Path:
     """The shared corpus (``$KINETRACK_DATA`` or ``../shared/data/mocap``); exit if absent."""
-    from tracker.io import default_data_root
+    from tracker.data.io import default_data_root
 
     root = default_data_root()
     if root is None or not root.is_dir():

@@ -7,17 +7,17 @@
 For the first recording of each ``--test`` subject (index order, as ``kinetrack compare
 --max-test 1``), every scenario and seeds ``0 .. --seeds - 1``, the first ``--frames``
 frames are centred and seen by the simulated detector exactly as
-:func:`tracker.tracking.track_prepared` does (:func:`tracker.baseline.simulated_detections`:
+:func:`tracker.pipeline.track_prepared` does (:func:`tracker.baseline.triangulation.simulated_detections`:
 the same rig, detector noise and random stream), so a row here and the tracker's run of
 the same recording, scenario and seed score the same detections.  Each method of
-:data:`tracker.baseline.BASELINE_METHODS` estimates the joints; the table gives the MPJPE
+:data:`tracker.baseline.triangulation.BASELINE_METHODS` estimates the joints; the table gives the MPJPE
 (mm) against the centred recording, then per scenario the mean over recordings, as mean
-± std over seeds (the tracker's :func:`tracker.tracking.summarise` convention).
+± std over seeds (the tracker's :func:`tracker.app.tracking.summarise` convention).
 
 ``sigma_acc`` of the Kalman methods is fitted (:meth:`ConstantVelocityNoise.fit`) on the
 joints of every recording of the ``--train`` subjects at ``--fps``; ``sigma_meas`` is the
 baseline's default (the median linearised uncertainty of the triangulations).
-``twoview`` is :data:`tracker.tracking.SCENARIOS`'s (two cameras of the 4-camera ring,
+``twoview`` is :data:`tracker.data.simulation.SCENARIOS`'s (two cameras of the 4-camera ring,
 90 degrees apart, 5 px); where that table has none it is built here as
 ``Scenario("twoview", 2, 5.0, 0.05, 0.02, 0.0)`` (``capture_rig(2)``: two cameras facing
 each other across the volume, a much worse triangulation geometry).  ``monocular`` is
@@ -39,7 +39,7 @@ TEST = ["cmu_131", "hdm05_bk"]
 
 
 def scenarios(names):
-    from tracker.tracking import SCENARIOS, Scenario
+    from tracker.data.simulation import SCENARIOS, Scenario
 
     table = dict(SCENARIOS)
     table.setdefault("twoview", Scenario("twoview", 2, 5.0, 0.05, 0.02, 0.0))
@@ -58,7 +58,7 @@ def main() -> None:
     ap.add_argument("--scenarios", default="multiview,occluded,twoview,monocular")
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--bone-tolerance", type=float, default=None,
-                    help="the bone gate's tolerance (default tracker.baseline.BONE_TOLERANCE; 0: no gate)")
+                    help="the bone gate's tolerance (default tracker.baseline.triangulation.BONE_TOLERANCE; 0: no gate)")
     ap.add_argument("--json", default=None, help="also write every row to this JSON file")
     args = ap.parse_args()
     overlap = set(args.train) & set(args.test)
@@ -66,11 +66,11 @@ def main() -> None:
         raise SystemExit(f"subjects {sorted(overlap)} are in both --train and --test")
     scs = scenarios([s for s in args.scenarios.split(",") if s])
 
-    from tracker.baseline import BASELINE_METHODS, BONE_TOLERANCE, run_baseline, simulated_detections
-    from tracker.dataset import prepare
-    from tracker.io import load_corpus
+    from tracker.baseline.triangulation import BASELINE_METHODS, BONE_TOLERANCE, run_baseline, simulated_detections
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_corpus
     from tracker.metrics import mpjpe
-    from tracker.smoothing import ConstantVelocityNoise
+    from tracker.baseline.smoothing import ConstantVelocityNoise
 
     tol = BONE_TOLERANCE if args.bone_tolerance is None else (args.bone_tolerance or None)
     with warnings.catch_warnings():

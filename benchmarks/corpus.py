@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tracker.io import default_data_root, load_corpus, read_index  # noqa: E402
+from tracker.data.io import default_data_root, load_corpus, read_index  # noqa: E402
 
 
 def timed(root: Path) -> tuple[float, int, int]:

@@ -3,7 +3,7 @@
     python benchmarks/detections.py --prior limbs.npz [--moves 0,3,5,10] [--particles 50,100]
         [--scenario multiview] [--test cmu_131/131_01.amc] [--frames 150] [--seeds 0,1]
 
-Tracks one held-out recording's simulated detections (``tracker.tracking.simulated_detections``)
+Tracks one held-out recording's simulated detections (``tracker.data.simulation.simulated_detections``)
 with nothing handed in (``tracker.pipeline.track_detections``: partitioned sampling, the
 root tracked), for every particle count and number of Metropolis-Hastings sweeps, with
 numba on one thread, and prints frames per second (the filter alone, the first frame
@@ -40,12 +40,12 @@ def main() -> None:
     from observations.keypoints import KeypointLikelihood
     from priors.persist import load_prior
     from tracker import body
-    from tracker.baseline import run_baseline
-    from tracker.dataset import prepare
-    from tracker.io import load_sequence
+    from tracker.baseline.triangulation import run_baseline
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_sequence
     from tracker.metrics import mpjpe
     from tracker.pipeline import track_detections
-    from tracker.tracking import SCENARIOS, simulated_detections
+    from tracker.data.simulation import SCENARIOS, simulated_detections
 
     numba.set_num_threads(1)
     warnings.simplefilter("ignore")

@@ -57,8 +57,8 @@ def main() -> None:
     a = ap.parse_args()
     from threadpoolctl import threadpool_limits
 
-    from tracker.dataset import pose_pairs, prepare
-    from tracker.io import load_corpus
+    from tracker.data.dataset import pose_pairs, prepare
+    from tracker.data.io import load_corpus
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # truncated last frames are reported by the loader

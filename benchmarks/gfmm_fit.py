@@ -56,8 +56,8 @@ def real_pairs(data: Path, out: Path, fps: float = 30.0) -> int:
     """Pose pairs of the whole corpus at ``fps``, saved to ``out``; returns their number."""
     import warnings
 
-    from tracker.dataset import pose_pairs, prepare
-    from tracker.io import load_corpus
+    from tracker.data.dataset import pose_pairs, prepare
+    from tracker.data.io import load_corpus
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # truncated last frames are reported by the loader

@@ -7,7 +7,7 @@ inflation set afterwards, as the command line does) and the root model on the tr
 subjects (by default those of ``docs/results/tracking.md``: cmu_05, cmu_07, cmu_55,
 cmu_64, cmu_87, hdm05_bd, hdm05_dg), then tracks the first ``--frames`` frames of the
 held-out ``--test`` recording from detections simulated in the ``multiview`` scenario
-(four cameras; :func:`tracker.tracking.track_prepared`, the path of ``kinetrack track
+(four cameras; :func:`tracker.pipeline.track_prepared`, the path of ``kinetrack track
 REC``).  Prints one row per preset (and per ``--variant BASE:field=value,...``): MPJPE,
 frames per second of wall time and of this process's CPU time
 (``time.process_time``; the fairer figure on a shared machine), CPU milliseconds per
@@ -64,7 +64,7 @@ def _fitted(kind: str, train, fps: float, subjects) -> object:
     from priors.persist import load_prior
     from tracker import presets
     from tracker.body import BONES
-    from tracker.io import cache
+    from tracker.data.io import cache
 
     folder = cache.cache_dir()
     key = cache.content_key(kind, f"{fps:g}", *sorted(subjects), str(sum(len(p.positions) for p in train)))
@@ -93,9 +93,10 @@ def main() -> None:
     args = ap.parse_args()
 
     from tracker import presets
-    from tracker.dataset import prepare, select_subjects
-    from tracker.io import load_corpus
-    from tracker.tracking import SCENARIOS, fit_root_model, track_prepared
+    from tracker.data.dataset import prepare, select_subjects
+    from tracker.data.io import load_corpus
+    from tracker.data.simulation import SCENARIOS
+    from tracker.pipeline import fit_root_model, track_prepared
 
     seqs = load_corpus(corpus_root())
     train = [prepare(s, args.fps) for s in select_subjects(seqs, args.train)]

@@ -47,15 +47,15 @@ from _common import corpus_root, reexec_without_coretype
 
 
 def load(fps: float):
-    from tracker.dataset import prepare
-    from tracker.io import load_corpus
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_corpus
 
     seqs = load_corpus(corpus_root())
     return [prepare(s, fps) for s in seqs]
 
 
 def pairs_of(prepared, subjects, include=True):
-    from tracker.dataset import pose_pairs
+    from tracker.data.dataset import pose_pairs
 
     return pose_pairs([p for p in prepared if (p.subject in subjects) == include])
 
@@ -71,7 +71,7 @@ def bench_loglik(args) -> dict:
     from priors.diffusion import GaussianDiffusion, LocalDiffusion
     from priors.tangent_gmm import TangentGMMPrior
     from tracker import body
-    from tracker.experiments import score_prior
+    from tracker.loglik import score_prior
 
     prepared = load(30.0)
     subjects = sorted({p.subject for p in prepared})
@@ -104,7 +104,7 @@ def bench_loglik(args) -> dict:
         }
         if args.products:
             from priors.factored import FactoredGFMM
-            from tracker.cli import FACTORED_PARAMS, LIMB_PARAMS
+            from tracker.app.cli import FACTORED_PARAMS, LIMB_PARAMS
 
             priors["gfmm per bone"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
                                                            **FACTORED_PARAMS)
@@ -148,7 +148,7 @@ def bench_speed(args) -> dict:
     pairs = pairs_of(prepared, [], include=False)
     rng = np.random.default_rng(0)
     sub = rng.choice(len(pairs.poses), min(8000, len(pairs.poses)), replace=False)
-    from tracker.dataset import PairSet
+    from tracker.data.dataset import PairSet
 
     ps = PairSet(pairs.poses[sub], pairs.next_poses[sub], pairs.sequence[sub], 0)
     print(f"compiled loops: {_threads()} threads (NUMBA_NUM_THREADS); the one-pose sampler is serial")
@@ -209,7 +209,7 @@ def _fit_one(n: int, fps: float) -> None:
     if n > len(pairs.poses):
         print(json.dumps({"n": n, "error": f"only {len(pairs.poses)} pairs at {fps} Hz"}))
         return
-    from tracker.dataset import PairSet
+    from tracker.data.dataset import PairSet
 
     idx = np.random.default_rng(0).choice(len(pairs.poses), n, replace=False)
     ps = PairSet(pairs.poses[idx], pairs.next_poses[idx], pairs.sequence[idx], 0)

@@ -53,8 +53,8 @@ def main() -> None:
     args = ap.parse_args()
 
     from priors.momentum import MomentumPrior, fit_mixing_weight
-    from tracker.dataset import pose_triples, prepare
-    from tracker.io import load_corpus
+    from tracker.data.dataset import pose_triples, prepare
+    from tracker.data.io import load_corpus
 
     prepared = [prepare(s, 30.0) for s in load_corpus(corpus_root())]
     subjects = {p.subject for p in prepared}

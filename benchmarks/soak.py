@@ -36,7 +36,7 @@ def _default_sigint() -> None:
 
 
 def compare_command(args, out: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "tracker.cli", "compare", "--train", *args.train, "--test", *args.test,
+    cmd = [sys.executable, "-m", "tracker.app.cli", "compare", "--train", *args.train, "--test", *args.test,
            "--priors", args.priors, "--particles", args.particles, "--seeds", str(args.seeds),
            "--frames", str(args.frames), "--scenarios", args.scenarios, "--jobs", str(args.jobs),
            "--out", str(out)]

@@ -15,7 +15,7 @@ root given:
   on the same pairs' triples);
 * **efficiency** — ESS/N after weighting and MPJPE of the plain bootstrap filter, of
   the annealed filter with 1, 2 and 3 layers, and of partitioned sampling (ESS per group
-  of bones, see :mod:`tracker.filter`), for global diffusion and the GFMM; with
+  of bones, see :mod:`tracker.filter.particle`), for global diffusion and the GFMM; with
   ``--moves M`` also of both proposals followed by ``M`` Metropolis-Hastings sweeps
   (resample-move), with their acceptance rates.
 
@@ -59,10 +59,12 @@ def main() -> None:
 
     from priors.diffusion import GaussianDiffusion
     from priors.kinematic import GFMMPrior
-    from tracker import body, resampling
-    from tracker.dataset import PairSet, pose_pairs, prepare
-    from tracker.io import load_corpus
-    from tracker.tracking import SCENARIOS, capture_rig, centred, detector_noise, track_prepared
+    from tracker import body
+    from tracker.filter import resampling
+    from tracker.data.dataset import PairSet, pose_pairs, prepare
+    from tracker.data.io import load_corpus
+    from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
+    from tracker.pipeline import track_prepared
     from observations.keypoints import KeypointLikelihood, simulate
 
     seqs = load_corpus(corpus_root())
@@ -87,7 +89,7 @@ def main() -> None:
     momentum = None
     if args.momentum:
         from priors.momentum import MomentumPrior
-        from tracker.dataset import pose_triples
+        from tracker.data.dataset import pose_triples
 
         triples = pose_triples(train)
         keep = np.random.default_rng(0).choice(len(triples.poses), min(args.train_pairs, len(triples.poses)),

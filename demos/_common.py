@@ -1,7 +1,7 @@
 """What the demos share: recordings to learn from and to track, and their options.
 
 Without ``--data`` the recordings are the built-in procedural motions
-(:mod:`tracker.synthetic`, subjects ``synth_00`` ... ``synth_05``); with ``--data DIR``
+(:mod:`tracker.data.synthetic`, subjects ``synth_00`` ... ``synth_05``); with ``--data DIR``
 the corpus there (e.g. ``/work/shared/data/mocap``).  One subject is held out: nothing
 fitted sees it, and its recordings are the ones tracked.  The priors are fitted on
 ``--train`` (default: every other subject; in the shared corpus the seven subjects of
@@ -39,14 +39,14 @@ def add_data_options(ap: argparse.ArgumentParser) -> None:
 
 def recordings(args) -> tuple[list, list]:
     """``(train, test)``: recordings prepared at ``args.fps``, the test subject's apart."""
-    from tracker.dataset import prepare
+    from tracker.data.dataset import prepare
 
     if args.data is None:
-        from tracker.synthetic import make_corpus
+        from tracker.data.synthetic import make_corpus
 
         seqs = make_corpus(seconds=args.seconds, fps=args.fps)
     else:
-        from tracker.io import load_corpus
+        from tracker.data.io import load_corpus
 
         seqs = load_corpus(args.data)
     subjects = sorted({s.subject for s in seqs})

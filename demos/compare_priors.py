@@ -7,7 +7,7 @@ Fits every prior of ``--priors`` on all subjects but the held-out one
 (:func:`tracker.presets.fit_prior`; a tail and width for the priors that take them, as
 ``--tail`` and ``--inflation`` of the command line), then tracks the held-out
 recordings from detections simulated in ``--scenario`` with each prior and each particle
-count (:func:`tracker.tracking.run_grid`), beside the triangulation baseline on the same
+count (:func:`tracker.app.tracking.run_grid`), beside the triangulation baseline on the same
 detections (RANSAC + Kalman filter).  Writes ``results.md``, ``results.json`` and
 ``mpjpe_vs_particles.png`` to ``--out`` and prints the table.
 """
@@ -37,8 +37,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from tracker import presets
-    from tracker.tracking import (SCENARIOS, expected_runs, fit_root_model, markdown_table, run_baselines,
-                                  run_grid, write_outputs)
+    from tracker.data.simulation import SCENARIOS
+    from tracker.app.tracking import expected_runs, markdown_table, run_baselines, run_grid, write_outputs
+    from tracker.pipeline import fit_root_model
 
     t0 = time.perf_counter()
     names = [n for n in args.priors.split(",") if n]

@@ -50,7 +50,7 @@ def main(argv=None) -> int:
 
     from tracker import Tracker, presets
     from tracker.metrics import mpjpe
-    from tracker.tracking import SCENARIOS, simulated_detections
+    from tracker.data.simulation import SCENARIOS, simulated_detections
 
     preset = presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
     train, test = recordings(args)

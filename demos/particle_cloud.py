@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from tracker import Tracker, presets
-    from tracker.tracking import SCENARIOS, simulated_detections
+    from tracker.data.simulation import SCENARIOS, simulated_detections
 
     t0 = time.perf_counter()
     preset = presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)

@@ -4,7 +4,7 @@
     python demos/real_detections.py --data /work/shared/data/mocap --frames 150
 
 First a held-out recording is turned into what a user's own pipeline writes
-(:func:`tracker.simulation.write_simulation`): one COCO-17 keypoint file per camera, the
+(:func:`tracker.data.simulation.write_simulation`): one COCO-17 keypoint file per camera, the
 rig (``rig.toml``, Anipose / Pose2Sim form) and, for the check at the end only,
 ``truth.npz``.  Then those files are tracked as a user's would be: the rig is read, the
 detections are read from the folder (matched to the rig's cameras by name), and the
@@ -40,8 +40,8 @@ def main(argv=None) -> int:
     from observations import CameraRig, Keypoints2D
     from tracker import Tracker, load_sequence, presets
     from tracker.metrics import mpjpe
-    from tracker.simulation import write_simulation
-    from tracker.tracking import SCENARIOS
+    from tracker.data.simulation import write_simulation
+    from tracker.data.simulation import SCENARIOS
 
     t0 = time.perf_counter()
     if args.scenario not in SCENARIOS or SCENARIOS[args.scenario].cameras < 2:

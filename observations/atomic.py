@@ -95,7 +95,7 @@ def _remove(name: str) -> None:
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; move it onto ``path`` on success.
 
-    For writers that open a path themselves (e.g. :func:`tracker.io.bvh.write_bvh`): the
+    For writers that open a path themselves (e.g. :func:`tracker.data.io.bvh.write_bvh`): the
     body writes the temporary path, which is then fsynced and renamed onto ``path``.  On
     any exception the temporary file is removed and ``path`` is left as it was.
 

@@ -213,7 +213,7 @@ class GFMMPrior:
         :meth:`condition` (weights and means unchanged).  1 is the fitted model, the
         best density of held-out motion.  A bootstrap particle filter, whose particles
         are off the true pose and whose likelihood keeps few of them, tracks better
-        with a wider proposal (see :mod:`tracker.tracking`).  Can be changed after
+        with a wider proposal (see :mod:`tracker.app.tracking`).  Can be changed after
         fitting; it is saved with the model.
     mixture_params : dict, optional
         Further keyword arguments for :class:`~priors.gfmm.GeodesicMixture`.  By default

@@ -29,10 +29,10 @@ N_FRAMES = 24
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
     """A procedural walk's simulated detections written as a user's files, and a small prior."""
-    from tracker.dataset import prepare
-    from tracker.simulation import write_simulation
-    from tracker.synthetic import generate, make_corpus, make_subject
-    from tracker.tracking import SCENARIOS
+    from tracker.data.dataset import prepare
+    from tracker.data.simulation import write_simulation
+    from tracker.data.synthetic import generate, make_corpus, make_subject
+    from tracker.data.simulation import SCENARIOS
 
     root = tmp_path_factory.mktemp("sim")
     rec = prepare(generate(make_subject(11), "walk", 1.5, 30.0, np.random.default_rng(0)), 30.0)
@@ -230,8 +230,8 @@ def test_the_built_in_prior_is_fitted_once(tmp_path, monkeypatch):
 def test_the_filter_steps_as_it_runs(sim):
     """``ParticleFilter.run`` is ``start`` and one ``step`` per frame: the same numbers."""
     from tracker.body import BodyModel
-    from tracker.filter import ParticleFilter
-    from tracker.initialise import initialise_multiview
+    from tracker.filter.particle import ParticleFilter
+    from tracker.filter.initialise import initialise_multiview
     from tracker.pipeline import default_root_model
     from observations.keypoints import KeypointLikelihood
 

@@ -13,8 +13,8 @@ from observations.keypoints import Keypoints2D
 from priors.gfmm import GeodesicMixture
 from priors.manifold import BoneSpheres, normalize, sphere_exp, sphere_log, tangent_basis
 from tracker.body import REST_DIRECTIONS, BodyModel, pose_manifold
-from tracker.filter import InitialState, ParticleFilter
-from tracker.initialise import DEFAULT_LENGTHS
+from tracker.filter.particle import InitialState, ParticleFilter
+from tracker.filter.initialise import DEFAULT_LENGTHS
 
 N_PARTICLES = 12
 N_FRAMES = 3
@@ -23,7 +23,7 @@ N_FRAMES = 3
 class IdentityPrior:
     """A motion prior that keeps every pose, ``x_{t+1} = x_t``.
 
-    It offers what :class:`tracker.filter.ParticleFilter` asks of a first-order prior
+    It offers what :class:`tracker.filter.particle.ParticleFilter` asks of a first-order prior
     (:class:`priors.base.MotionPrior`'s ``fit`` and ``sample``; no ``order``, no
     ``log_prob``, so no moves): the particles never move, and only the filter's
     weighting acts on them.

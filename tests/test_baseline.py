@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from observations.keypoints import DetectorNoise, Keypoints2D, simulate
-from tracker.baseline import (BASELINE_METHODS, MOCAP_SIGMA_ACC, default_noise, mocap_sigma_acc, run_baseline,
+from tracker.baseline.triangulation import (BASELINE_METHODS, MOCAP_SIGMA_ACC, default_noise, mocap_sigma_acc, run_baseline,
                               simulated_detections, triangulation_baseline)
 from tracker.metrics import mpjpe
-from tracker.tracking import SCENARIOS, capture_rig, centred, detector_noise
+from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +127,7 @@ def test_simulated_detections_are_the_trackers(walk_and_wave):
 
 
 def _parser():
-    from tracker.app_triangulate import add_parser
+    from tracker.app.triangulate import add_parser
 
     p = argparse.ArgumentParser(prog="kinetrack")
     add_parser(p.add_subparsers(dest="command", required=True))
@@ -136,8 +136,8 @@ def _parser():
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory, walk, rig):
-    from tracker.io import save_npz
-    from tracker.io.sequence import Sequence
+    from tracker.data.io import save_npz
+    from tracker.data.io.sequence import Sequence
 
     d = tmp_path_factory.mktemp("tri")
     truth = walk.positions[:60]
@@ -150,7 +150,7 @@ def files(tmp_path_factory, walk, rig):
 
 @pytest.mark.parametrize("smooth", ["none", "kalman", "rts", "savgol"])
 def test_cli_writes_loadable_estimates_and_prints_mpjpe(files, smooth, capsys):
-    from tracker.app_triangulate import run
+    from tracker.app.triangulate import run
     from tracker.estimates import TrackEstimates
 
     out = files / f"est_{smooth}.npz"
@@ -180,7 +180,7 @@ def test_cli_writes_csv_and_takes_the_model_noise(files, capsys):
 
 
 def test_cli_refuses_bad_arguments_before_work(files, capsys):
-    from tracker.app_triangulate import run
+    from tracker.app.triangulate import run
 
     base = ["triangulate", "--keypoints", str(files / "dets.npz"), "--rig", str(files / "rig.json")]
     with pytest.raises(SystemExit):

@@ -240,7 +240,7 @@ def test_covering_rig_sees_every_shared_recording_in_two_views():
     data = _data_dir()
     if not (data / "index.csv").is_file():
         pytest.skip(f"shared mocap data not found at {data} (set KINETRACK_DATA)")
-    load_sequence = pytest.importorskip("tracker.io").load_sequence
+    load_sequence = pytest.importorskip("tracker.data.io").load_sequence
     rigs = {"default": CameraRig.default(4), "covering": CameraRig.covering(3.0)}
     seen = {k: 0 for k in rigs}
     total = 0

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tracker.cli import main
-from tracker.io import save_npz
-from tracker.synthetic import generate, make_subject
+from tracker.app.cli import main
+from tracker.data.io import save_npz
+from tracker.data.synthetic import generate, make_subject
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap"
 
@@ -208,7 +208,7 @@ def test_compare_refuses_bad_tuning_before_work(tmp_path, extra, message, capsys
 
 
 def test_tuning_interrupted_makes_no_choice(monkeypatch):
-    from tracker import tracking
+    from tracker.app import tracking
 
     def stops_early(priors, tests, scenarios, particles, seeds, **kw):
         raise KeyboardInterrupt       # what run_grid raises on Ctrl-C, after saving what finished
@@ -219,7 +219,7 @@ def test_tuning_interrupted_makes_no_choice(monkeypatch):
 
 
 def test_tuning_averages_the_validation_seeds(monkeypatch):
-    from tracker import tracking
+    from tracker.app import tracking
 
     # seed 0 alone prefers 1; averaged over both seeds, 2 is better
     error = {(1.0, 0): 10.0, (1.0, 1): 40.0, (2.0, 0): 12.0, (2.0, 1): 14.0}
@@ -329,7 +329,7 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     per camera and the truth; track reads the folder and the TOML rig with no recording,
     scores against --truth only, and writes the estimates, BVH and TRC."""
     from tracker.estimates import TrackEstimates, read_trc
-    from tracker.io import load_bvh
+    from tracker.data.io import load_bvh
 
     sim = tmp_path / "sim"
     assert main(["simulate", str(sequence), "--scenario", "multiview", "--seed", "3", "--frames", "30",
@@ -393,8 +393,8 @@ def test_every_prior_track_accepts_can_be_saved_by_fit(tmp_path, sequence, prior
     a track from the file gives the digits of a track fitting it anew."""
     from priors.persist import load_prior
     from tracker import body
-    from tracker.dataset import pose_pairs, prepare
-    from tracker.synthetic import make_corpus
+    from tracker.data.dataset import pose_pairs, prepare
+    from tracker.data.synthetic import make_corpus
 
     model = tmp_path / "m.npz"
     assert main(["fit", "--prior", prior, "--subjects", "synth_00", "--out", str(model)]) == 0

@@ -15,9 +15,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tracker import body
-from tracker.io import (TruncatedFrameWarning, corpus_files, load_corpus, read_amc, read_asf,
+from tracker.data.io import (TruncatedFrameWarning, corpus_files, load_corpus, read_amc, read_asf,
                         read_index, resample)
-from tracker.io.acclaim import landmarks
+from tracker.data.io.acclaim import landmarks
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
             Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()
@@ -170,3 +170,11 @@ def test_resampling_real_sequences_to_the_working_rate(by_name):
     flip = resample(by_name["87_backflip"], 24)  # 60 -> 24 Hz: between recorded frames
     L = body.decompose(flip.positions).lengths
     assert (L.max(0) - L.min(0))[RIGID].max() < 1e-9
+
+
+def test_the_default_data_root_is_the_shared_folder_beside_the_checkout(monkeypatch):
+    from tracker.data.io import default_data_root
+
+    monkeypatch.delenv("KINETRACK_DATA", raising=False)
+    beside = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()
+    assert default_data_root() == (beside if beside.is_dir() else None)

@@ -48,7 +48,7 @@ def test_live(tmp_path):
 
 
 def test_a_demo_on_real_recordings(tmp_path):
-    from tracker.io import default_data_root
+    from tracker.data.io import default_data_root
 
     data = default_data_root()
     if data is None or not (data / "cmu_131").is_dir():

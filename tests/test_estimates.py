@@ -14,9 +14,9 @@ import pytest
 from tracker import body
 from tracker.estimates import TrackEstimates, cloud_spread, read_trc
 from observations import atomic
-from tracker.io import load_bvh, load_sequence
+from tracker.data.io import load_bvh, load_sequence
 from observations.atomic import atomic_path, atomic_save_npz, atomic_write, atomic_write_text
-from tracker.synthetic import generate_motion, make_subject
+from tracker.data.synthetic import generate_motion, make_subject
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
             Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()
@@ -397,7 +397,7 @@ def test_failed_save_keeps_the_old_output(walk, tmp_path, monkeypatch, name):
 
 
 def test_failed_bvh_keeps_the_old_output(walk, tmp_path, monkeypatch):
-    from tracker.io import bvh
+    from tracker.data.io import bvh
     p = tmp_path / "t.bvh"
     walk.write_bvh(p)
     before = p.read_bytes()

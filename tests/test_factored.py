@@ -9,7 +9,7 @@ from tracker import body
 
 @pytest.fixture(scope="module")
 def pairs(walk_and_wave):
-    from tracker.dataset import pose_pairs
+    from tracker.data.dataset import pose_pairs
 
     return pose_pairs(walk_and_wave)
 

@@ -6,11 +6,11 @@ from observations.camera import CameraRig
 from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
 from priors.diffusion import LocalDiffusion
 from tracker import body
-from tracker.dataset import pose_pairs, prepare
-from tracker.filter import InitialState, ParticleFilter
+from tracker.data.dataset import pose_pairs, prepare
+from tracker.filter.particle import InitialState, ParticleFilter
 from tracker.metrics import mpjpe, per_frame_error
-from tracker.root import ConstantVelocityRoot
-from tracker.synthetic import generate, make_subject
+from tracker.filter.root import ConstantVelocityRoot
+from tracker.data.synthetic import generate, make_subject
 
 
 @pytest.fixture(scope="module")
@@ -256,7 +256,7 @@ def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
     rng = np.random.default_rng(0)
     x0 = np.repeat(test.directions[10][None], n, axis=0)
     dirs = prior.sample(x0, rng)
-    from tracker.root import RootState
+    from tracker.filter.root import RootState
     state = RootState.repeat(test.rotation[10], test.translation[10], n)
     blind = _blind(kp)
     steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf._blocks])
@@ -294,7 +294,7 @@ def test_move_steps_adapt_to_the_acceptance_asked_for(setup):
 
 def test_moves_with_a_second_order_prior_are_reproducible(setup):
     from priors.momentum import MomentumPrior
-    from tracker.dataset import pose_triples
+    from tracker.data.dataset import pose_triples
 
     prior, test, kp, lik, root = setup
     subj = make_subject(1)

@@ -25,15 +25,10 @@ PACKAGES = ("tracker", "priors", "observations")
 #:   builds cameras and rigs;
 #: * ``priors.persist.load_prior`` imports every prior class to read a file of any kind,
 #:   and the priors import ``priors.persist`` to save and load themselves;
-#: * ``tracker.baseline`` takes ``tracker.initialise``'s inlier threshold and
-#:   ``tracker.initialise`` the baseline's bone gate (the exception docs/ARCHITECTURE.md
-#:   names), and the baseline's scenario runs import ``tracker.tracking``, which imports
-#:   ``tracker.pipeline``, which imports both.
 KNOWN = [
     ["observations.camera", "observations.rig_formats"],
     ["priors.diffusion", "priors.factored", "priors.kinematic", "priors.momentum", "priors.persist",
      "priors.tangent_gmm"],
-    ["tracker.baseline", "tracker.initialise", "tracker.pipeline", "tracker.tracking"],
 ]
 
 
@@ -137,18 +132,16 @@ def _describe(graph, found) -> str:
 
 def test_the_parser_sees_module_and_function_level_imports():
     g = import_graph()
-    assert "tracker.body" in g["tracker.filter"]                 # module level
-    assert "tracker.initialise" in g["tracker.pipeline"]         # inside a function
-    assert "priors.manifold" in g["tracker.filter"]              # across packages
+    assert "tracker.body" in g["tracker.filter.particle"]                 # module level
+    assert "tracker.filter.initialise" in g["tracker.pipeline"]         # inside a function
+    assert "priors.manifold" in g["tracker.filter.particle"]              # across packages
     assert "observations.camera" in g["observations.detections"]  # relative
     assert "tracker.api" in g["tracker"]                         # a package's names on first use
 
 
 @pytest.mark.xfail(strict=True, reason=(
     "known circles (KNOWN): observations.camera -> observations.rig_formats -> observations.camera; "
-    "priors.diffusion -> priors.persist -> priors.diffusion (and factored, kinematic, momentum, tangent_gmm); "
-    "tracker.baseline -> tracker.initialise -> tracker.baseline (and baseline -> tracking -> pipeline -> "
-    "baseline)"))
+    "priors.diffusion -> priors.persist -> priors.diffusion (and factored, kinematic, momentum, tangent_gmm)"))
 def test_the_import_graph_has_no_circle():
     g = import_graph()
     found = cycles(g)
@@ -168,7 +161,34 @@ def test_observations_and_priors_import_nothing_of_the_tracker_but_file_writing(
         if name.startswith("observations"):
             assert not {d for d in deps if d.split(".")[0] != "observations"}, name
         if name.startswith("priors"):
-            assert {d for d in deps if d.startswith("tracker")} <= {"tracker.io.atomic"}, name
+            assert not {d for d in deps if d.startswith("tracker")}, name
+
+
+#: The layers inside ``tracker`` (docs/ARCHITECTURE.md), lowest first: a module imports
+#: only from its own layer or a lower one.
+LAYERS = [
+    ("tracker.body", "tracker.metrics", "tracker.progress", "tracker.resources", "tracker.argtypes", "tracker.paths",
+     "tracker.data"),
+    ("tracker.baseline", "tracker.filter", "tracker.viz", "tracker.estimates", "tracker.loglik"),
+    ("tracker.pipeline", "tracker.presets"),
+    ("tracker.api",),
+    ("tracker.app",),
+]
+
+
+def _layer(name: str) -> int | None:
+    for i, prefixes in enumerate(LAYERS):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            return i
+    return None
+
+
+def test_tracker_layers_import_downwards():
+    g = import_graph()
+    placed = [n for n in g if n.startswith("tracker.")]
+    assert all(_layer(n) is not None for n in placed), [n for n in placed if _layer(n) is None]
+    upward = [(n, d) for n in placed for d in g[n] if d.startswith("tracker.") and _layer(d) > _layer(n)]
+    assert upward == [], upward
 
 
 @pytest.mark.parametrize("package", PACKAGES)
@@ -184,7 +204,7 @@ def test_every_public_name_resolves(package):
 
 def test_importing_the_packages_loads_no_filter_or_prior():
     code = ("import sys, tracker, priors, tracker.body, priors.manifold; "
-            "heavy = [m for m in ('tracker.api', 'tracker.filter', 'priors.kinematic', 'priors.gfmm', "
+            "heavy = [m for m in ('tracker.api', 'tracker.filter.particle', 'priors.kinematic', 'priors.gfmm', "
             "'priors.kernels') if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -193,7 +213,7 @@ def test_importing_the_packages_loads_no_filter_or_prior():
 def test_the_readme_names_import():
     code = ("from tracker import Tracker, load_sequence, presets; "
             "from observations import CameraRig, Keypoints2D; "
-            "from tracker.io import load_corpus; "
+            "from tracker.data.io import load_corpus; "
             "assert callable(Keypoints2D.load) and callable(presets.fit_prior)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

@@ -10,8 +10,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tracker import body
-from tracker.io import acclaim, cache as io_cache
-from tracker.io import CacheWarning, TruncatedFrameWarning, load_amc, load_sequence, read_amc, read_asf
+from tracker.data.io import acclaim, cache as io_cache
+from tracker.data.io import CacheWarning, TruncatedFrameWarning, load_amc, load_sequence, read_amc, read_asf
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
             Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()

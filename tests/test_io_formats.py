@@ -12,9 +12,9 @@ from scipy.spatial.transform import Rotation
 
 from priors.manifold import normalize
 from tracker import body
-from tracker.io import (Sequence, convert, describe, load_bvh, load_h36m, load_npz, load_sequence,
+from tracker.data.io import (Sequence, convert, describe, load_bvh, load_h36m, load_npz, load_sequence,
                         read_bvh, resample, save_npz, write_bvh)
-from tracker.io import h36m
+from tracker.data.io import h36m
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
             Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()

@@ -8,10 +8,10 @@ from priors.base import default_manifold
 from priors.diffusion import LocalDiffusion
 from priors.momentum import MomentumPrior, fit_damping, fit_mixing_weight
 from tracker import body
-from tracker.dataset import pose_triples, prepare
-from tracker.filter import InitialState, ParticleFilter
+from tracker.data.dataset import pose_triples, prepare
+from tracker.filter.particle import InitialState, ParticleFilter
 from tracker.metrics import mpjpe
-from tracker.synthetic import generate, make_subject
+from tracker.data.synthetic import generate, make_subject
 
 A_TRUE = np.array([0.9, 0.5, 0.0, 0.7, 0.95, 0.3])
 SIGMA = np.array([0.02, 0.02, 0.05, 0.05, 0.01, 0.01])   # per coordinate: one sigma per bone
@@ -263,7 +263,7 @@ def test_momentum_tracks_a_smooth_walk_better():
 
 
 def test_loglik_table_scores_first_and_second_order_priors_on_the_same_steps():
-    from tracker.experiments import loglik_table
+    from tracker.loglik import loglik_table
 
     subj = make_subject(6)
     train = [prepare(generate(subj, a, 4.0, 30.0, np.random.default_rng(i)), None)
@@ -281,7 +281,7 @@ def test_loglik_table_scores_first_and_second_order_priors_on_the_same_steps():
 def test_the_loglik_command_takes_second_order_priors(tmp_path, capsys):
     import json
 
-    from tracker.cli import main
+    from tracker.app.cli import main
 
     out = tmp_path / "ll.json"
     assert main(["loglik", "--train", "synth_00", "synth_01", "--test", "synth_02", "--priors",
@@ -293,7 +293,7 @@ def test_the_loglik_command_takes_second_order_priors(tmp_path, capsys):
 
 
 def test_the_loglik_table_refuses_an_unknown_prior_before_fitting():
-    from tracker.experiments import loglik_table
+    from tracker.loglik import loglik_table
 
     seq = [prepare(generate(make_subject(6), "walk", 1.0, 30.0, np.random.default_rng(0)), None)]
     with pytest.raises(ValueError, match="unknown prior 'magic\\+momentum'"):

@@ -22,10 +22,10 @@ from scipy.spatial.transform import Rotation
 from observations.camera import Camera
 from observations.keypoints import DetectorNoise, simulate
 from tracker.body import compose, decompose
-from tracker.monocular import (PnPRootProposal, candidate_library, initialise_monocular, mirror_poses, pnp_fit,
+from tracker.filter.monocular import (PnPRootProposal, candidate_library, initialise_monocular, mirror_poses, pnp_fit,
                                pnp_fit_many, pnp_root)
-from tracker.root import ConstantVelocityRoot, RootState
-from tracker.tracking import capture_rig, centred
+from tracker.filter.root import ConstantVelocityRoot, RootState
+from tracker.data.simulation import capture_rig, centred
 
 
 @pytest.fixture(scope="module")

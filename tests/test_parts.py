@@ -14,7 +14,7 @@ from tracker import body
 
 @pytest.fixture(scope="module")
 def triples(walk_and_wave):
-    from tracker.dataset import pose_triples
+    from tracker.data.dataset import pose_triples
 
     return pose_triples(walk_and_wave)
 
@@ -87,7 +87,7 @@ def test_factor_bones_name_what_the_factors_read(fitted, triples, name):
     """Changing a bone outside ``factor_bones(bones)`` leaves the factors of ``bones`` as
     they are, and the particle filter keeps each move's factors only when no other
     move's bones are among them (the whole-body GFMM under momentum: never)."""
-    from tracker.filter import ParticleFilter
+    from tracker.filter.particle import ParticleFilter
 
     prior = fitted[name]
     m = prior.manifold_

@@ -70,12 +70,12 @@ def test_the_python_api_refuses_what_the_command_line_refuses_with_its_message(t
     message = str(exc.value)
     rec = tmp_path / "walk.npz"
     if "--prior" in argv and "nope" in argv:                  # the name is checked once a recording is read
-        from tracker.io import save_npz
-        from tracker.synthetic import generate, make_subject
+        from tracker.data.io import save_npz
+        from tracker.data.synthetic import generate, make_subject
 
         save_npz(generate(make_subject(0), "walk", 0.5, 30.0, np.random.default_rng(0)), rec)
     cli = ["track", str(rec), "--prior", "limbs", "--frames", "2", *argv]
-    out = subprocess.run([sys.executable, "-m", "tracker.cli", *cli], cwd=ROOT, capture_output=True, text=True,
+    out = subprocess.run([sys.executable, "-m", "tracker.app.cli", *cli], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 2, out.stderr
     assert message in out.stderr, (message, out.stderr)
@@ -100,14 +100,14 @@ def test_resolve_applies_the_options_given():
 
 
 def _cli_args(*argv):
-    from tracker.cli import build_parser
+    from tracker.app.cli import build_parser
 
     return build_parser().parse_args(["track", "--prior", "x", *argv])
 
 
 @pytest.mark.parametrize("kind", ["limbs", "factored", "gfmm", "local", "diffusion", "sklearn", "sklearn-limbs"])
 def test_an_unfitted_prior_is_the_command_lines(kind):
-    from tracker.cli import _inflate, _named_prior
+    from tracker.app.cli import _inflate, _named_prior
 
     args = _cli_args("--tail", "0.1", "--inflation", "2") if kind in presets.TAILED else _cli_args("--inflation", "2")
     theirs = _named_prior(kind, args)
@@ -137,8 +137,8 @@ def test_a_preset_names_its_prior_with_its_tail_and_width():
 
 def test_fit_prior_fits_as_the_command_line_does(tmp_path):
     """The limb prior fitted from Python and by ``kinetrack track``'s path agree to the last digit."""
-    from tracker.cli import _fit_named_prior, _inflate, _prepared
-    from tracker.synthetic import make_corpus
+    from tracker.app.cli import _fit_named_prior, _inflate, _prepared
+    from tracker.data.synthetic import make_corpus
 
     seqs = make_corpus(n_subjects=1, seconds=2.0)
     args = _cli_args("--tail", "0.1", "--inflation", "2", "--max-components", "2")
@@ -150,15 +150,15 @@ def test_fit_prior_fits_as_the_command_line_does(tmp_path):
         assert za.files == zb.files
         for k in za.files:
             assert np.array_equal(za[k], zb[k]), k
-    from tracker.dataset import prepare
+    from tracker.data.dataset import prepare
 
     d = prepare(seqs[0], 30.0).directions[:5]
     assert np.array_equal(ours.sample(d, np.random.default_rng(1)), theirs.sample(d, np.random.default_rng(1)))
 
 
 def test_fit_prior_reads_a_corpus_folder_and_refuses_nothing_to_fit(tmp_path):
-    from tracker.io import save_npz
-    from tracker.synthetic import generate, make_subject
+    from tracker.data.io import save_npz
+    from tracker.data.synthetic import generate, make_subject
 
     (tmp_path / "s1").mkdir()
     for i, action in enumerate(["walk", "wave"]):
@@ -174,7 +174,7 @@ def test_fit_prior_reads_a_corpus_folder_and_refuses_nothing_to_fit(tmp_path):
 
 def test_the_presets_import_neither_the_command_line_nor_a_prior():
     code = ("import sys; import tracker.presets as p; p.get('recommended').replace(moves=2); "
-            "bad = [m for m in ('tracker.cli', 'priors.kinematic', 'priors.factored', 'tracker.filter') "
+            "bad = [m for m in ('tracker.app.cli', 'priors.kinematic', 'priors.factored', 'tracker.filter.particle') "
             "if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr

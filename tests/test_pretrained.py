@@ -10,9 +10,9 @@ import pytest
 from priors.base import fitted_frame_rate
 from priors.pretrained import HELD_OUT, SHIPPED, load_pretrained, provenance
 from tracker import body
-from tracker.cli import main
-from tracker.io import save_npz
-from tracker.synthetic import generate, make_subject
+from tracker.app.cli import main
+from tracker.data.io import save_npz
+from tracker.data.synthetic import generate, make_subject
 
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))

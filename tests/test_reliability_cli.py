@@ -9,9 +9,9 @@ import os
 import numpy as np
 import pytest
 
-from tracker.cli import main
-from tracker.io import save_npz
-from tracker.synthetic import generate, make_subject
+from tracker.app.cli import main
+from tracker.data.io import save_npz
+from tracker.data.synthetic import generate, make_subject
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +99,8 @@ def test_too_many_particles_are_refused_before_allocating():
     from observations.keypoints import KeypointLikelihood
     from priors.diffusion import LocalDiffusion
     from tracker.body import BodyModel
-    from tracker.filter import ParticleFilter
-    from tracker.initialise import DEFAULT_LENGTHS
+    from tracker.filter.particle import ParticleFilter
+    from tracker.filter.initialise import DEFAULT_LENGTHS
     from tracker.resources import memory_needed
 
     rig = CameraRig.covering(4)
@@ -178,7 +178,7 @@ def test_strict_json_from_track(tmp_path, sequence):
 
 def test_a_track_that_is_mostly_degenerate_fails(capsys):
     """Item 9: most frames degenerate is reported and the exit status is 1; a few are a warning."""
-    from tracker.cli import _lost_track_status
+    from tracker.app.cli import _lost_track_status
 
     assert _lost_track_status({"degenerate_frames": 75, "frames": 75}) == 1
     assert "75 of 75 frames were degenerate" in capsys.readouterr().err
@@ -210,8 +210,8 @@ def test_gfmm_fits_are_seeded_by_default():
 
     from priors.kinematic import GFMMPrior
     from tracker import body
-    from tracker.dataset import pose_pairs, prepare
-    from tracker.synthetic import make_corpus
+    from tracker.data.dataset import pose_pairs, prepare
+    from tracker.data.synthetic import make_corpus
 
     pairs = pose_pairs([prepare(s, 30.0) for s in make_corpus(seconds=8.0, fps=30.0)[:6]])
 

@@ -17,7 +17,7 @@ from observations.coco import MAX_PIXELS, read_coco_json, write_coco_json
 from observations.detections import load_detections
 from observations.keypoints import Keypoints2D
 from observations.openpose import read_openpose_folder, write_openpose_folder
-from tracker.io import Sequence, load_amc, load_bvh, read_amc, read_asf, read_bvh, write_bvh
+from tracker.data.io import Sequence, load_amc, load_bvh, read_amc, read_asf, read_bvh, write_bvh
 
 # -------------------------------------------------------------------------- fixtures
 
@@ -92,7 +92,7 @@ def _line(path, needle: str) -> int:
 
 
 def _sequence(T: int = 6) -> Sequence:
-    from tracker.synthetic import generate, make_subject
+    from tracker.data.synthetic import generate, make_subject
 
     return generate(make_subject(3), "walk", T / 30.0, 30.0, np.random.default_rng(1))
 

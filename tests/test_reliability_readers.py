@@ -28,8 +28,8 @@ from observations.coco import MAX_PIXELS, read_coco_cameras, write_coco_json
 from observations.detections import load_detections
 from observations.keypoints import Keypoints2D
 from observations.openpose import read_openpose_folder, write_openpose_folder
-from tracker.io import TruncatedFrameWarning, load_amc, load_bvh, read_asf, write_bvh
-from tracker.io.sequence import MAX_POSITION_M
+from tracker.data.io import TruncatedFrameWarning, load_amc, load_bvh, read_asf, write_bvh
+from tracker.data.io.sequence import MAX_POSITION_M
 
 DATA = Path(os.environ.get("KINETRACK_DATA") or
             Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap").resolve()
@@ -198,7 +198,7 @@ def test_damaged_asf_gives_a_sequence_or_an_error_naming_a_file(which, data):
 
 
 def _sequence(T: int = 3):
-    from tracker.synthetic import generate, make_subject
+    from tracker.data.synthetic import generate, make_subject
 
     return generate(make_subject(2), "wave", T / 30.0, 30.0, np.random.default_rng(0))
 

@@ -8,7 +8,7 @@ from rerun.chunk import RrdReader
 
 from tracker import metrics
 from tracker.body import N_JOINTS, PARENTS
-from tracker.rerun_log import (ESTIMATE_COLOUR, SKELETON_EDGES, TRUTH_COLOUR, RerunLogger,
+from tracker.viz.rerun import (ESTIMATE_COLOUR, SKELETON_EDGES, TRUTH_COLOUR, RerunLogger,
                                viridis)
 
 T, N, MAX_PARTICLES = 5, 40, 12

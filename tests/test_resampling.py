@@ -8,7 +8,7 @@ from filterpy.monte_carlo import (
     systematic_resample,
 )
 
-from tracker import resampling as rs
+from tracker.filter import resampling as rs
 
 
 @pytest.fixture

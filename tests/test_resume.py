@@ -1,6 +1,6 @@
 """A comparison loses nothing: interrupted, it says so, marks what is partial and resumes
 with the same command; extended, it runs only the new cells; another comparison's
-folder is refused, not overwritten (tracker.runstore, tracker.tracking.run_grid)."""
+folder is refused, not overwritten (tracker.app.runstore, tracker.app.tracking.run_grid)."""
 from __future__ import annotations
 
 import json
@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-from tracker import tracking
-from tracker.cli import main
-from tracker.runstore import RunStore, dumps_json, json_safe
+from tracker.app import tracking
+from tracker.app.cli import main
+from tracker.app.runstore import RunStore, dumps_json, json_safe
 
 REAL_JOB = tracking._job
 BASE = ["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "diffusion,local",
@@ -150,7 +150,7 @@ def test_ctrl_c_with_two_jobs_exits_130_without_worker_tracebacks(tmp_path):
     """Issue 19, item 12 with ``--jobs 2``: Ctrl-C reaches the whole process group (as a
     terminal sends it); the workers are stopped quietly and the run exits 130."""
     out = tmp_path / "cmp"
-    cmd = [sys.executable, "-m", "tracker.cli"] + BASE[:-2] + ["--max-test", "3", "--frames", "60",
+    cmd = [sys.executable, "-m", "tracker.app.cli"] + BASE[:-2] + ["--max-test", "3", "--frames", "60",
                                                                "--seeds", "3", "--jobs", "2", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, preexec_fn=_default_sigint)

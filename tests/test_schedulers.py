@@ -1,4 +1,4 @@
-"""Where a grid's runs are computed (tracker.schedulers): worker processes or Dask give the
+"""Where a grid's runs are computed (tracker.app.schedulers): worker processes or Dask give the
 numbers of one process; a worker that dies loses only its run, which is retried once and
 reported when lost again; an unreachable scheduler fails at once."""
 from __future__ import annotations
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tracker.cli import main
-from tracker.schedulers import check_scheduler, open_scheduler, run_tasks
+from tracker.app.cli import main
+from tracker.app.schedulers import check_scheduler, open_scheduler, run_tasks
 
 distributed = pytest.importorskip("distributed")
 

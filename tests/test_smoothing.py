@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from tracker import smoothing as sm
-from tracker.smoothing import ConstantVelocityNoise
+from tracker.baseline import smoothing as sm
+from tracker.baseline.smoothing import ConstantVelocityNoise
 
 FPS = 30.0
 SIGMA = 0.01  # measurement noise, m

@@ -6,8 +6,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tracker import body, synthetic
-from tracker.synthetic import ACTIONS, generate, generate_motion, make_corpus, make_subject
+from tracker import body
+
+from tracker.data import synthetic
+from tracker.data.synthetic import ACTIONS, generate, generate_motion, make_corpus, make_subject
 
 FPS = 30.0
 SECONDS = 6.0
@@ -117,7 +119,7 @@ def test_generate_default_stream_and_explicit_rng(subjects):
 
 
 def test_returns_the_project_sequence_type(subjects):
-    io = pytest.importorskip("tracker.io")
+    io = pytest.importorskip("tracker.data.io")
     seq = generate(subjects[0], "wave", 1.0)
     assert isinstance(seq, io.Sequence)
     fields = {f.name for f in dataclasses.fields(synthetic.SyntheticSequence)}

@@ -22,7 +22,7 @@ def _makers():
 
 @pytest.fixture(scope="module")
 def pairs(walk_and_wave):
-    from tracker.dataset import pose_pairs
+    from tracker.data.dataset import pose_pairs
 
     return pose_pairs(walk_and_wave)
 

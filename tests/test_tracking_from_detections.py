@@ -26,14 +26,15 @@ from priors.diffusion import LocalDiffusion
 from priors.manifold import assume_valid
 from tracker import body
 from tracker.body import BONE_INDEX, JOINT_INDEX, compose
-from tracker.dataset import pose_pairs, prepare
-from tracker.filter import ParticleFilter
-from tracker.initialise import (DEFAULT_HEIGHT, DEFAULT_LENGTHS, default_lengths, first_pose,
+from tracker.data.dataset import pose_pairs, prepare
+from tracker.filter.particle import ParticleFilter
+from tracker.filter.initialise import (DEFAULT_HEIGHT, DEFAULT_LENGTHS, default_lengths, first_pose,
                                 initialise_multiview, skeleton_height)
-from tracker.root import ConstantVelocityRoot, RootState
-from tracker.root_proposal import FIT_JOINTS, DetectionRootProposal, kabsch
-from tracker.synthetic import generate, make_subject
-from tracker.tracking import SCENARIOS, capture_rig, centred, detector_noise, fit_root_model, track_prepared
+from tracker.filter.root import ConstantVelocityRoot, RootState
+from tracker.filter.root_proposal import FIT_JOINTS, DetectionRootProposal, kabsch
+from tracker.data.synthetic import generate, make_subject
+from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
+from tracker.pipeline import fit_root_model, track_prepared
 
 SWIVEL_JOINTS = [JOINT_INDEX[j] for j in ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")]
 OTHER_JOINTS = [j for j in range(15) if j not in SWIVEL_JOINTS]
@@ -124,7 +125,7 @@ def test_the_tracked_root_stays_on_the_person_over_a_long_walk(long_walk, diffus
 
 def test_no_drift_with_a_root_model_fitted_on_procedural_recordings(long_walk, diffusion, training):
     """The setting of the headline test, but the root model fitted on the training
-    recordings (:func:`tracker.tracking.fit_root_model`: sigma 0.47 / 5.0 / 0.61 mm per
+    recordings (:func:`tracker.pipeline.fit_root_model`: sigma 0.47 / 5.0 / 0.61 mm per
     frame, 0.0022 rad per frame), far tighter than real motion.  A track that starts at
     rest never catches the walk with it: the pelvis error grew by about the walking speed
     every frame (353 mm at frame 10, 2.0 m at frame 60, MPJPE 0.82 m).  With the first

@@ -7,10 +7,10 @@ that ``import tracker.body`` or the command line does not load the filter and th
   detections offline (``track``) or frame by frame (``step``, ``stream``);
 * :mod:`presets`, :class:`Preset`, :data:`PRESETS`, :func:`fit_prior`
   (:mod:`tracker.presets`): the named configurations and the priors they track with;
-* :func:`load_sequence`, :func:`load_corpus` (:mod:`tracker.io`): recordings;
+* :func:`load_sequence`, :func:`load_corpus` (:mod:`tracker.data.io`): recordings;
 * :class:`TrackEstimates` (:mod:`tracker.estimates`): a track's per-frame output files;
 * :func:`track_detections` (:mod:`tracker.pipeline`): the offline path of the command line;
-* :class:`ParticleFilter` (:mod:`tracker.filter`).
+* :class:`ParticleFilter` (:mod:`tracker.filter.particle`).
 """
 from __future__ import annotations
 
@@ -28,13 +28,13 @@ def __getattr__(name: str):
     elif name in ("Preset", "PRESETS", "fit_prior"):
         import tracker.presets as module
     elif name in ("load_sequence", "load_corpus"):
-        import tracker.io as module
+        import tracker.data.io as module
     elif name == "TrackEstimates":
         import tracker.estimates as module
     elif name == "track_detections":
         import tracker.pipeline as module
     elif name == "ParticleFilter":
-        import tracker.filter as module
+        import tracker.filter.particle as module
     else:
         raise AttributeError(f"module 'tracker' has no attribute {name!r}")
     return getattr(module, name)

@@ -20,15 +20,15 @@ over the sequence.
 then the preset's prior, fitted by :meth:`Tracker.fit` on recordings
 (:func:`tracker.presets.fit_prior`); when a track starts without a fit, the prior shipped
 with kinetrack (:mod:`priors.pretrained`) if it is the preset's, else the preset's prior
-fitted on the built-in procedural motions (:mod:`tracker.synthetic`, as ``kinetrack track
---prior NAME`` without ``--data``), kept in the cache of :mod:`tracker.io.cache`
+fitted on the built-in procedural motions (:mod:`tracker.data.synthetic`, as ``kinetrack track
+--prior NAME`` without ``--data``), kept in the cache of :mod:`tracker.data.io.cache`
 (``$KINETRACK_CACHE``) under a key of everything the fit depends on, so that it is made
 once.  A model file and the shipped prior get the preset's tail and inflation, as
 ``kinetrack track --prior MODEL.npz --tail W --inflation F``; a prior object is used as it
 is.
 
 **A causal start.**  The filter starts from the detections alone
-(:mod:`tracker.initialise`): the frames are buffered until :data:`START_FRAMES` of them
+(:mod:`tracker.filter.initialise`): the frames are buffered until :data:`START_FRAMES` of them
 are in, their triangulations give the skeleton (each bone's median length over those
 frames), the first pose and the root's first velocity; the filter then tracks the
 buffered frames and every later one as it comes.  The first ``START_FRAMES - 1`` calls of
@@ -56,7 +56,7 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from tracker import presets as _presets
-from tracker.initialise import START_FRAMES
+from tracker.filter.initialise import START_FRAMES
 
 __all__ = ["Tracker", "Track", "FrameEstimate", "match_cameras", "shipped_prior", "builtin_prior", "START_FRAMES",
            "START_LIMIT"]
@@ -104,7 +104,7 @@ class FrameEstimate:
 
     @classmethod
     def from_record(cls, record) -> "FrameEstimate":
-        """From a :class:`tracker.filter.FrameRecord`."""
+        """From a :class:`tracker.filter.particle.FrameRecord`."""
         return cls(record.frame, np.array(record.estimate), np.array(record.spread), float(record.ess),
                    float(record.log_evidence), bool(record.degenerate), bool(record.reseeded),
                    float(record.reprojection_px), float(record.seconds))
@@ -118,7 +118,7 @@ class Track:
     ----------
     result : TrackResult
         Every frame's estimate, spread, ESS, flags and the skeleton
-        (:class:`tracker.filter.TrackResult`); ``smoothed`` with a smoothing preset.
+        (:class:`tracker.filter.particle.TrackResult`); ``smoothed`` with a smoothing preset.
     init : InitialState
         Where the track started.
     preset : Preset
@@ -180,11 +180,11 @@ class Track:
         return self.estimates.write_trc(path, units)
 
     def metrics(self) -> dict:
-        """The run's figures (:func:`tracker.tracking.run_summary`): ``frames``, ``mpjpe_mm``
+        """The run's figures (:func:`tracker.pipeline.run_summary`): ``frames``, ``mpjpe_mm``
         and ``mpjpe_root_aligned_mm`` with a truth, ``ess_mean``, ``ess_min``,
         ``degenerate_frames``, ``n_resamples``, ``log_evidence``, ...; plus
         ``reseeded_frames``, ``frames_per_second`` and ``cpu_ms_per_frame``."""
-        from tracker.tracking import run_summary
+        from tracker.pipeline import run_summary
 
         s = run_summary(self.result, self.truth, False, self.preset.moves)
         s["reseeded_frames"] = int(np.sum(self.result.reseeded))
@@ -244,8 +244,8 @@ class _Run:
 
     def _start(self) -> list:
         from tracker.body import BodyModel
-        from tracker.filter import ParticleFilter
-        from tracker.initialise import detection_threshold_px, initialise_multiview
+        from tracker.filter.particle import ParticleFilter
+        from tracker.filter.initialise import detection_threshold_px, initialise_multiview
 
         t = self.tracker
         window = _Window(self.buffer)
@@ -258,7 +258,7 @@ class _Run:
         prior, root_model = t._fitted()
         reseeder = None
         if t.recover:
-            from tracker.recovery import DetectionReseeder
+            from tracker.filter.recovery import DetectionReseeder
 
             threshold = detection_threshold_px(np.broadcast_to(t._sigma_px, (15,)))
             lost_px = max(25.0, 5.0 * float(np.mean(t._sigma_px)))            # as track_detections
@@ -294,14 +294,14 @@ class _Run:
             raise ValueError("smooth='particles' smooths the particles of every frame, which a stream does not "
                              "keep: track the whole sequence (Tracker.track), or smooth='rts'")
         if p.smooth == "particles":
-            from tracker.smoother import smooth_marginal
+            from tracker.filter.smoother import smooth_marginal
 
             res.smoothed, res.smoothed_spread, _ = smooth_marginal(self.filter.prior, self.filter.root_model,
                                                                    res.history)
             res.history = None
         elif p.smooth == "rts":
-            from tracker.baseline import mocap_sigma_acc
-            from tracker.smoothing import ConstantVelocityNoise, rts
+            from tracker.baseline.triangulation import mocap_sigma_acc
+            from tracker.baseline.smoothing import ConstantVelocityNoise, rts
 
             noise = ConstantVelocityNoise(mocap_sigma_acc(t.fps), float(max(np.median(res.spread), 1e-3)))
             res.smoothed = rts(res.estimates, t.fps, noise)
@@ -317,7 +317,7 @@ class _Run:
 
 
 class _Window:
-    """The buffered frames as the keypoints :func:`tracker.initialise.initialise_multiview` reads."""
+    """The buffered frames as the keypoints :func:`tracker.filter.initialise.initialise_multiview` reads."""
 
     def __init__(self, frames) -> None:
         self.uv = np.stack([f[0] for f in frames], axis=1)
@@ -356,7 +356,7 @@ class Tracker:
         Fixes the filter's random stream.
     recover : bool
         Re-seed part of the cloud from the frame's triangulation when the track is lost
-        (:mod:`tracker.recovery`).
+        (:mod:`tracker.filter.recovery`).
     log_particles : int
         Particles drawn per frame into a Rerun recording (``rrd``).
     verbose : int
@@ -441,7 +441,7 @@ class Tracker:
         Tracker
             ``self``.
         """
-        from tracker.tracking import fit_root_model
+        from tracker.pipeline import fit_root_model
 
         prepared = _presets.prepared_recordings(recordings, self.fps, progress)
         if self.prior is None:
@@ -508,11 +508,11 @@ class Tracker:
         if truth is None:
             return None
         if isinstance(truth, (str, Path)):
-            from tracker.io import load_sequence
+            from tracker.data.io import load_sequence
 
             truth = load_sequence(truth)
         if hasattr(truth, "positions") and hasattr(truth, "fps"):
-            from tracker.dataset import prepare
+            from tracker.data.dataset import prepare
 
             truth = prepare(truth, self.fps).positions
         truth = np.asarray(truth, float)
@@ -684,7 +684,7 @@ def _source_fingerprint() -> bytes:
     """The source of everything a fitted prior depends on: the priors and the data path."""
     root = Path(__file__).resolve().parents[1]
     files = sorted((root / "priors").glob("*.py")) + [root / "tracker" / n for n in
-                                                      ("body.py", "dataset.py", "synthetic.py", "presets.py")]
+                                                      ("body.py", "data/dataset.py", "data/synthetic.py", "presets.py")]
     return b"".join(f.read_bytes() for f in files if f.is_file())
 
 
@@ -692,13 +692,13 @@ def builtin_prior(preset: _presets.Preset, fps: float = 30.0, seed: int = 0, say
     """The preset's prior fitted on the built-in procedural motions
     (:func:`tracker.presets.fit_prior` with no recordings), its tail and inflation set.
 
-    The fit is kept in the cache of :mod:`tracker.io.cache` under a key of the prior's
+    The fit is kept in the cache of :mod:`tracker.data.io.cache` under a key of the prior's
     settings, the training pairs and the source they were computed with; a prior that
     cannot be saved, or a cache turned off, is fitted every time.  ``say(text)`` is told
     before a fit.
     """
-    from tracker.dataset import pose_pairs, pose_triples
-    from tracker.io import cache
+    from tracker.data.dataset import pose_pairs, pose_triples
+    from tracker.data.io import cache
 
     preset = _presets.get(preset)
     prepared = _presets.prepared_recordings(None, fps, False)

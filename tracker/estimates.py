@@ -17,7 +17,7 @@ whole or not at all):
   each of the 15 joints ``<joint>_x``, ``<joint>_y``, ``<joint>_z`` (metres) and
   ``<joint>_spread`` (metres).  Numbers are written with the shortest representation that
   reads back to the same float.
-* BVH (:meth:`TrackEstimates.write_bvh`): through :func:`tracker.io.bvh.write_bvh` with
+* BVH (:meth:`TrackEstimates.write_bvh`): through :func:`tracker.data.io.bvh.write_bvh` with
   the track's bone lengths, for Blender and other animation tools.
 * OpenSim TRC (:meth:`TrackEstimates.write_trc`, :func:`read_trc`): the 15 joints as
   markers, in millimetres or metres.
@@ -36,9 +36,9 @@ from typing import Any
 import numpy as np
 
 from tracker import body
-from tracker.io import bvh as _bvh
+from tracker.data.io import bvh as _bvh
 from observations.atomic import atomic_path, atomic_save_npz, atomic_write_text
-from tracker.io.sequence import Sequence
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["TrackEstimates", "read_trc", "cloud_spread", "FORMAT", "VERSION", "TRC_UNITS"]
 
@@ -244,7 +244,7 @@ class TrackEstimates:
                 f"degenerate={int(self.degenerate.sum())}, reseeded={int(self.reseeded.sum())})")
 
     def to_sequence(self, name: str = "track") -> Sequence:
-        """The joints as a :class:`tracker.io.Sequence` (pelvis set to the hip centre).
+        """The joints as a :class:`tracker.data.io.Sequence` (pelvis set to the hip centre).
 
         ``subject`` and ``action`` come from ``meta`` when it has string entries of those
         names; the sequence's ``meta`` is a copy of this one.
@@ -318,7 +318,7 @@ class TrackEstimates:
 
     @classmethod
     def from_result(cls, result, fps: float, meta: dict | None = None, smoothed: bool = False) -> "TrackEstimates":
-        """The estimates of a filter run (:class:`tracker.filter.TrackResult`), its
+        """The estimates of a filter run (:class:`tracker.filter.particle.TrackResult`), its
         ``smoothed`` track in place of the causal one when asked; the root and bone
         directions are the body-frame decomposition of the joints.  A partitioned
         filter's joints are means under their stages' weights, so the pelvis sits off the
@@ -395,9 +395,9 @@ class TrackEstimates:
     def write_bvh(self, path: str | Path) -> Path:
         """Write the joints as BVH (centimetres, degrees) for Blender; atomic.
 
-        Goes through :func:`tracker.io.bvh.write_bvh` with the track's :attr:`lengths`:
+        Goes through :func:`tracker.data.io.bvh.write_bvh` with the track's :attr:`lengths`:
         the file's skeleton is rigid, its bones point along the bone directions of
-        :attr:`joints` frame by frame, and :func:`tracker.io.bvh.load_bvh` reads back
+        :attr:`joints` frame by frame, and :func:`tracker.data.io.bvh.load_bvh` reads back
         :meth:`rigid_joints` to about 1e-8 m, which are :attr:`joints` themselves when
         their bone lengths are the track's.
 

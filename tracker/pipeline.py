@@ -3,13 +3,13 @@
 :func:`track_detections` is the whole path a user's own detections take:
 
 1. the skeleton, the first pose and the root are found from the detections
-   (:mod:`tracker.initialise`), unless given;
-2. a particle filter (:class:`tracker.filter.ParticleFilter`) tracks the bone directions
+   (:mod:`tracker.filter.initialise`), unless given;
+2. a particle filter (:class:`tracker.filter.particle.ParticleFilter`) tracks the bone directions
    with the motion prior and the root with the root model and Metropolis-Hastings moves
    against the whole-body likelihood (optionally proposed from a mixture of the model
-   and the torso triangulated in each frame, :mod:`tracker.root_proposal`, its density
+   and the torso triangulated in each frame, :mod:`tracker.filter.root_proposal`, its density
    in the weights); a lost track is re-seeded from the detections
-   (:mod:`tracker.recovery`);
+   (:mod:`tracker.filter.recovery`);
 3. the per-frame output holds the joints, each joint's spread in the particle cloud, the
    ESS, the degenerate and re-seeded frames and the skeleton
    (:meth:`tracker.estimates.TrackEstimates.from_result` adds the root and bone
@@ -23,15 +23,20 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence as Seq
 
 import numpy as np
 
+from observations.camera import CameraRig
+from observations.keypoints import KeypointLikelihood
 from tracker.body import BodyModel
-from tracker.filter import InitialState, ParticleFilter, TrackResult
-from tracker.root import ConstantVelocityRoot
+from tracker.data.dataset import Prepared
+from tracker.data.simulation import Scenario, detector_noise, simulated_detections
+from tracker.metrics import mpjpe
+from tracker.filter.particle import InitialState, ParticleFilter, TrackResult
+from tracker.filter.root import ConstantVelocityRoot
 
-__all__ = ["TrackOutput", "track_detections", "DEFAULT_ROOT_SIGMAS", "SMOOTHERS"]
+__all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS", "SMOOTHERS"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
 SMOOTHERS = (None, "rts", "particles")
@@ -67,13 +72,13 @@ class TrackOutput:
 
 @contextlib.contextmanager
 def rerun_log(rrd, rig, keypoints, max_particles: int, fps: float):
-    """A :class:`tracker.rerun_log.RerunLogger` of a track's cameras and detections, closed
+    """A :class:`tracker.viz.rerun.RerunLogger` of a track's cameras and detections, closed
     (the file complete) when the block ends; ``None`` without ``rrd``.  Rerun is imported
     only when a recording is written."""
     if rrd is None:
         yield None
         return
-    from tracker.rerun_log import RerunLogger
+    from tracker.viz.rerun import RerunLogger
 
     with RerunLogger(rrd, cameras=list(rig), max_particles=max_particles, fps=fps) as logger:
         logger.set_keypoints(keypoints.uv, keypoints.visible)
@@ -82,8 +87,8 @@ def rerun_log(rrd, rig, keypoints, max_particles: int, fps: float):
 
 def default_root_model() -> ConstantVelocityRoot:
     """The root model of :data:`DEFAULT_ROOT_SIGMAS` (for 30 frames/s), with the tracker's
-    heavy tail (:data:`tracker.root.TRACKING_TAIL`)."""
-    from tracker.root import TRACKING_TAIL
+    heavy tail (:data:`tracker.filter.root.TRACKING_TAIL`)."""
+    from tracker.filter.root import TRACKING_TAIL
 
     st, sw = DEFAULT_ROOT_SIGMAS
     return ConstantVelocityRoot(st, sw, tail_weight=TRACKING_TAIL)
@@ -127,15 +132,15 @@ def track_detections(
     root_model : ConstantVelocityRoot, optional
         Default: :func:`default_root_model`.
     n_particles, proposal, moves, anneal_layers
-        Filter settings (:class:`tracker.filter.ParticleFilter`).
+        Filter settings (:class:`tracker.filter.particle.ParticleFilter`).
     seed : int or SeedSequence
         Fixes the filter's random stream.
     lengths, init : optional
         The skeleton and the first state; found from the detections when not given
-        (:func:`tracker.initialise.initialise_multiview`, two cameras or more).
+        (:func:`tracker.filter.initialise.initialise_multiview`, two cameras or more).
     root_weight : float
         Share of root hypotheses drawn around the triangulated torso (``alpha`` of
-        :class:`tracker.root_proposal.DetectionRootProposal`); default 0, the root model
+        :class:`tracker.filter.root_proposal.DetectionRootProposal`); default 0, the root model
         alone proposes and the root moves track the root.  Measured on cmu_131 (limbs,
         100 particles, ten sweeps, seeds 0 and 1): multiview 22.3 / 22.7 mm at 0, 24.3 /
         22.8 at 0.1, 23.6 / 24.9 at 0.5; occluded 45.0 / 51.4, 48.8 / 53.9, 49.7 / 53.2.
@@ -147,17 +152,17 @@ def track_detections(
         Logged beside the estimate in the Rerun recording; never used by the filter.
     recover : bool
         Re-seed part of the particles from the frame's triangulated pose when the track
-        is lost (:class:`tracker.recovery.DetectionReseeder`; two cameras or more).
+        is lost (:class:`tracker.filter.recovery.DetectionReseeder`; two cameras or more).
     smooth : {None, "rts", "particles"}
         Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
         the filter's estimates, constant velocity, the measurement noise the median of
-        the cloud's spread (:func:`tracker.smoothing.rts`); ``"particles"``, the
+        the cloud's spread (:func:`tracker.baseline.smoothing.rts`); ``"particles"``, the
         marginal particle smoother with the prior's transition density
-        (:func:`tracker.smoother.smooth_marginal`).
+        (:func:`tracker.filter.smoother.smooth_marginal`).
     """
-    from tracker.initialise import detection_threshold_px, initialise_multiview
-    from tracker.root_proposal import DetectionRootProposal
+    from tracker.filter.initialise import detection_threshold_px, initialise_multiview
+    from tracker.filter.root_proposal import DetectionRootProposal
 
     if keypoints.n_cameras != len(rig):
         raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
@@ -171,7 +176,7 @@ def track_detections(
         if len(rig) < 2:
             raise ValueError("one camera: tracking one camera's detections alone is not built yet (the "
                              "skeleton and first pose come from two views or more; from Python, give lengths "
-                             "and init, e.g. tracker.monocular.initialise_monocular; --oracle-root for the "
+                             "and init, e.g. tracker.filter.monocular.initialise_monocular; --oracle-root for the "
                              "prior-only ablation)")
         start = initialise_multiview(keypoints, rig, sigma_px)
         lengths = start.lengths if lengths is None else lengths
@@ -181,7 +186,7 @@ def track_detections(
                      if root_weight > 0 and len(rig) >= 2 else None)
     reseeder = None
     if recover and len(rig) >= 2:
-        from tracker.recovery import DetectionReseeder
+        from tracker.filter.recovery import DetectionReseeder
 
         reseeder = DetectionReseeder(rig, lengths, threshold_px=max(25.0, 5.0 * float(np.mean(sigma_px))),
                                      inlier_px=threshold)
@@ -193,15 +198,128 @@ def track_detections(
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress,
                      keep_history=smooth == "particles")
     if smooth == "particles":
-        from tracker.smoother import smooth_marginal
+        from tracker.filter.smoother import smooth_marginal
 
         res.smoothed, res.smoothed_spread, _ = smooth_marginal(prior, root_model, res.history)
         res.history = None                 # the particles of every frame: large, and used
     elif smooth == "rts":
-        from tracker.baseline import mocap_sigma_acc
-        from tracker.smoothing import ConstantVelocityNoise, rts
+        from tracker.baseline.triangulation import mocap_sigma_acc
+        from tracker.baseline.smoothing import ConstantVelocityNoise, rts
 
         noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(res.spread), 1e-3)))
         res.smoothed = rts(res.estimates, fps, noise)
         res.smoothed_spread = res.spread
     return TrackOutput(res, init)
+
+
+# -- one recording through simulated (or given) detections, scored against it ------------
+def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
+    """Root noise fitted on training recordings (at their working rate), with the
+    tracker's heavy tail (:data:`tracker.filter.root.TRACKING_TAIL`)."""
+    from tracker.filter.root import TRACKING_TAIL
+
+    return ConstantVelocityRoot(tail_weight=TRACKING_TAIL).fit((p.rotation, p.translation) for p in prepared)
+
+
+def track_prepared(
+    prep: Prepared,
+    prior,
+    scenario: Scenario,
+    n_particles: int,
+    seed: int = 0,
+    oracle_root: bool = False,
+    root_model: ConstantVelocityRoot | None = None,
+    anneal_layers: int = 0,
+    max_frames: int | None = None,
+    rig: CameraRig | None = None,
+    keypoints=None,
+    rrd: str | Path | None = None,
+    log_particles: int = 100,
+    init_noise: float = 0.0,
+    progress: Callable[[int, int], None] | None = None,
+    proposal: str = "bootstrap",
+    moves: int = 0,
+    root_weight: float = 0.0,
+    smooth: str | None = None,
+) -> tuple[TrackResult, dict]:
+    """Track one prepared recording against simulated (or given) keypoints.
+
+    Without ``oracle_root`` the recording is the ground truth only: the detections are
+    simulated from it (or given), and the skeleton, the first pose and the root are
+    found from the detections and tracked (:func:`tracker.pipeline.track_detections`);
+    the recording scores the estimate.  With ``oracle_root`` (the prior-only ablation)
+    the true bone lengths, first pose and root of every frame are handed to the filter.
+
+    Returns
+    -------
+    result : TrackResult
+    summary : dict
+        ``mpjpe_mm``, ``mpjpe_root_aligned_mm``, ``ess_mean``, ``ess_min``, ``fps``,
+        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``,
+        ``oracle_root``, and with ``moves`` the mean ``move_acceptance``.
+    """
+    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
+    if t < 2:
+        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
+    _, pf_seq = np.random.SeedSequence(seed).spawn(2)
+    noise = detector_noise(scenario)
+    if keypoints is None:
+        prep, keypoints, rig, noise = simulated_detections(prep, scenario, seed, t)
+        likelihood = KeypointLikelihood.from_noise(rig, noise)
+    else:
+        if keypoints.n_cameras != len(rig):
+            raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
+        if keypoints.n_frames < t:
+            raise ValueError(f"keypoints have {keypoints.n_frames} frames, the recording {t}")
+        if keypoints.n_frames > t:
+            conf = getattr(keypoints, "confidence", None)
+            keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
+                                        None if conf is None else conf[:, :t])
+        likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
+    truth = prep.positions[:t]
+    if oracle_root:
+        res = _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal,
+                            moves, pf_seq, rrd, log_particles, init_noise, truth, progress)
+    else:
+        out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
+                               root_model=root_model, n_particles=n_particles, seed=pf_seq, proposal=proposal,
+                               moves=moves, anneal_layers=anneal_layers, root_weight=root_weight, rrd=rrd,
+                               log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
+                               smooth=smooth)
+        res = out.result
+    return res, run_summary(res, truth, oracle_root, moves)
+
+
+def run_summary(res: TrackResult, truth: np.ndarray | None, oracle_root: bool, moves: int) -> dict:
+    """``frames``, ``oracle_root``, ``mpjpe_mm`` and ``mpjpe_root_aligned_mm`` (with a
+    truth), ``ess_mean``, ``ess_min``, ``fps``, ``n_resamples``, ``degenerate_frames``,
+    ``log_evidence``, and with ``moves`` the mean ``move_acceptance`` of a run."""
+    summary = {"frames": int(len(res.estimates)), "oracle_root": bool(oracle_root)}
+    if truth is not None:
+        summary["mpjpe_mm"] = mpjpe(res.estimates, truth)
+        summary["mpjpe_root_aligned_mm"] = mpjpe(res.estimates, truth, root_aligned=True)
+    summary.update({
+        "ess_mean": float(np.mean(res.ess)),
+        "ess_min": float(np.min(res.ess)),
+        "fps": res.fps,
+        "n_resamples": int(res.n_resamples),
+        "degenerate_frames": int(np.sum(res.degenerate)),
+        "log_evidence": float(np.sum(res.log_evidence)),
+    })
+    if moves:
+        summary["move_acceptance"] = float(np.nanmean(res.acceptance))
+    if res.smoothed is not None and truth is not None:
+        summary["smoothed_mpjpe_mm"] = mpjpe(res.smoothed, truth)
+        summary["smoothed_mpjpe_root_aligned_mm"] = mpjpe(res.smoothed, truth, root_aligned=True)
+    return summary
+
+
+def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal, moves,
+                  pf_seq, rrd, log_particles, init_noise, truth, progress) -> TrackResult:
+    """The prior-only ablation: true skeleton, first pose and root every frame."""
+    pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
+                        anneal_layers=anneal_layers, proposal=proposal, moves=moves)
+    init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
+    with rerun_log(rrd, rig, keypoints, log_particles, prep.fps) as logger:
+        return pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
+                      root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)

@@ -31,7 +31,7 @@ skipping those that are ``None`` (not given).
 ``kinetrack track --prior NAME`` does (:data:`LIMB_PARAMS`, :data:`FACTORED_PARAMS`,
 :data:`TRACKING_REG_COVAR`; ``--tail``, ``--inflation``); its ``fit`` takes pose pairs.
 :func:`fit_prior` fits one on recordings, e.g. ``fit_prior("limbs",
-load_corpus(DIR))``: they are resampled to the frame rate (:func:`tracker.dataset.prepare`),
+load_corpus(DIR))``: they are resampled to the frame rate (:func:`tracker.data.dataset.prepare`),
 cut into pose pairs (triples for ``NAME+momentum``) and the prior fitted on them, its
 tail and width set afterwards, as ``kinetrack fit`` and ``kinetrack track`` do.
 
@@ -78,7 +78,7 @@ LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shri
 #: GFMM with a floor of 1e-6 and no shrinkage tracked to 92.7 mm, with the density-optimal
 #: floor 1e-2 (:class:`priors.kinematic.GFMMPrior`) to 107.2 mm.
 TRACKING_REG_COVAR = 1e-6
-#: Proposals of the filter (:data:`tracker.filter.PROPOSALS`).
+#: Proposals of the filter (:data:`tracker.filter.particle.PROPOSALS`).
 PROPOSALS = ("bootstrap", "partitioned")
 #: Offline smoothers (:data:`tracker.pipeline.SMOOTHERS`; ``None``: the causal track alone).
 SMOOTHERS = ("rts", "particles")
@@ -135,7 +135,7 @@ class Preset:
     n_particles : int
         Particles (``--particles``).
     proposal : {"bootstrap", "partitioned"}
-        ``--proposal`` (:mod:`tracker.filter`).
+        ``--proposal`` (:mod:`tracker.filter.particle`).
     moves : int
         Metropolis-Hastings sweeps per frame (``--moves``).
     tail : float or None
@@ -209,7 +209,7 @@ class Preset:
 
     def filter_options(self) -> dict[str, Any]:
         """Keywords of :func:`tracker.pipeline.track_detections` and
-        :func:`tracker.tracking.track_prepared`: ``n_particles``, ``proposal``, ``moves``,
+        :func:`tracker.pipeline.track_prepared`: ``n_particles``, ``proposal``, ``moves``,
         ``anneal_layers``, ``smooth``."""
         return dict(n_particles=self.n_particles, proposal=self.proposal, moves=self.moves,
                     anneal_layers=self.anneal, smooth=self.smooth)
@@ -325,7 +325,7 @@ def _base_prior(kind: str, *, fps, seed, max_components, reg_covar, subsample, c
 
         return TangentGMMPrior(body.fitted_pose_manifold, n_components=20,
                                structure="bone" if kind == "sklearn" else limb_groups(), random_state=seed, fps=fps)
-    from tracker.experiments import make_prior
+    from tracker.loglik import make_prior
 
     # the tracking commands' GFMM: the sharper floor, no shrinkage, the data-size start
     return make_prior(kind, fps=fps, subsample=subsample, max_components=max_components, covariance=covariance,
@@ -428,18 +428,18 @@ def prior(name: str | Preset, *, tail: float | None = None, inflation: float | N
 
 
 def prepared_recordings(recordings, fps: float = 30.0, progress: bool = False) -> list:
-    """Recordings prepared at ``fps`` (:func:`tracker.dataset.prepare`): from a corpus
+    """Recordings prepared at ``fps`` (:func:`tracker.data.dataset.prepare`): from a corpus
     folder, recordings or prepared ones; ``None``: the built-in procedural corpus
-    (:func:`tracker.synthetic.make_corpus`, 8 s per recording, as the command line
+    (:func:`tracker.data.synthetic.make_corpus`, 8 s per recording, as the command line
     without ``--data``)."""
-    from tracker.dataset import Prepared, prepare
+    from tracker.data.dataset import Prepared, prepare
 
     if recordings is None:
-        from tracker.synthetic import make_corpus
+        from tracker.data.synthetic import make_corpus
 
         recordings = make_corpus(seconds=8.0, fps=fps)
     elif isinstance(recordings, (str, Path)):
-        from tracker.io import load_corpus
+        from tracker.data.io import load_corpus
 
         root = Path(recordings)
         if not root.exists():
@@ -470,8 +470,8 @@ def fit_prior(name: str | Preset, recordings: str | Path | Iterable | None = Non
     name : str or Preset
         As :func:`prior`.
     recordings : folder, iterable of Sequence or Prepared, or None
-        A corpus folder (:func:`tracker.io.load_corpus`), recordings
-        (``load_corpus(DIR)``, :func:`tracker.io.load_sequence`, :mod:`tracker.synthetic`)
+        A corpus folder (:func:`tracker.data.io.load_corpus`), recordings
+        (``load_corpus(DIR)``, :func:`tracker.data.io.load_sequence`, :mod:`tracker.data.synthetic`)
         or recordings already prepared at ``fps``; ``None``: the built-in procedural
         motions (subjects ``synth_00`` ... ``synth_05``, as the command line without
         ``--data``).
@@ -487,10 +487,10 @@ def fit_prior(name: str | Preset, recordings: str | Path | Iterable | None = Non
     -------
     prior
         Fitted on the recordings' pose pairs (implausible steps dropped,
-        :func:`tracker.dataset.pose_pairs`), or pose triples for ``NAME+momentum``; its
+        :func:`tracker.data.dataset.pose_pairs`), or pose triples for ``NAME+momentum``; its
         tail and inflation set after the fit.
     """
-    from tracker.dataset import pose_pairs, pose_triples
+    from tracker.data.dataset import pose_pairs, pose_triples
 
     kind, tail, inflation = _named(name, tail, inflation)
     _check_width(kind, tail, inflation)                              # before the work

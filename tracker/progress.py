@@ -23,7 +23,7 @@ def _bar(label: str, total: int | None, unit: str):
 
 def progress_bar(label: str, unit: str = "run") -> Callable[[int, int], None]:
     """A callback ``show(done, total)`` that draws one bar, for loops that report how far
-    they are (``tracker.tracking.run_grid``'s ``on_result``, the filter's ``progress``);
+    they are (``tracker.app.tracking.run_grid``'s ``on_result``, the filter's ``progress``);
     the bar closes when ``done`` reaches ``total``."""
     state: dict = {}
 

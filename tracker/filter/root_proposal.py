@@ -7,7 +7,7 @@ root is proposed from them as well as from the model:
 
     q(r_t | r_{t-1}, z_t) = alpha q_z(r_t | r_{t-1}, z_t) + (1 - alpha) p(r_t | r_{t-1}),
 
-where ``p`` is the root model (:class:`tracker.root.ConstantVelocityRoot`) and ``q_z`` a
+where ``p`` is the root model (:class:`tracker.filter.root.ConstantVelocityRoot`) and ``q_z`` a
 Gaussian around the root that fits the particle's own skeleton to the frame's
 triangulated torso: the joints :data:`FIT_JOINTS` (hips, neck, head, shoulders) are
 triangulated from the detections (:func:`observations.triangulation.triangulate`, RANSAC
@@ -46,7 +46,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tracker.body import JOINT_INDEX, N_JOINTS, compose
-from tracker.root import ConstantVelocityRoot, RootState, gaussian_logpdf, rotvec_between
+from tracker.filter.root import ConstantVelocityRoot, RootState, gaussian_logpdf, rotvec_between
 
 __all__ = ["DetectionRootProposal", "FIT_JOINTS", "kabsch"]
 

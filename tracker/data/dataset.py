@@ -2,8 +2,8 @@
 
 Every recording is resampled to the working frame rate, decomposed by the body model
 (:func:`tracker.body.decompose`), and split into consecutive pairs ``(x_t, x_{t+1})`` of
-bone directions.  A recording is either real (``tracker.io``) or procedural
-(:mod:`tracker.synthetic`); the priors never see which.
+bone directions.  A recording is either real (``tracker.data.io``) or procedural
+(:mod:`tracker.data.synthetic`); the priors never see which.
 
 **Implausible steps.**  Motion capture has glitches (the right hip of ``cmu_05/05_05``
 flips by 180 degrees for a few frames).  A pair in which some bone turns faster than
@@ -52,7 +52,7 @@ class PairSet:
 def prepare(seq, fps: float | None = 30.0) -> Prepared:
     """Resample a recording to ``fps`` (``None``: keep its rate) and decompose it."""
     if fps is not None and abs(float(fps) - seq.fps) > 1e-9:
-        from tracker.io import resample
+        from tracker.data.io import resample
 
         seq = resample(seq, fps)
     what = seq.source or seq.name

@@ -10,7 +10,7 @@
 
 Commands that learn from recordings read ``--data DIR`` (an ASF/AMC corpus with
 ``index.csv``, or any folder of supported files); without it they use the built-in
-procedural motions of :mod:`tracker.synthetic`.
+procedural motions of :mod:`tracker.data.synthetic`.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tracker.argtypes import integer, integers, real, reals
 from tracker.body import limb_groups
-from tracker.filter import PROPOSALS
+from tracker.filter.particle import PROPOSALS
 from tracker.paths import check_writable
 
 __all__ = ["main"]
@@ -44,24 +44,24 @@ def load_recordings(data: str | None, subjects=None, fps: float = 30.0, seconds:
                     progress: bool = True):
     """Recordings from ``data`` (a corpus folder), or the built-in procedural corpus."""
     if data is None:
-        from tracker.synthetic import make_corpus
+        from tracker.data.synthetic import make_corpus
 
         _info("no --data: the built-in procedural motions (synth_00 ... synth_05), not real motion capture")
         seqs = make_corpus(seconds=seconds, fps=fps)
     else:
-        from tracker.io import load_corpus
+        from tracker.data.io import load_corpus
 
         root = Path(data)
         if not root.exists():
             raise FileNotFoundError(f"--data {data}: no such directory")
         seqs = load_corpus(root, subjects=None, progress=progress)
-    from tracker.dataset import select_subjects
+    from tracker.data.dataset import select_subjects
 
     return select_subjects(seqs, subjects)
 
 
 def _prepared(seqs, fps, progress=True):
-    from tracker.dataset import prepare
+    from tracker.data.dataset import prepare
     from tracker.progress import progress as bar
 
     return [prepare(s, fps) for s in (bar(seqs, "preparing", unit="recording") if progress and len(seqs) > 20
@@ -70,7 +70,7 @@ def _prepared(seqs, fps, progress=True):
 
 # -- data ---------------------------------------------------------------------------
 def cmd_data_info(args) -> int:
-    from tracker.io import describe, load_sequence
+    from tracker.data.io import describe, load_sequence
 
     for path in args.paths:
         seq = load_sequence(path, fps=args.fps)
@@ -92,7 +92,7 @@ def cmd_data_info(args) -> int:
 
 
 def cmd_data_convert(args) -> int:
-    from tracker.io import convert
+    from tracker.data.io import convert
 
     out = convert(args.input, args.output, fps=args.fps)
     print(f"wrote {out}")
@@ -115,7 +115,7 @@ def _fit_pretrained(args) -> int:
 
     from priors.persist import save_prior
     from priors.pretrained import FPS, HELD_OUT, SHIPPED
-    from tracker.dataset import pose_pairs
+    from tracker.data.dataset import pose_pairs
 
     if args.data is None:
         raise ValueError("--pretrained: give --data DIR, a mocap corpus with CMU subjects (cmu_*)")
@@ -148,7 +148,7 @@ def _fit_pretrained(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from tracker.experiments import MOMENTUM
+    from tracker.loglik import MOMENTUM
 
     if args.pretrained:
         return _fit_pretrained(args)
@@ -170,7 +170,7 @@ def cmd_fit(args) -> int:
 
 
 def cmd_loglik(args) -> int:
-    from tracker.experiments import format_table, loglik_table
+    from tracker.loglik import format_table, loglik_table
 
     json_out = _check_writable(args.json, "--json")
     overlap = set(args.train) & set(args.test)
@@ -185,7 +185,7 @@ def cmd_loglik(args) -> int:
         print(f"\nimplausible steps dropped: {info['dropped_train']} train, {info['dropped_test']} test")
     if json_out:
         from observations.atomic import atomic_write_text
-        from tracker.runstore import dumps_json
+        from tracker.app.runstore import dumps_json
 
         atomic_write_text(json_out, dumps_json({"rows": [r.as_dict() for r in rows], **info,
                                                 "train": args.train, "test": args.test, "fps": args.fps}) + "\n")
@@ -207,7 +207,7 @@ def _named_prior(kind, args):
     one geodesic mixture per bone, see :data:`FACTORED_PARAMS`; ``limbs``: one per limb,
     :data:`LIMB_PARAMS`; ``sklearn-limbs``: the baseline with one mixture per limb)."""
     from tracker import body
-    from tracker.experiments import make_prior
+    from tracker.loglik import make_prior
 
     if kind in ("factored", "limbs"):
         from priors.factored import FactoredGFMM
@@ -227,7 +227,7 @@ def _named_prior(kind, args):
 
 def _check_prior_name(name: str, what: str) -> None:
     """A prior name: one of :data:`PRIOR_CHOICES`, optionally with ``+momentum``."""
-    from tracker.experiments import MOMENTUM
+    from tracker.loglik import MOMENTUM
 
     if name.removesuffix(MOMENTUM) not in PRIOR_CHOICES:
         raise ValueError(f"{what}: unknown prior {name!r}; choose from {PRIOR_CHOICES}, "
@@ -237,9 +237,9 @@ def _check_prior_name(name: str, what: str) -> None:
 def _fit_named_prior(kind, train, args, log=_info):
     """Fit a prior by name on prepared recordings: on their pose pairs, or, for a name
     ending in ``+momentum``, as a :class:`priors.momentum.MomentumPrior` on their pose
-    triples with the named prior as its base (:func:`tracker.experiments.fit_named`)."""
-    from tracker.dataset import pose_pairs, pose_triples
-    from tracker.experiments import MOMENTUM, fit_named
+    triples with the named prior as its base (:func:`tracker.loglik.fit_named`)."""
+    from tracker.data.dataset import pose_pairs, pose_triples
+    from tracker.loglik import MOMENTUM, fit_named
 
     if kind.endswith(MOMENTUM):
         data = pose_triples(train)
@@ -281,7 +281,7 @@ def _check_tail(args, names) -> None:
         return
     if not 0.0 <= w < 1.0:
         raise ValueError(f"--tail must be in [0, 1), got {w}")
-    from tracker.experiments import MOMENTUM
+    from tracker.loglik import MOMENTUM
 
     if not any(n.removesuffix(MOMENTUM) in TAILED or n.endswith(".npz") for n in names):
         raise ValueError(f"--tail: {_TAIL_OWNERS}, not {', '.join(names)}")
@@ -307,7 +307,7 @@ def _progress_bar(label: str, unit: str = "run"):
 
 
 def _scenario_from_args(args):
-    from tracker.tracking import Scenario
+    from tracker.data.simulation import Scenario
 
     return Scenario("custom", args.cameras, args.noise_px, args.dropout, args.outlier_rate, args.swap_rate)
 
@@ -355,10 +355,10 @@ def cmd_track(args) -> int:
     only scores too, unless ``--oracle-root`` hands its root to the filter."""
     from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px
     from tracker import body
-    from tracker.dataset import prepare
-    from tracker.io import load_sequence
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_sequence
     from tracker.pipeline import track_detections
-    from tracker.tracking import fit_root_model, run_summary, track_prepared
+    from tracker.pipeline import fit_root_model, run_summary, track_prepared
 
     from tracker import presets
 
@@ -489,7 +489,7 @@ def cmd_track(args) -> int:
         print(f"wrote {outputs['rrd']}")
     if outputs["json"]:
         from observations.atomic import atomic_write_text
-        from tracker.runstore import dumps_json
+        from tracker.app.runstore import dumps_json
 
         atomic_write_text(outputs["json"], dumps_json({"sequence": args.sequence, "keypoints": args.keypoints,
                                                        "prior": label, "preset": preset.settings(),
@@ -519,11 +519,11 @@ def _lost_track_status(summary: dict) -> int:
 
 
 def cmd_simulate(args) -> int:
-    """Detections simulated from a recording, written as a user's files (tracker.simulation)."""
-    from tracker.dataset import prepare
-    from tracker.io import load_sequence
-    from tracker.simulation import write_simulation
-    from tracker.tracking import SCENARIOS
+    """Detections simulated from a recording, written as a user's files (tracker.data.simulation)."""
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_sequence
+    from tracker.data.simulation import write_simulation
+    from tracker.data.simulation import SCENARIOS
 
     if args.scenario not in SCENARIOS:
         raise ValueError(f"--scenario: unknown scenario {args.scenario!r}; choose from {sorted(SCENARIOS)}")
@@ -540,16 +540,16 @@ def cmd_simulate(args) -> int:
 
 #: Options of ``compare`` that only choose which runs to make (the cells of the grid, the
 #: schedule, the output): every other option is a setting all runs share, and a
-#: comparison resumes in an ``--out`` only when those are the same (tracker.runstore).
+#: comparison resumes in an ``--out`` only when those are the same (tracker.app.runstore).
 GRID_OPTIONS = frozenset({"command", "func", "out", "jobs", "scheduler", "priors", "particles", "scenarios", "seeds",
                           "first_seed", "test", "max_test", "validate", "max_validate", "tune_inflation",
                           "tune_particles", "tune_seeds", "baselines"})
 
 
 def _open_store(args, out_dir: Path):
-    """The comparison's :class:`tracker.runstore.RunStore` in ``out_dir`` (created, or
+    """The comparison's :class:`tracker.app.runstore.RunStore` in ``out_dir`` (created, or
     reopened to resume when its shared settings are these)."""
-    from tracker.runstore import RunStore
+    from tracker.app.runstore import RunStore
 
     context = {k: v for k, v in sorted(vars(args).items()) if k not in GRID_OPTIONS}
     return RunStore.open(out_dir, context)
@@ -561,7 +561,7 @@ def _run_comparison(priors, tests, args, out_dir: Path, config: dict, inflation:
     come first.  Interrupted, it writes the finished runs as partial results (cells
     marked) and re-raises: ``main`` exits 130, and with a ``store`` the same command
     resumes."""
-    from tracker.tracking import expected_runs, run_grid, write_outputs
+    from tracker.app.tracking import expected_runs, run_grid, write_outputs
 
     rows: list[dict] = list(extra)
     expected = expected_runs(list(priors), tests, args.scenarios, args.particles, args.seeds,
@@ -621,7 +621,7 @@ def _first_per_subject(prepared, limit):
 def _tune(priors, validation, grid, args, config, store=None, client=None) -> dict:
     """Choose each prior's inflation per scenario on the validation recordings; record the
     choice and the validation errors in ``config``."""
-    from tracker.tracking import tune_inflation
+    from tracker.app.tracking import tune_inflation
 
     _info(f"choosing each prior's inflation from {grid} on {len(validation)} validation recordings "
           f"({args.tune_particles} particles, {args.tune_seeds} seed{'s' * (args.tune_seeds > 1)})")
@@ -651,8 +651,8 @@ def _tune(priors, validation, grid, args, config, store=None, client=None) -> di
 
 
 def cmd_compare(args) -> int:
-    from tracker.schedulers import check_scheduler, open_scheduler
-    from tracker.tracking import SCENARIOS
+    from tracker.app.schedulers import check_scheduler, open_scheduler
+    from tracker.data.simulation import SCENARIOS
 
     check_scheduler(args.scheduler)
     for k in args.priors:
@@ -702,7 +702,9 @@ def cmd_compare(args) -> int:
 
 def _compare(args, out_dir: Path, validate, grid, store, client) -> int:
     """The work of :func:`cmd_compare`, its settings checked."""
-    from tracker.tracking import SCENARIOS, fit_root_model, markdown_table
+    from tracker.data.simulation import SCENARIOS
+    from tracker.pipeline import fit_root_model
+    from tracker.app.tracking import markdown_table
 
     seqs = load_recordings(args.data, list(args.train) + list(args.test) + validate, args.fps)
     train = _prepared([s for s in seqs if s.subject in set(args.train)], args.fps)
@@ -729,7 +731,7 @@ def _compare(args, out_dir: Path, validate, grid, store, client) -> int:
         chosen = _tune(priors, validation, grid, args, config, store, client)
     baseline_rows = []
     if args.baselines:
-        from tracker.tracking import run_baselines
+        from tracker.app.tracking import run_baselines
 
         baseline_rows = run_baselines(tests, args.scenarios, args.seeds, args.baselines, args.frames,
                                       args.first_seed)
@@ -745,8 +747,10 @@ def cmd_demo(args) -> int:
     recording with each, and write a table, a plot and a Rerun recording."""
     import time as _time
 
-    from tracker.experiments import format_table, loglik_table
-    from tracker.tracking import SCENARIOS, markdown_table, track_prepared
+    from tracker.loglik import format_table, loglik_table
+    from tracker.data.simulation import SCENARIOS
+    from tracker.app.tracking import markdown_table
+    from tracker.pipeline import track_prepared
 
     t0 = _time.perf_counter()
     out_dir = Path(args.out)
@@ -797,9 +801,10 @@ def _demo_from_detections(test, prior, args, out_dir: Path) -> None:
     """The demo's honest part: the same detections tracked with nothing handed in (root,
     first pose and skeleton from the detections, partitioned with moves), against the
     triangulation baseline a user would run instead; ``detections.md``."""
-    from tracker.baseline import run_baseline
+    from tracker.baseline.triangulation import run_baseline
     from tracker.metrics import mpjpe
-    from tracker.tracking import SCENARIOS, simulated_detections, track_prepared
+    from tracker.data.simulation import SCENARIOS, simulated_detections
+    from tracker.pipeline import track_prepared
 
     sc = SCENARIOS["multiview"]
     n, moves = min(100, max(args.particles)), max(args.moves, 10)
@@ -825,7 +830,7 @@ def _csv(kind):
 
 
 def _baselines(text):
-    from tracker.baseline import BASELINE_METHODS
+    from tracker.baseline.triangulation import BASELINE_METHODS
 
     names = [x for x in text.split(",") if x]
     if names == ["triangulation"]:
@@ -914,7 +919,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--moves", type=integer(0), default=0,
                        help="Metropolis-Hastings sweeps over the bones per frame after resampling "
                             "(resample-move: particles spread over the posterior; see "
-                            "tracker.filter.ParticleFilter._move); default 0")
+                            "tracker.filter.particle.ParticleFilter._move); default 0")
         q.add_argument("--inflation", type=real(0, lo_open=True), default=None,
                        help="variance multiplier of every prior's velocity distribution (default: 1, "
                             "the fitted priors; a saved model keeps its own)")
@@ -1026,7 +1031,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", required=True)
     cmp_.set_defaults(func=cmd_compare)
 
-    from tracker import app_triangulate
+    from tracker.app import triangulate as app_triangulate
 
     app_triangulate.add_parser(sub)
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker import body
-from tracker.io.sequence import Sequence
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["H36M_JOINTS", "H36M_FPS", "load_h36m", "z_up_to_y_up"]
 

@@ -1,8 +1,8 @@
 """One camera: the root by PnP, a first pose by search, and a PnP root proposal.
 
 With one calibrated view nothing can be triangulated, so the pieces the multi-view
-pipeline builds from triangulations (:mod:`tracker.initialise`,
-:mod:`tracker.root_proposal`) are built here from perspective-n-point fits of a body
+pipeline builds from triangulations (:mod:`tracker.filter.initialise`,
+:mod:`tracker.filter.root_proposal`) are built here from perspective-n-point fits of a body
 skeleton to the detections.
 
 **The root by PnP** (:func:`pnp_fit`, :func:`pnp_root`, :func:`pnp_fit_many`).  Given
@@ -31,13 +31,13 @@ in a single frame (measured on cmu_131: 28 cm RMS), and a pose 4-6 cm off a join
 
 **First pose by search** (:func:`initialise_monocular`).  A library of body-frame poses
 (:func:`candidate_library`: the rest pose and every sixth frame of the procedural walk,
-run, jump, wave, circles and turn of one subject of :mod:`tracker.synthetic`, with their
+run, jump, wave, circles and turn of one subject of :mod:`tracker.data.synthetic`, with their
 left-right mirror images; 241 poses) is fitted by robust PnP to each of the first
 ``frames`` frames' detections, and each fit scored by its Cauchy loss (an RMS error in
 pixels, :func:`_cauchy_score`).  The first pose is the best candidate of the first frame
 (of the mean score over ``score_frames`` frames); the translation at frame 0 is the
 intercept of a Theil-Sen line through every frame's best root
-(:func:`tracker.initialise._theil_sen`), which averages the depth of eight frames, and
+(:func:`tracker.filter.initialise._theil_sen`), which averages the depth of eight frames, and
 the first velocity the line's slope across the camera ray (along it the slope is noise:
 measured on cmu_131 with the monocular scenario's detections, 56 mm a frame off in the
 median, 183 at worst, against 11 and 18 across the ray only and 11 and 12 at rest; on
@@ -46,7 +46,7 @@ One view does not say which way a limb points along the ray, so the pose is only
 as the library's nearest one, a start for the filter to correct.
 
 **PnP root proposal** (:class:`PnPRootProposal`).  The monocular counterpart of
-:class:`tracker.root_proposal.DetectionRootProposal`: the same mixture of the root model
+:class:`tracker.filter.root_proposal.DetectionRootProposal`: the same mixture of the root model
 and a Gaussian around an observed root, the same ``p / q`` correction, but the observed
 root of a particle is the PnP fit of the particle's own skeleton (its drawn bone
 directions at the track's lengths) to the frame's detections, and the Gaussian is
@@ -75,10 +75,10 @@ import numpy as np
 
 from observations.camera import NEAR_M
 from tracker.body import N_BONES, N_JOINTS, REST_DIRECTIONS, compose, decompose
-from tracker.filter import InitialState
-from tracker.initialise import START_FRAMES, Initialisation, _theil_sen
-from tracker.root import ConstantVelocityRoot
-from tracker.root_proposal import DetectionRootProposal
+from tracker.filter.particle import InitialState
+from tracker.filter.initialise import START_FRAMES, Initialisation, _theil_sen
+from tracker.filter.root import ConstantVelocityRoot
+from tracker.filter.root_proposal import DetectionRootProposal
 
 __all__ = ["LOSSES", "MIN_POINTS", "PnPFit", "PnPFits", "pnp_fit", "pnp_fit_many", "pnp_root", "candidate_library",
            "mirror_poses", "LIBRARY_ACTIONS", "MonocularInitialisation", "initialise_monocular", "PnPRootProposal"]
@@ -373,7 +373,7 @@ LIBRARY_SUBJECT = 0
 
 @lru_cache(maxsize=4)
 def _library(seconds: float, step: int, mirror: bool) -> np.ndarray:
-    from tracker.synthetic import generate_motion, make_subject
+    from tracker.data.synthetic import generate_motion, make_subject
 
     subject = make_subject(LIBRARY_SUBJECT)
     poses = [REST_DIRECTIONS[None]]
@@ -390,7 +390,7 @@ def candidate_library(seconds: float = 4.0, step: int = 6, mirror: bool = True) 
     """The default candidate first poses ``(K, 14, 3)`` of :func:`initialise_monocular`.
 
     :data:`tracker.body.REST_DIRECTIONS`, then every ``step``-th frame of ``seconds`` of
-    each of :data:`LIBRARY_ACTIONS` performed by ``tracker.synthetic.make_subject(0)`` at
+    each of :data:`LIBRARY_ACTIONS` performed by ``tracker.data.synthetic.make_subject(0)`` at
     30 frames/s, then (``mirror``) the left-right mirror images of those frames.  The
     defaults give 1 + 6 x 20 x 2 = 241 poses.  A prior's mean pose
     (``prior.manifold_.reference`` of a fitted prior) or poses of real recordings can be
@@ -402,7 +402,7 @@ def candidate_library(seconds: float = 4.0, step: int = 6, mirror: bool = True) 
 # -- the monocular initialisation ------------------------------------------------------------
 @dataclass
 class MonocularInitialisation(Initialisation):
-    """:class:`tracker.initialise.Initialisation` of one view.
+    """:class:`tracker.filter.initialise.Initialisation` of one view.
 
     ``points`` is all NaN (nothing is triangulated from one view); the search's results
     are in the extra attributes.
@@ -456,7 +456,7 @@ def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int =
     keypoints : Keypoints2D-like
         ``uv (C, T, 15, 2)``, ``visible (C, T, 15)``, optional ``confidence``.
     rig : CameraRig (or a Camera)
-    lengths : (14,) the skeleton (e.g. :func:`tracker.initialise.default_lengths` of a height)
+    lengths : (14,) the skeleton (e.g. :func:`tracker.filter.initialise.default_lengths` of a height)
     candidates : (K, 14, 3), optional
         Body-frame poses to choose from; default :func:`candidate_library`.
     frames : int
@@ -541,7 +541,7 @@ def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int =
 class PnPRootProposal(DetectionRootProposal):
     """Mixture of the root model and an anisotropic Gaussian around a PnP-fitted root.
 
-    The monocular counterpart of :class:`tracker.root_proposal.DetectionRootProposal`
+    The monocular counterpart of :class:`tracker.filter.root_proposal.DetectionRootProposal`
     (same ``propose`` signature, ``weight`` and ``root_model``; see that module for the
     mixture and the ``p / q`` correction).  A particle's observed root is the robust PnP
     fit (:func:`pnp_fit_many`, Cauchy loss) of its own skeleton, its bone directions of

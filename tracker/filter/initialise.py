@@ -6,7 +6,7 @@ confidence-weighted refit).  The pelvis is the midpoint of the triangulated hips
 body model's convention), whatever a detector says of it.
 
 - Wrong triangulations are dropped first: a joint all of whose bones are more than 40 %
-  off their median length over the window (:func:`tracker.baseline.bone_gate`).
+  off their median length over the window (:func:`tracker.baseline.triangulation.bone_gate`).
 - Bone lengths: for each bone the median of its triangulated length over the frames
   where both of its joints were triangulated (:func:`skeleton_from_points`); the median
   is what a few wrong triangulations do not move.
@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, decompose
-from tracker.filter import InitialState
+from tracker.baseline.triangulation import bone_gate, detection_threshold_px
+from tracker.filter.particle import InitialState
 
 __all__ = ["START_FRAMES", "first_velocity", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
            "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
@@ -168,12 +169,6 @@ def first_velocity(points: np.ndarray, frames: int = START_FRAMES) -> np.ndarray
     return _theil_sen(t.astype(float), p[t])[1] if t.size >= 2 else np.zeros(3)
 
 
-def detection_threshold_px(sigma_px) -> np.ndarray:
-    """Reprojection threshold of a triangulation's inliers: 4 detector sigmas per joint,
-    at least 10 px."""
-    return np.maximum(4.0 * np.asarray(sigma_px, float), 10.0)
-
-
 def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) -> Initialisation:
     """Skeleton, first pose and root from the detections of the first ``window`` frames
     (all of them by default), by robust triangulation (module docstring).
@@ -199,7 +194,6 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     tri = triangulate(rig, keypoints.uv[:, :t], keypoints.visible[:, :t],
                       None if conf is None else conf[:, :t],
                       threshold_px=detection_threshold_px(np.broadcast_to(sigma_px, (len(JOINTS),))))
-    from tracker.baseline import bone_gate
 
     points = _with_pelvis(tri.points)
     # wrong triangulations (an outlier agreed on by two views, a left-right swap) break

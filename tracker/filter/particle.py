@@ -1,7 +1,7 @@
 """Particle filter for 3D pose tracking with a pluggable motion prior.
 
 A particle is a root pose (rotation, translation and their velocities, see
-:mod:`tracker.root`) plus one direction per bone in the body frame.  Every frame
+:mod:`tracker.filter.root`) plus one direction per bone in the body frame.  Every frame
 
 1. the motion prior draws next bone directions, ``x_{t+1} ~ p(. | x_t)``
    (``prior.sample``; a second-order prior, ``prior.order == 2`` such as
@@ -14,7 +14,7 @@ A particle is a root pose (rotation, translation and their velocities, see
    ``log sum_i W_i exp(l_i)`` with the normalised previous weights ``W``;
 5. the estimate is the weighted mean of the particles' joints (and the best particle);
 6. when the effective sample size ``1 / sum W_i^2`` falls below ``ess_threshold * N``,
-   the particles are resampled (systematic by default, :mod:`tracker.resampling`).
+   the particles are resampled (systematic by default, :mod:`tracker.filter.resampling`).
 
 This is the bootstrap filter: the prior is the proposal, which is exactly what makes the
 prior matter.  With ``anneal_layers > 0`` each frame is refined by annealing layers
@@ -79,8 +79,8 @@ from scipy.special import logsumexp
 
 from priors.manifold import assume_valid
 from tracker.body import SUBTREE_JOINTS, BodyModel, partition_stages
-from tracker.root import ConstantVelocityRoot, RootState, rotvec_between
-from tracker import resampling
+from tracker.filter.root import ConstantVelocityRoot, RootState, rotvec_between
+from tracker.filter import resampling
 
 __all__ = ["ParticleFilter", "TrackResult", "InitialState", "ParticleHistory", "FilterState", "FrameRecord",
            "PROPOSALS"]
@@ -105,7 +105,7 @@ class InitialState:
     @classmethod
     def from_decomposition(cls, rotation, translation, directions, frame: int = 0) -> "InitialState":
         """The state at ``frame`` of a decomposed recording, velocities from the next frame."""
-        from tracker.root import rotvec_between
+        from tracker.filter.root import rotvec_between
 
         r, t, d = np.asarray(rotation), np.asarray(translation), np.asarray(directions)
         j = min(frame + 1, len(t) - 1)
@@ -132,17 +132,17 @@ class TrackResult:
     acceptance : (T, moves) acceptance rate of every bone's move per frame (NaN at frame
         0, which is not moved; no columns without moves)
     root_observed : (T,) bool, frames whose root proposal drew on a root seen in the
-        detections (:mod:`tracker.root_proposal`)
+        detections (:mod:`tracker.filter.root_proposal`)
     spread : (T, 15) metres, each joint's spread in the particle cloud the estimate is the
         mean of: the square root of the weighted mean squared distance to the estimate
     history : ParticleHistory or None
         Every frame's final particles (``run(..., keep_history=True)``)
     reseeded : (T,) bool, frames after which part of the cloud was re-seeded from the
-        detections (a lost track; :mod:`tracker.recovery`)
+        detections (a lost track; :mod:`tracker.filter.recovery`)
     reprojection_px : (T,) median reprojection error of the estimate (pixels; NaN without a
         reseeder or with too few detections)
     smoothed, smoothed_spread : (T, 15, 3) and (T, 15), or None: the offline estimate of a
-        smoother (:func:`tracker.smoother.smooth_marginal`) and its spread
+        smoother (:func:`tracker.filter.smoother.smooth_marginal`) and its spread
     lengths : (14,) the bone lengths tracked with (metres)
     """
 
@@ -316,7 +316,7 @@ class ParticleFilter:
         The tracked subject's bone lengths.
     n_particles : int
     resampling : str
-        A scheme of :data:`tracker.resampling.SCHEMES`.
+        A scheme of :data:`tracker.filter.resampling.SCHEMES`.
     ess_threshold : float
         Resample when ESS < ``ess_threshold * n_particles``.
     anneal_layers : int
@@ -342,11 +342,11 @@ class ParticleFilter:
         (the steps start at ``anneal_sigma``).
     root_proposal : DetectionRootProposal or None
         Draws the next root from a mixture of ``root_model`` and the root observed in the
-        detections (:mod:`tracker.root_proposal`), with ``p / q`` in the weights; None:
+        detections (:mod:`tracker.filter.root_proposal`), with ``p / q`` in the weights; None:
         the root model alone proposes.  Its root model is the filter's.
     reseeder : DetectionReseeder or None
         Watches for a lost track and re-seeds part of the particles from the frame's
-        triangulated pose (:mod:`tracker.recovery`); frames marked ``reseeded``.
+        triangulated pose (:mod:`tracker.filter.recovery`); frames marked ``reseeded``.
     """
 
     def __init__(
@@ -473,7 +473,7 @@ class ParticleFilter:
         resampled with it (an
         annealing layer's re-diffusion moves ``dirs`` only, so it counts as part of the
         step).  ``corr`` (``(N,)`` or None) is the log ``p / q`` of a root proposal
-        (:mod:`tracker.root_proposal`): it multiplies the weights, and the log-evidence
+        (:mod:`tracker.filter.root_proposal`): it multiplies the weights, and the log-evidence
         increment is ``log sum_i W_i (p_i / q_i) l_i`` with the normalised previous weights
         ``W``.  Returns ``root``, ``dirs``, ``last``, ``logw`` and a dict like
         :meth:`_partitioned`'s, whose ``joints`` and ``weights`` are the scored particles
@@ -767,7 +767,7 @@ class ParticleFilter:
         ``Exp(omega) R_{t-1}``; the velocity follows as ``t - t_{t-1}``), of
         ``_root_step[part]`` times the model's noise, accepted by the whole-body
         likelihood times the root model's transition density
-        (:meth:`tracker.root.ConstantVelocityRoot.log_transition`) from the particle's
+        (:meth:`tracker.filter.root.ConstantVelocityRoot.log_transition`) from the particle's
         own previous root: the target the weights stand for is left invariant.  The two
         parts are moved in turn with steps adapted on their own (a translation and a
         turn of the body are constrained by the keypoints very differently).  Every
@@ -803,7 +803,7 @@ class ParticleFilter:
     def _reseed(self, root: RootState, dirs, last, pose, rng):
         """A share of the particles (``reseeder.fraction``, drawn at random) replaced by
         ``pose`` (rotation, translation, directions) with the cloud's mean velocities, at
-        rest for a second-order prior (:mod:`tracker.recovery`)."""
+        rest for a second-order prior (:mod:`tracker.filter.recovery`)."""
         n = len(dirs)
         m = max(1, int(round(self.reseeder.fraction * n)))
         idx = rng.choice(n, size=m, replace=False)
@@ -1006,7 +1006,7 @@ class ParticleFilter:
         rng : numpy.random.Generator
         log : callable, optional
             ``log(frame, estimate=..., particles=..., weights=..., ess=..., log_evidence=...)``
-            after every frame (e.g. a :class:`tracker.rerun_log.RerunLogger` adapter).
+            after every frame (e.g. a :class:`tracker.viz.rerun.RerunLogger` adapter).
         init_noise : float
             Spread of the initial particles: radians per tangent coordinate on the bones,
             and one step of the root model's noise on the root when it is nonzero.
@@ -1018,7 +1018,7 @@ class ParticleFilter:
             ``progress(frame, n_frames)``.
         keep_history : bool
             Keep every frame's final particles (``TrackResult.history``, a
-            :class:`ParticleHistory`) for a smoother (:mod:`tracker.smoother`).
+            :class:`ParticleHistory`) for a smoother (:mod:`tracker.filter.smoother`).
         """
         uv = np.asarray(keypoints.uv, dtype=float)
         vis = np.asarray(keypoints.visible, dtype=bool)

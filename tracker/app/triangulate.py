@@ -5,7 +5,7 @@
                           [--truth SEQ] [--frames N]
 
 Triangulates the detections of every frame robustly and smooths each joint's track
-(:mod:`tracker.baseline`; ``--smooth none`` is the method ``"ransac"``, ``kalman``
+(:mod:`tracker.baseline.triangulation`; ``--smooth none`` is the method ``"ransac"``, ``kalman``
 ``"ransac+kalman"`` and so on; default ``rts``, the most accurate for a recorded file).
 
 * ``--keypoints``: read with :func:`observations.detections.load_detections` (a
@@ -15,19 +15,19 @@ Triangulates the detections of every frame robustly and smooths each joint's tra
 * ``--rig``: :meth:`observations.camera.CameraRig.load` (kinetrack JSON, Anipose TOML,
   OpenCV YAML/XML), at least two cameras.
 * ``--noise-px``: mean per-axis detector noise, pixels, spread over the joints in COCO's
-  proportions as ``kinetrack track`` does (:func:`tracker.tracking.detector_noise`); it
+  proportions as ``kinetrack track`` does (:func:`tracker.data.simulation.detector_noise`); it
   sets the inlier threshold and the default measurement noise.
 * ``--sigma-acc`` (m/s^2) and ``--sigma-meas`` (mm) override the model noise of the
-  Kalman smoothers (defaults: :func:`tracker.baseline.default_noise`).
+  Kalman smoothers (defaults: :func:`tracker.baseline.triangulation.default_noise`).
 * ``--estimates``: a :class:`tracker.estimates.TrackEstimates` (``.npz``, or ``.csv``).
   ``joints`` are the baseline's; ``spread`` the per-joint 3D uncertainty radius (the
   triangulation's linearised one, held through gaps; the filter's posterior for
-  ``kalman``; see :class:`tracker.baseline.BaselineResult`); root pose and bone directions
+  ``kalman``; see :class:`tracker.baseline.triangulation.BaselineResult`); root pose and bone directions
   from :func:`tracker.body.decompose` of the joints, ``lengths`` the median bone lengths;
   ``ess`` is 0 (no particles), ``degenerate`` marks frames where no joint was
   triangulated (the estimate there is all held or predicted), ``reseeded`` is False.
-* ``--truth``: a recording (:func:`tracker.io.load_sequence`, at ``--fps`` through
-  :func:`tracker.dataset.prepare`, in the rig's world frame): prints the MPJPE over the
+* ``--truth``: a recording (:func:`tracker.data.io.load_sequence`, at ``--fps`` through
+  :func:`tracker.data.dataset.prepare`, in the rig's world frame): prints the MPJPE over the
   frames both have.
 
 Every argument is checked before any work (missing files, a bad ``--smooth``, an
@@ -51,12 +51,12 @@ DEFAULT_SMOOTH = "rts"
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``triangulate`` on an ``argparse`` sub-parser set; returns its parser."""
-    from tracker.baseline import BONE_TOLERANCE
+    from tracker.baseline.triangulation import BONE_TOLERANCE
 
     p = subparsers.add_parser(
         "triangulate", help="the classical baseline: robust triangulation and smoothing of 2D detections",
         description="The classical baseline from the command line: robust per-frame triangulation "
-                    "of 2D detections, then a per-joint smoother (tracker.baseline).")
+                    "of 2D detections, then a per-joint smoother (tracker.baseline.triangulation).")
     p.add_argument("--keypoints", required=True,
                    help="detections: Keypoints2D .npz, COCO JSON, or a folder of per-camera COCO/OpenPose files")
     p.add_argument("--rig", required=True, help="camera rig (.json, .toml, .yaml, .xml), at least two cameras")
@@ -67,7 +67,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the detections (default 30)")
     p.add_argument("--sigma-acc", type=float, default=None,
                    help="white acceleration of the Kalman model, m/s^2 (default: fitted on motion capture "
-                        "at --fps, tracker.baseline.MOCAP_SIGMA_ACC)")
+                        "at --fps, tracker.baseline.triangulation.MOCAP_SIGMA_ACC)")
     p.add_argument("--sigma-meas", type=float, default=None,
                    help="measurement noise of the Kalman model, mm per axis (default: the triangulations' "
                         "median linearised uncertainty)")
@@ -84,7 +84,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _positive(value, option: str) -> None:
     """A given option is a positive number (an option left out is None)."""
-    from tracker.smoothing import positive
+    from tracker.baseline.smoothing import positive
 
     if value is not None:
         positive(value, option)
@@ -150,17 +150,17 @@ def run(args) -> int:
     from observations.camera import CameraRig
     from observations.keypoints import Keypoints2D
     from tracker import body
-    from tracker.baseline import run_baseline
+    from tracker.baseline.triangulation import run_baseline
     from tracker.estimates import TrackEstimates
-    from tracker.tracking import Scenario, detector_noise
+    from tracker.data.simulation import Scenario, detector_noise
 
     rig = CameraRig.load(args.rig)
     if len(rig) < 2:
         raise ValueError(f"--rig: {args.rig} has {len(rig)} camera; triangulation needs at least two")
     truth = None
     if args.truth is not None:
-        from tracker.dataset import prepare
-        from tracker.io import load_sequence
+        from tracker.data.dataset import prepare
+        from tracker.data.io import load_sequence
 
         truth = prepare(load_sequence(args.truth, fps=args.seq_fps), args.fps).positions
     kp = _load_keypoints(args.keypoints, rig)

@@ -7,7 +7,7 @@ usual BVH conventions: the rotation channels of a joint are applied in the order
 as intrinsic rotations (``Zrotation Xrotation Yrotation`` gives ``Rz Rx Ry``); a joint's
 position channels, where present, *replace* the matching components of its ``OFFSET``
 (exporters that give every joint six channels write the offset there); angles in degrees.
-Absurd values are refused, naming the line (:mod:`tracker.io.sequence`): a rotation beyond
+Absurd values are refused, naming the line (:mod:`tracker.data.io.sequence`): a rotation beyond
 1e4 degrees, an ``OFFSET`` or position channel beyond 1e5 file units, a ``Frame Time``
 outside [1e-6, 1e4] seconds, a ``CHANNELS`` count other than 0 to 6, and a hierarchy nested
 more than 256 joints deep.
@@ -44,8 +44,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tracker import body
-from tracker.io._rotations import minimal_rotation, rotate_columns
-from tracker.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
+from tracker.data.io._rotations import minimal_rotation, rotate_columns
+from tracker.data.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
 
 __all__ = ["BVHMotion", "read_bvh", "load_bvh", "write_bvh", "JOINT_ALIASES", "UNIT_SCALES"]
 
@@ -351,7 +351,7 @@ def _map_joints(motion: BVHMotion) -> dict[str, int]:
             found[joint] = j
     if missing:
         raise ValueError(f"{motion.source}: no BVH joint for {', '.join(missing)} (known names: "
-                         f"tracker.io.bvh.JOINT_ALIASES); read_bvh(...).positions() gives all "
+                         f"tracker.data.io.bvh.JOINT_ALIASES); read_bvh(...).positions() gives all "
                          "joints of the file")
     return found
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from tracker.io.acclaim import load_amc
-from tracker.io.bvh import load_bvh, write_bvh
-from tracker.io.h36m import load_h36m
-from tracker.io.npz import load_npz, save_npz
-from tracker.io.sequence import Sequence
+from tracker.data.io.acclaim import load_amc
+from tracker.data.io.bvh import load_bvh, write_bvh
+from tracker.data.io.h36m import load_h36m
+from tracker.data.io.npz import load_npz, save_npz
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["load_sequence", "convert", "SUFFIXES"]
 
@@ -23,7 +23,7 @@ def load_sequence(path: str | Path, fps: float | None = None, **kwargs) -> Seque
     ----------
     path : str or Path
         ``.amc`` (Acclaim, with the ``.asf`` of its folder), ``.bvh``, ``.cdf``
-        (Human3.6M ``D3_Positions``) or ``.npz`` (:func:`tracker.io.save_npz`).
+        (Human3.6M ``D3_Positions``) or ``.npz`` (:func:`tracker.data.io.save_npz`).
     fps : float, optional
         Frame rate; overrides what the file or its index says.  For ``.amc``, which
         carries none, the default is the ``index.csv`` of the corpus, else 120 Hz with a
@@ -65,7 +65,7 @@ def convert(in_path: str | Path, out_path: str | Path, fps: float | None = None,
     -------
     Path
         ``out_path``.  For ``.bvh`` output, bones whose length varies over frames are
-        written at their median length (see :func:`tracker.io.write_bvh`); a warning
+        written at their median length (see :func:`tracker.data.io.write_bvh`); a warning
         gives the largest resulting joint displacement when it exceeds 0.1 mm.
     """
     out_path = Path(out_path)

@@ -1,14 +1,14 @@
 """The classical baseline: per-frame robust triangulation, then a per-joint smoother.
 
 What a user runs instead of the particle filter when the detections come from two or more
-calibrated cameras (``kinetrack triangulate``, :mod:`tracker.app_triangulate`;
+calibrated cameras (``kinetrack triangulate``, :mod:`tracker.app.triangulate`;
 ``benchmarks/baseline.py`` scores it against the tracker).  Every method of
 :data:`BASELINE_METHODS` starts from the same gated triangulations (steps 1-3) and returns
 a ``(T, 15, 3)`` array finite in every frame:
 
 1. *Triangulation.*  :func:`observations.triangulation.triangulate` (RANSAC over camera
    pairs, a confidence-weighted refit and a Gauss-Newton refinement) with the inlier
-   threshold :func:`tracker.initialise.detection_threshold_px` (4 detector sigmas per
+   threshold :func:`detection_threshold_px` (4 detector sigmas per
    joint, at least 10 px) and ``min_views=2``.  The detector's pelvis is not used (the
    pelvis is the hip midpoint in the body model, step 4).
 2. *Bone gate* (``bone_tolerance``, default :data:`BONE_TOLERANCE` = 0.4).  A wrong
@@ -36,12 +36,12 @@ a ``(T, 15, 3)`` array finite in every frame:
    * ``"ransac"``: no smoothing; a gap (a joint not triangulated, or gated, in a frame)
      is held *causally* at the joint's last estimate; frames before a joint's first
      estimate are back-filled with it (the only look-ahead).
-   * ``"ransac+kalman"``: :func:`tracker.smoothing.kalman`, the causal constant-velocity
+   * ``"ransac+kalman"``: :func:`tracker.baseline.smoothing.kalman`, the causal constant-velocity
      Kalman filter (through a gap it predicts: constant-velocity extrapolation; frames
      before the first estimate back-filled).
-   * ``"ransac+rts"``: :func:`tracker.smoothing.rts`, the offline RTS smoother on the same
+   * ``"ransac+rts"``: :func:`tracker.baseline.smoothing.rts`, the offline RTS smoother on the same
      filter.
-   * ``"ransac+savgol"``: :func:`tracker.smoothing.savgol` (window 9, order 2) after
+   * ``"ransac+savgol"``: :func:`tracker.baseline.smoothing.savgol` (window 9, order 2) after
      linear interpolation of the gaps; offline.
 
    Then the pelvis is set to the midpoint of the estimated hips.
@@ -50,7 +50,7 @@ A joint never triangulated in any frame (after the gate) cannot be estimated: th
 ``ValueError`` naming it.
 
 **Model noise** (:func:`default_noise`).  ``sigma_acc`` (m/s^2) is
-:data:`MOCAP_SIGMA_ACC`, measured with :meth:`tracker.smoothing.ConstantVelocityNoise.fit`
+:data:`MOCAP_SIGMA_ACC`, measured with :meth:`tracker.baseline.smoothing.ConstantVelocityNoise.fit`
 on the joints of every recording of the training subjects of ``../shared/data/mocap``
 (cmu_05 cmu_07 cmu_55 cmu_64 cmu_87 hdm05_bd hdm05_dg, 7.5 to 33 m/s^2 from 24 to 120 Hz,
 8.15 m/s^2 at 30 Hz), interpolated linearly in the frame rate.  ``sigma_meas`` (m) is the
@@ -62,7 +62,7 @@ around the cameras' convergence point: for the 4-camera capture rig at 5 px abou
 training recordings, scaling ``sigma_acc`` by 0.5 or 2 and ``sigma_meas`` by 0.5 to 3
 found no lower RTS error than these defaults in ``multiview``, ``occluded`` and
 ``twoview``, and Kalman errors lower by at most 1 mm.  A
-:class:`~tracker.smoothing.ConstantVelocityNoise` passed as ``noise`` overrides both, and
+:class:`~tracker.baseline.smoothing.ConstantVelocityNoise` passed as ``noise`` overrides both, and
 ``sigma_acc`` / ``sigma_meas`` of :func:`run_baseline` either one.
 """
 from __future__ import annotations
@@ -74,8 +74,7 @@ import numpy as np
 from observations.camera import CameraRig
 from observations.triangulation import Triangulation, triangulate
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, JOINTS, N_JOINTS
-from tracker.initialise import detection_threshold_px
-from tracker.smoothing import ConstantVelocityNoise, kalman, positive, smooth
+from tracker.baseline.smoothing import ConstantVelocityNoise, kalman, positive, smooth
 
 __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "MOCAP_SIGMA_ACC",
            "SAVGOL_WINDOW", "BaselineResult", "mocap_sigma_acc", "default_noise", "bone_gate",
@@ -83,7 +82,7 @@ __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "
 
 #: The baseline's methods, in the order the command line and the benchmark list them.
 BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+rts", "ransac+savgol")
-#: The :data:`tracker.smoothing.SMOOTHERS` name behind each method.
+#: The :data:`tracker.baseline.smoothing.SMOOTHERS` name behind each method.
 SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+rts": "rts", "ransac+savgol": "savgol"}
 #: Relative bone-length tolerance of the gate (step 2 of the module notes).
 BONE_TOLERANCE = 0.4
@@ -95,13 +94,19 @@ SAVGOL_WINDOW = 9
 
 #: ``sigma_acc`` (m/s^2) of :meth:`ConstantVelocityNoise.fit` on the 15 joints of every
 #: recording of the training subjects of ``../shared/data/mocap`` (cmu_05 cmu_07 cmu_55
-#: cmu_64 cmu_87 hdm05_bd hdm05_dg; resampled with :func:`tracker.dataset.prepare`), by frame
+#: cmu_64 cmu_87 hdm05_bd hdm05_dg; resampled with :func:`tracker.data.dataset.prepare`), by frame
 #: rate (Hz).  All ten subjects give 8.13 at 30 Hz.  The rise with the rate is the
 #: recordings' high-frequency content (marker jitter at 120 Hz), not faster people.
 MOCAP_SIGMA_ACC = {24.0: 7.47, 25.0: 7.46, 30.0: 8.15, 50.0: 10.97, 60.0: 14.00, 120.0: 33.04}
 
 _PROBE_OFFSETS = np.stack(np.meshgrid(*[[-0.5, 0.0, 0.5]] * 3, indexing="ij"), -1).reshape(-1, 3)
 _FD_STEP_M = 1e-4
+
+
+def detection_threshold_px(sigma_px) -> np.ndarray:
+    """Reprojection threshold of a triangulation's inliers: 4 detector sigmas per joint,
+    at least 10 px."""
+    return np.maximum(4.0 * np.asarray(sigma_px, float), 10.0)
 
 
 def mocap_sigma_acc(fps: float) -> float:
@@ -465,8 +470,8 @@ def triangulation_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, meth
 
 def simulated_detections(prep, scenario, seed: int = 0, max_frames: int | None = None):
     """``(truth (T, 15, 3), keypoints, rig, sigma_px (15,))`` of
-    :func:`tracker.tracking.simulated_detections`: the tracker's detections for a seed."""
-    from tracker.tracking import simulated_detections as simulate_scenario
+    :func:`tracker.data.simulation.simulated_detections`: the tracker's detections for a seed."""
+    from tracker.data.simulation import simulated_detections as simulate_scenario
 
     prep, keypoints, rig, noise = simulate_scenario(prep, scenario, seed, max_frames)
     return prep.positions[:keypoints.n_frames], keypoints, rig, noise.sigma_px

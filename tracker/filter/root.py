@@ -103,7 +103,7 @@ class ConstantVelocityRoot:
         frames; people also start, stop and turn faster than it allows, and a tracker
         whose model has no room for that lags behind and then loses the person.  The
         tail gives such frames a density, so root hypotheses drawn from the detections
-        (:mod:`tracker.root_proposal`) keep real weight when the body accelerates.
+        (:mod:`tracker.filter.root_proposal`) keep real weight when the body accelerates.
     tail_scale : float
         Standard-deviation multiplier of the wide component (> 1).
 
@@ -190,7 +190,7 @@ class ConstantVelocityRoot:
         new.omega)`` (Lebesgue measure on both): ``N(t_next; t + v, sigma_t^2)
         N(omega_next; omega, sigma_w^2 I)`` (each factor a two-width mixture with a
         ``tail_weight``).  A proposal that draws the same two variables
-        (:class:`tracker.root_proposal.DetectionRootProposal`) divides by its own density
+        (:class:`tracker.filter.root_proposal.DetectionRootProposal`) divides by its own density
         in the same coordinates, so no Jacobian enters the importance weights.
         """
         self._check()

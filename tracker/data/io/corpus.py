@@ -1,10 +1,10 @@
 """Reading a whole corpus: ``<root>/<subject>/<file>`` with an optional ``index.csv``.
 
-With an index (:mod:`tracker.io.index`) the files, their subject, action and frame rate
+With an index (:mod:`tracker.data.io.index`) the files, their subject, action and frame rate
 come from it, in its order; the ``issues`` column becomes :attr:`Sequence.issues` and no
 frame is dropped because of it (the shared corpus documents, for example, a right-hip
 flip in ``cmu_05/05_05.amc``: the caller decides).  The only frames a reader drops are
-truncated *last* frames of AMC files (with a warning; see :mod:`tracker.io.acclaim`).
+truncated *last* frames of AMC files (with a warning; see :mod:`tracker.data.io.acclaim`).
 Without an index every supported file below the root is read, sorted by path, and the
 subject is its folder name.
 
@@ -17,9 +17,9 @@ import os
 from pathlib import Path
 from typing import Iterable
 
-from tracker.io.index import INDEX_NAME, read_index
-from tracker.io.load import SUFFIXES, load_sequence
-from tracker.io.sequence import Sequence
+from tracker.data.io.index import INDEX_NAME, read_index
+from tracker.data.io.load import SUFFIXES, load_sequence
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["load_corpus", "corpus_files", "default_data_root"]
 
@@ -29,7 +29,7 @@ def default_data_root() -> Path | None:
     env = os.environ.get("KINETRACK_DATA")
     if env:
         return Path(env).expanduser()
-    p = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "mocap").resolve()
+    p = (Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "mocap").resolve()
     return p if p.is_dir() else None
 
 
@@ -39,7 +39,7 @@ def corpus_files(root: str | Path, subjects: Iterable[str] | None = None) -> lis
     Returns
     -------
     list of (path, kwargs)
-        ``kwargs`` for :func:`tracker.io.load_sequence` (``fps``, ``subject``, ``action``,
+        ``kwargs`` for :func:`tracker.data.io.load_sequence` (``fps``, ``subject``, ``action``,
         ``issues`` from the index; empty without one).
     """
     root = Path(root)

@@ -3,7 +3,7 @@
 The generator is the built-in data of the demo and of fast tests.  It is a kinematic
 puppet, not a simulation, but it is built to have the properties a motion prior and a
 tracker care about (plausible joint ranges, smooth bone trajectories, feet that stay on
-the ground); real recordings (:mod:`tracker.io`) stay the reference for every reported
+the ground); real recordings (:mod:`tracker.data.io`) stay the reference for every reported
 figure.
 
 **Subjects.**  :func:`make_subject` draws a stature between 1.5 and 1.95 m and bone
@@ -191,7 +191,7 @@ class SyntheticMotion(NamedTuple):
 
 @dataclass
 class SyntheticSequence:
-    """Stand-in with the fields of ``tracker.io.Sequence`` (used if that is unavailable)."""
+    """Stand-in with the fields of ``tracker.data.io.Sequence`` (used if that is unavailable)."""
 
     positions: np.ndarray  # (T, 15, 3) metres
     fps: float
@@ -203,7 +203,7 @@ class SyntheticSequence:
 
 def _sequence_type() -> type:
     try:
-        from tracker.io import Sequence  # the project's recording type, when present
+        from tracker.data.io import Sequence  # the project's recording type, when present
     except ImportError:
         return SyntheticSequence
     return Sequence
@@ -996,8 +996,8 @@ def generate(subject: SyntheticSubject, action: str, seconds: float, fps: float 
 
     Returns
     -------
-    tracker.io.Sequence
-        (or :class:`SyntheticSequence`, with the same fields, where ``tracker.io`` has no
+    tracker.data.io.Sequence
+        (or :class:`SyntheticSequence`, with the same fields, where ``tracker.data.io`` has no
         ``Sequence``): ``positions (T, 15, 3)`` metres, Y up, ground at ``y = 0`` under the
         soles; ``fps``; ``subject`` = ``subject.name``; ``action``; ``name`` =
         ``"<subject>_<action>"``; ``source`` = ``"synthetic"``.

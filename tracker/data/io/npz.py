@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from tracker import body
-from tracker.io.sequence import Sequence
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["save_npz", "load_npz"]
 

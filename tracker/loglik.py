@@ -20,7 +20,7 @@ import numpy as np
 from priors.diffusion import GaussianDiffusion, LocalDiffusion
 from priors.kinematic import GFMMPrior
 from tracker import body
-from tracker.dataset import PairSet, Prepared, TripleSet, pose_pairs, pose_triples
+from tracker.data.dataset import PairSet, Prepared, TripleSet, pose_pairs, pose_triples
 
 __all__ = ["PRIOR_KINDS", "MOMENTUM", "make_prior", "fit_named", "score_prior", "loglik_table",
            "format_table"]

@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from priors.manifold import slerp
 from tracker import body
-from tracker.io.sequence import Sequence
+from tracker.data.io.sequence import Sequence
 
 __all__ = ["resample", "WORKING_FPS"]
 

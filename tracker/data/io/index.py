@@ -3,7 +3,7 @@
 Columns used (others are kept in :attr:`IndexEntry.extra`): ``file`` (path relative to
 the root, required), ``subject``, ``trial``, ``action``, ``fps``, ``frames``,
 ``skeleton``, ``dataset`` and ``issues`` (free text describing known problems of the
-recording; the readers pass it on as :attr:`tracker.io.Sequence.issues`).
+recording; the readers pass it on as :attr:`tracker.data.io.Sequence.issues`).
 """
 from __future__ import annotations
 

@@ -39,7 +39,7 @@ mid-write, like the last frame of CMU ``64_golf01.amc``); anywhere else the file
 refused with a ``ValueError``, since dropping frames in the middle would change the
 timing.  Unknown bone names, wrong value counts, non-numeric or non-finite values, frame
 numbers out of sequence and files without frames are refused (``ValueError``), and so are
-absurd values (:mod:`tracker.io.sequence`): an angle beyond 1e4 degrees (the AMC's joint
+absurd values (:mod:`tracker.data.io.sequence`): an angle beyond 1e4 degrees (the AMC's joint
 and root rotations, the ASF's ``axis`` and ``orientation``), a length or position beyond
 1e5 file units (the AMC's root translation, the ASF's ``position``, ``direction`` and bone
 ``length``), a negative bone length, a ``:units length`` outside [1e-5, 1e5] and a frame
@@ -49,7 +49,7 @@ number of more than 18 digits.
 the first one (the usual case), converted with a handful of numpy calls; otherwise a
 line-by-line reader takes over, which also produces the precise error messages.  The
 kinematics loop over the 31 bones and are vectorised over frames.  :func:`load_amc`
-caches the 15 landmarks per file content (:mod:`tracker.io.cache`).
+caches the 15 landmarks per file content (:mod:`tracker.data.io.cache`).
 """
 from __future__ import annotations
 
@@ -63,10 +63,10 @@ from pathlib import Path
 import numpy as np
 
 from tracker import body
-from tracker.io import cache as _cache
-from tracker.io._rotations import euler, rotate_columns
-from tracker.io.index import index_entry_for
-from tracker.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
+from tracker.data.io import cache as _cache
+from tracker.data.io._rotations import euler, rotate_columns
+from tracker.data.io.index import index_entry_for
+from tracker.data.io.sequence import MAX_ANGLE_DEG, MAX_FILE_LENGTH, Sequence
 
 __all__ = [
     "LANDMARK_BONES",
@@ -837,7 +837,7 @@ def load_amc(
     subject, action, issues : str, optional
         Metadata; default from the index row, else the folder name, "" and "".
     cache : bool
-        Use the parse cache of :mod:`tracker.io.cache` (keyed by the content of both
+        Use the parse cache of :mod:`tracker.data.io.cache` (keyed by the content of both
         files and the parser version).
 
     Returns

@@ -8,16 +8,16 @@
 * :func:`resample` - to a working rate (30 Hz) on the pose manifold.
 * :func:`write_bvh`, :func:`save_npz`, :func:`convert`, :func:`describe`.
 """
-from tracker.io.acclaim import TruncatedFrameWarning, find_asf, load_amc, read_amc, read_asf
-from tracker.io.bvh import load_bvh, read_bvh, write_bvh
-from tracker.io.cache import CacheWarning
-from tracker.io.corpus import corpus_files, default_data_root, load_corpus
-from tracker.io.h36m import load_h36m
-from tracker.io.index import IndexEntry, read_index
-from tracker.io.load import SUFFIXES, convert, load_sequence
-from tracker.io.npz import load_npz, save_npz
-from tracker.io.resample import WORKING_FPS, resample
-from tracker.io.sequence import Sequence, describe
+from tracker.data.io.acclaim import TruncatedFrameWarning, find_asf, load_amc, read_amc, read_asf
+from tracker.data.io.bvh import load_bvh, read_bvh, write_bvh
+from tracker.data.io.cache import CacheWarning
+from tracker.data.io.corpus import corpus_files, default_data_root, load_corpus
+from tracker.data.io.h36m import load_h36m
+from tracker.data.io.index import IndexEntry, read_index
+from tracker.data.io.load import SUFFIXES, convert, load_sequence
+from tracker.data.io.npz import load_npz, save_npz
+from tracker.data.io.resample import WORKING_FPS, resample
+from tracker.data.io.sequence import Sequence, describe
 
 __all__ = [
     "Sequence", "describe",

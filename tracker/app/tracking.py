@@ -1,25 +1,6 @@
-"""Tracking experiments: one recording in one setting, and the comparison grid.
+"""The comparison grid: priors × scenarios × particle counts × seeds, its tables and plots.
 
-A *scenario* says what the cameras see:
-
-============  =======  ==========  =======  ========  =====  ==========================
-name          cameras  noise (px)  dropout  outliers  swaps  meaning
-============  =======  ==========  =======  ========  =====  ==========================
-multiview     4        5           0.05     0.02      0.00   a calibrated studio
-monocular     1        5           0.05     0.02      0.00   one view: depth is ambiguous
-occluded      4        8           0.30     0.10      0.03   heavy occlusion and clutter
-twoview       2        5           0.05     0.02      0.00   two of the studio's cameras,
-                                                           90 degrees apart
-============  =======  ==========  =======  ========  =====  ==========================
-
-"noise" is the mean per-axis pixel noise; per joint it follows the proportions of COCO's
-keypoint sigmas (hips the loosest, the head the tightest).
-
-**Capture volume.**  Simulated detections come from the rig
-:meth:`observations.camera.CameraRig.covering` (``n`` cameras placed so that a person
-anywhere within 3 m of the centre is seen whole), and a recording is first shifted
-horizontally so that the middle of its tracked root path is the centre of the volume.
-The shift moves nothing a pose prior sees.  Real detections (``keypoints`` with their
+Scenarios and their simulated detections are :mod:`tracker.data.simulation`'s.  Real detections (``keypoints`` with their
 ``rig``) are used as they are.  The likelihood is matched to the simulated
 detector (:meth:`observations.keypoints.KeypointLikelihood.from_noise`).  The recording
 is the ground truth only: the skeleton, the first pose and the root are found from the
@@ -34,217 +15,19 @@ change with the prior or the particle count.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable, Sequence as Seq
 
 import numpy as np
 
-from observations.camera import CameraRig
-from observations.keypoints import DetectorNoise, KeypointLikelihood, coco_sigma_px, simulate
-from tracker.body import BodyModel
-from tracker.dataset import Prepared
-from tracker.filter import InitialState, ParticleFilter, TrackResult
+from tracker.data.dataset import Prepared
+from tracker.data.simulation import SCENARIOS, simulated_detections
+from tracker.pipeline import fit_root_model, track_prepared
 from tracker.metrics import mpjpe
-from tracker.root import ConstantVelocityRoot
+from tracker.filter.root import ConstantVelocityRoot
 
-__all__ = ["Scenario", "SCENARIOS", "detector_noise", "simulated_detections", "track_prepared", "run_baselines", "fit_root_model", "run_grid",
+__all__ = ["run_baselines", "fit_root_model", "run_grid",
            "tune_inflation", "summarise", "write_outputs"]
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """Camera count and detector errors of a tracking setting."""
-
-    name: str
-    cameras: int = 4
-    noise_px: float = 5.0
-    dropout: float = 0.05
-    outlier_rate: float = 0.02
-    swap_rate: float = 0.0
-    ring: int | None = None     # the cameras are the first ``cameras`` of a ring of this many
-
-
-SCENARIOS = {
-    "multiview": Scenario("multiview", 4, 5.0, 0.05, 0.02, 0.0),
-    "monocular": Scenario("monocular", 1, 5.0, 0.05, 0.02, 0.0),
-    "occluded": Scenario("occluded", 4, 8.0, 0.30, 0.10, 0.03),
-    "twoview": Scenario("twoview", 2, 5.0, 0.05, 0.02, 0.0, ring=4),
-}
-
-
-def detector_noise(sc: Scenario) -> DetectorNoise:
-    """COCO-shaped per-joint noise whose mean is ``sc.noise_px``."""
-    base = coco_sigma_px()
-    return DetectorNoise(base * (sc.noise_px / base.mean()), sc.dropout, sc.outlier_rate, sc.swap_rate)
-
-
-_RIGS: dict[tuple[int, int], CameraRig] = {}
-
-
-def capture_rig(n_cameras: int, ring: int | None = None) -> CameraRig:
-    """The simulation rig with ``n_cameras`` covering a 3 m capture volume (cached): the
-    first ``n_cameras`` of a ring of ``ring`` (default ``n_cameras``) placed by
-    :meth:`observations.camera.CameraRig.covering`."""
-    ring = n_cameras if ring is None else int(ring)
-    if n_cameras < 1 or ring < n_cameras:
-        raise ValueError(f"cameras must be between 1 and the ring's {ring}, got {n_cameras}")
-    if (n_cameras, ring) not in _RIGS:
-        full = CameraRig.covering(3.0, n=ring, min_views=min(2, ring))
-        _RIGS[n_cameras, ring] = full if ring == n_cameras else CameraRig(list(full)[:n_cameras])
-    return _RIGS[n_cameras, ring]
-
-
-def centred(prep: Prepared, n_frames: int | None = None) -> Prepared:
-    """The recording shifted horizontally (x, z) so that the middle of the range of its
-    root path over the first ``n_frames`` frames is the origin."""
-    t = prep.translation[:n_frames]
-    shift = np.zeros(3)
-    shift[[0, 2]] = 0.5 * (t[:, [0, 2]].min(axis=0) + t[:, [0, 2]].max(axis=0))
-    return replace(prep, positions=prep.positions - shift, translation=prep.translation - shift)
-
-
-def simulated_detections(prep: Prepared, scenario: Scenario, seed: int = 0, max_frames: int | None = None):
-    """The detections a seed gives in a scenario, as every command simulates them.
-
-    The recording is cut to ``max_frames``, centred (:func:`centred`) and seen by
-    ``capture_rig(scenario.cameras, scenario.ring)`` through ``detector_noise(scenario)``
-    with the generator of the first child of ``numpy.random.SeedSequence(seed).spawn(2)``
-    (the filter draws from the second): the tracker, the triangulation baseline and
-    ``kinetrack simulate`` see the same detections for the same seed.
-
-    Returns
-    -------
-    prep : Prepared, centred
-    keypoints : Keypoints2D
-    rig : CameraRig
-    noise : DetectorNoise
-    """
-    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
-    if t < 2:
-        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
-    prep = centred(prep, t)
-    obs_seq, _ = np.random.SeedSequence(seed).spawn(2)
-    rig = capture_rig(scenario.cameras, scenario.ring)
-    noise = detector_noise(scenario)
-    keypoints = simulate(prep.positions[:t], rig, noise, np.random.default_rng(obs_seq))
-    return prep, keypoints, rig, noise
-
-
-def fit_root_model(prepared: Seq[Prepared]) -> ConstantVelocityRoot:
-    """Root noise fitted on training recordings (at their working rate), with the
-    tracker's heavy tail (:data:`tracker.root.TRACKING_TAIL`)."""
-    from tracker.root import TRACKING_TAIL
-
-    return ConstantVelocityRoot(tail_weight=TRACKING_TAIL).fit((p.rotation, p.translation) for p in prepared)
-
-
-def track_prepared(
-    prep: Prepared,
-    prior,
-    scenario: Scenario,
-    n_particles: int,
-    seed: int = 0,
-    oracle_root: bool = False,
-    root_model: ConstantVelocityRoot | None = None,
-    anneal_layers: int = 0,
-    max_frames: int | None = None,
-    rig: CameraRig | None = None,
-    keypoints=None,
-    rrd: str | Path | None = None,
-    log_particles: int = 100,
-    init_noise: float = 0.0,
-    progress: Callable[[int, int], None] | None = None,
-    proposal: str = "bootstrap",
-    moves: int = 0,
-    root_weight: float = 0.0,
-    smooth: str | None = None,
-) -> tuple[TrackResult, dict]:
-    """Track one prepared recording against simulated (or given) keypoints.
-
-    Without ``oracle_root`` the recording is the ground truth only: the detections are
-    simulated from it (or given), and the skeleton, the first pose and the root are
-    found from the detections and tracked (:func:`tracker.pipeline.track_detections`);
-    the recording scores the estimate.  With ``oracle_root`` (the prior-only ablation)
-    the true bone lengths, first pose and root of every frame are handed to the filter.
-
-    Returns
-    -------
-    result : TrackResult
-    summary : dict
-        ``mpjpe_mm``, ``mpjpe_root_aligned_mm``, ``ess_mean``, ``ess_min``, ``fps``,
-        ``n_resamples``, ``degenerate_frames``, ``log_evidence``, ``frames``,
-        ``oracle_root``, and with ``moves`` the mean ``move_acceptance``.
-    """
-    t = prep.positions.shape[0] if max_frames is None else min(max_frames, prep.positions.shape[0])
-    if t < 2:
-        raise ValueError(f"{prep.name}: a sequence to track needs at least 2 frames, got {t}")
-    _, pf_seq = np.random.SeedSequence(seed).spawn(2)
-    noise = detector_noise(scenario)
-    if keypoints is None:
-        prep, keypoints, rig, noise = simulated_detections(prep, scenario, seed, t)
-        likelihood = KeypointLikelihood.from_noise(rig, noise)
-    else:
-        if keypoints.n_cameras != len(rig):
-            raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
-        if keypoints.n_frames < t:
-            raise ValueError(f"keypoints have {keypoints.n_frames} frames, the recording {t}")
-        if keypoints.n_frames > t:
-            conf = getattr(keypoints, "confidence", None)
-            keypoints = type(keypoints)(keypoints.uv[:, :t], keypoints.visible[:, :t],
-                                        None if conf is None else conf[:, :t])
-        likelihood = KeypointLikelihood(rig, noise.sigma_px, max(scenario.outlier_rate, 0.01))
-    truth = prep.positions[:t]
-    if oracle_root:
-        res = _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal,
-                            moves, pf_seq, rrd, log_particles, init_noise, truth, progress)
-    else:
-        from tracker.pipeline import track_detections
-
-        out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
-                               root_model=root_model, n_particles=n_particles, seed=pf_seq, proposal=proposal,
-                               moves=moves, anneal_layers=anneal_layers, root_weight=root_weight, rrd=rrd,
-                               log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
-                               smooth=smooth)
-        res = out.result
-    return res, run_summary(res, truth, oracle_root, moves)
-
-
-def run_summary(res: TrackResult, truth: np.ndarray | None, oracle_root: bool, moves: int) -> dict:
-    """``frames``, ``oracle_root``, ``mpjpe_mm`` and ``mpjpe_root_aligned_mm`` (with a
-    truth), ``ess_mean``, ``ess_min``, ``fps``, ``n_resamples``, ``degenerate_frames``,
-    ``log_evidence``, and with ``moves`` the mean ``move_acceptance`` of a run."""
-    summary = {"frames": int(len(res.estimates)), "oracle_root": bool(oracle_root)}
-    if truth is not None:
-        summary["mpjpe_mm"] = mpjpe(res.estimates, truth)
-        summary["mpjpe_root_aligned_mm"] = mpjpe(res.estimates, truth, root_aligned=True)
-    summary.update({
-        "ess_mean": float(np.mean(res.ess)),
-        "ess_min": float(np.min(res.ess)),
-        "fps": res.fps,
-        "n_resamples": int(res.n_resamples),
-        "degenerate_frames": int(np.sum(res.degenerate)),
-        "log_evidence": float(np.sum(res.log_evidence)),
-    })
-    if moves:
-        summary["move_acceptance"] = float(np.nanmean(res.acceptance))
-    if res.smoothed is not None and truth is not None:
-        summary["smoothed_mpjpe_mm"] = mpjpe(res.smoothed, truth)
-        summary["smoothed_mpjpe_root_aligned_mm"] = mpjpe(res.smoothed, truth, root_aligned=True)
-    return summary
-
-
-def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, anneal_layers, proposal, moves,
-                  pf_seq, rrd, log_particles, init_noise, truth, progress) -> TrackResult:
-    """The prior-only ablation: true skeleton, first pose and root every frame."""
-    pf = ParticleFilter(prior, likelihood, BodyModel(prep.lengths), n_particles,
-                        anneal_layers=anneal_layers, proposal=proposal, moves=moves)
-    init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
-    from tracker.pipeline import rerun_log
-
-    with rerun_log(rrd, rig, keypoints, log_particles, prep.fps) as logger:
-        return pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
-                      root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)
 
 
 # -- the comparison grid ----------------------------------------------------------------
@@ -276,7 +59,7 @@ def _job(args) -> list[dict]:
 def run_key(purpose: str, kind: str, prep: Prepared, scenario: str, n_particles: int, seed: int,
             inflation: float | None) -> dict:
     """The settings that tell one run of a grid from another (its
-    :class:`tracker.runstore.RunStore` key); the settings every run shares are the
+    :class:`tracker.app.runstore.RunStore` key); the settings every run shares are the
     store's context."""
     return {"purpose": purpose, "prior": kind, "sequence": prep.name, "scenario": scenario,
             "particles": int(n_particles), "seed": int(seed),
@@ -315,13 +98,13 @@ def run_grid(
     each tracked run's smoothed row.  ``on_result(row, done, total)`` is called for every
     row as its run finishes (``done`` and ``total`` count runs; to save progress).
 
-    ``store`` (a :class:`tracker.runstore.RunStore`) makes the grid resumable: a run
+    ``store`` (a :class:`tracker.app.runstore.RunStore`) makes the grid resumable: a run
     whose key (:func:`run_key`, with ``purpose``) is in the store is not run again (its
     rows are reported through ``on_result`` first), and every run is saved there as it
     finishes.
 
     The runs are computed here (``jobs <= 1``), in ``jobs`` worker processes, or on the
-    Dask ``client`` (:mod:`tracker.schedulers`); a run lost with its worker is retried
+    Dask ``client`` (:mod:`tracker.app.schedulers`); a run lost with its worker is retried
     once, and one lost twice is appended to ``failed`` (its key and the reason) instead
     of stopping the grid.
 
@@ -370,7 +153,7 @@ def run_grid(
             todo.append(i)
         else:
             finished(i, saved, fresh=False)
-    from tracker.schedulers import run_tasks
+    from tracker.app.schedulers import run_tasks
 
     def lost(i: int, reason: str) -> None:
         if failed is None:
@@ -391,14 +174,14 @@ def run_baselines(
     first_seed: int = 0,
     sigma_acc: float | None = None,
 ) -> list[dict]:
-    """The triangulation baseline (:mod:`tracker.baseline`) on the detections every
+    """The triangulation baseline (:mod:`tracker.baseline.triangulation`) on the detections every
     prior of :func:`run_grid` sees for the same recordings, scenarios and seeds: rows like
     :func:`run_grid`'s, with ``prior`` the method's name and ``particles`` 0.  Scenarios
     of one camera have nothing to triangulate and give no rows.  ``sigma_acc`` (m/s^2) is
     the Kalman model's acceleration noise (default: the mocap value at the rate)."""
     import time
 
-    from tracker.baseline import BASELINE_METHODS, run_baseline
+    from tracker.baseline.triangulation import BASELINE_METHODS, run_baseline
 
     for m in methods:
         if m not in BASELINE_METHODS:
@@ -603,7 +386,7 @@ def write_outputs(rows: Seq[dict], out_dir: Path, config: dict, expected: dict |
     Non-finite figures are written as ``null`` (strict JSON).
     """
     from observations.atomic import atomic_path, atomic_write_text
-    from tracker.runstore import dumps_json
+    from tracker.app.runstore import dumps_json
 
     out_dir = Path(out_dir)
     rows = sorted(rows, key=_row_order)

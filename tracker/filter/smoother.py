@@ -12,7 +12,7 @@ with ``w_{T|T} = w_T`` and ``f`` the transition density of the filter's own mode
 motion prior's closed-form ``log_prob`` of the bone directions (the GFMM's conditional
 ``p(v | x)``, exactly what the recursion needs; for a second-order prior the particle's
 own previous directions enter as its past) times the root model's
-:meth:`tracker.root.ConstantVelocityRoot.log_transition`.  The smoothed estimate is the
+:meth:`tracker.filter.root.ConstantVelocityRoot.log_transition`.  The smoothed estimate is the
 ``w_{t|T}``-weighted mean of frame ``t``'s particles.  It costs ``N^2`` transition
 densities a frame.
 
@@ -34,8 +34,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import logsumexp
 
-from tracker.filter import ParticleHistory
-from tracker.root import ConstantVelocityRoot, RootState, rotvec_between
+from tracker.filter.particle import ParticleHistory
+from tracker.filter.root import ConstantVelocityRoot, RootState, rotvec_between
 
 __all__ = ["smooth_marginal", "transition_matrix"]
 

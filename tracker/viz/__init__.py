@@ -1,0 +1,1 @@
+"""Views of a track: the Rerun recording (:mod:`tracker.viz.rerun`)."""
