@@ -33,7 +33,7 @@ import numpy as np
 
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, decompose
 from tracker.baseline.triangulation import bone_gate, detection_threshold_px
-from tracker.filter.particle import InitialState
+from tracker.filter.records import InitialState
 
 __all__ = ["START_FRAMES", "first_velocity", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
            "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]

@@ -75,7 +75,7 @@ import numpy as np
 
 from observations.camera import NEAR_M
 from tracker.body import N_BONES, N_JOINTS, REST_DIRECTIONS, compose, decompose
-from tracker.filter.particle import InitialState
+from tracker.filter.records import InitialState
 from tracker.filter.initialise import START_FRAMES, Initialisation, _theil_sen
 from tracker.filter.root import ConstantVelocityRoot
 from tracker.filter.root_proposal import DetectionRootProposal

@@ -16,11 +16,11 @@ pairs, :func:`observations.triangulation.triangulate`); joints not triangulated,
 bones are more than 40 % off the track's skeleton, are taken from the estimate; the pose
 is decomposed into a root and bone directions (:func:`tracker.body.decompose`), and a
 share ``fraction`` of the particles (drawn at random) is replaced by it, with the cloud's
-mean velocities.  All weights are then made equal.  This is a restart, not an importance
-sampling step: at a re-seeded frame the weights do not stand for the model's posterior
-(the same holds of any filter restarted from data); the frame is marked ``reseeded`` in
-the output.  After a re-seed the count starts again, and no re-seed follows within
-``patience`` frames.
+mean velocities, at rest for a second-order prior (:func:`reseed`).  All weights are then
+made equal.  This is a restart, not an importance sampling step: at a re-seeded frame the
+weights do not stand for the model's posterior (the same holds of any filter restarted
+from data); the frame is marked ``reseeded`` in the output.  After a re-seed the count
+starts again, and no re-seed follows within ``patience`` frames.
 
 One camera gives no triangulation: :meth:`DetectionReseeder.pose` returns ``None`` and
 the track goes on unchanged (the lost frames stay marked ``lost``).
@@ -30,8 +30,45 @@ from __future__ import annotations
 import numpy as np
 
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, decompose, recentre_pelvis
+from tracker.filter.root import RootState
+from tracker.filter.state import ParticleState
 
-__all__ = ["DetectionReseeder"]
+__all__ = ["DetectionReseeder", "reseed"]
+
+
+def reseed(particles: ParticleState, pose, fraction: float, rng: np.random.Generator) -> ParticleState:
+    """A share ``fraction`` of the particles (drawn at random, at least one) replaced by
+    ``pose``.
+
+    Parameters
+    ----------
+    particles : ParticleState
+    pose : (rotation (3, 3), translation (3,), directions (B, 3))
+        The pose to re-seed from (:meth:`DetectionReseeder.pose`).
+    fraction : float
+        In (0, 1].
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ParticleState
+        New arrays: the replaced particles hold ``pose`` with the cloud's mean velocities
+        (``omega``, ``velocity``), their past is the pose itself (at rest for a
+        second-order prior), and their previous root is kept.
+    """
+    n = particles.n
+    m = max(1, int(round(fraction * n)))
+    idx = rng.choice(n, size=m, replace=False)
+    rot, trans, d = pose
+    r = particles.root
+    root = RootState(r.rotation.copy(), r.translation.copy(), r.omega.copy(), r.velocity.copy(), r.previous)
+    root.rotation[idx], root.translation[idx] = rot, trans
+    root.omega[idx], root.velocity[idx] = root.omega.mean(axis=0), root.velocity.mean(axis=0)
+    out = particles.copy().with_root(root)
+    out.directions[idx] = d
+    out.previous[idx] = d
+    out.before[idx] = d
+    return out
 
 
 class DetectionReseeder:

@@ -34,7 +34,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import logsumexp
 
-from tracker.filter.particle import ParticleHistory
+from tracker.filter.model import declared
+from tracker.filter.records import ParticleHistory
 from tracker.filter.root import ConstantVelocityRoot, RootState, rotvec_between
 
 __all__ = ["smooth_marginal", "transition_matrix"]
@@ -51,7 +52,7 @@ def transition_matrix(prior, root_model: ConstantVelocityRoot | None, hist: Part
     i = np.tile(np.arange(n), n)              # the earlier particle of each pair
     j = np.repeat(np.arange(n), n)            # the later one
     out = np.empty(n * n)
-    second = getattr(prior, "order", 1) == 2
+    second = declared(prior, "order") == 2
     for a in range(0, n * n, chunk):
         ii, jj = i[a:a + chunk], j[a:a + chunk]
         x, y = hist.directions[t, ii], hist.directions[t + 1, jj]

@@ -1,0 +1,329 @@
+"""Metropolis-Hastings rejuvenation of a particle cloud (resample-move).
+
+Resampling copies the few particles the likelihood keeps, so after it the cloud holds a
+handful of distinct poses.  :class:`ResampleMove` (Gilks and Berzuini, JRSS B 2001) moves
+every particle by Metropolis-Hastings sweeps that leave its target invariant,
+
+    p(z_t | x, r) p(x | x_{t-1}^i [, x_{t-2}^i]) p(r | r_{t-1}^i),
+
+the likelihood times the transition from the particle's own past, which the filter's
+weights already stand for: the weights stay as they are and the copies spread over the
+posterior.  This is where a prior acts beyond proposing: every move is accepted by
+likelihood *times prior density*.
+
+One sweep, outward from the torso:
+
+- with a tracked root (a root model, the particle's previous root known, no given root):
+  a random walk on the root's translation, then one on its per-frame rotation vector
+  (:meth:`ResampleMove.move_root`), and a swivel of the body frame about the spine with
+  the bones turned back (:meth:`ResampleMove.swivel`);
+- every bone with coordinates in turn (:func:`move_blocks`; a bone with the bones tied to
+  it): a random walk ``exp_x(s_b e)``, ``e`` standard normal on the bone's reduced
+  coordinates (symmetric: the sphere's exp map of an isotropic tangent Gaussian), accepted
+  with probability ``min(1, ratio)`` of likelihood times prior.  Only the keypoints below
+  the bone change, so only those are rescored, and a prior with the local form of
+  :mod:`priors.base` (a product over bones, or momentum on one) only evaluates the bone's
+  factors at the candidate (its factors at the current directions are kept from move to
+  move when no other move's bones enter them, :func:`own_factors`, else recomputed); any
+  other prior is evaluated whole, so the kernel is exact for every prior.
+
+The steps (one per bone move, radians; and the root moves' in units of the root model's
+noise: translation, rotation, swivel) are adapted after the frame towards the acceptance
+rate asked for, multiplied by ``exp(rate - target)``: the kernel is fixed within a frame
+and chosen from earlier frames only.
+
+The directions are the filter's own, made unit length by it: the filter runs the moves
+within :func:`priors.manifold.assume_valid`, so the prior does not re-validate them at
+every move.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from tracker.body import BONE_INDEX, JOINT_INDEX, SUBTREE_JOINTS
+from tracker.filter.model import Frame, PoseModel
+from tracker.filter.root import RootState, rotvec_between
+from tracker.filter.state import ParticleState
+
+__all__ = ["ResampleMove", "move_blocks", "own_factors", "SWIVEL_JOINTS", "SWIVEL_KEPT_BONES", "log_haar"]
+
+#: The joints a swivel of the body frame moves: the hips and the legs.
+SWIVEL_JOINTS = np.array([JOINT_INDEX[j] for j in ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")])
+
+#: The bones a swivel does not turn back: the hips and the spine, which the body frame fixes.
+SWIVEL_KEPT_BONES = [BONE_INDEX["lhip"], BONE_INDEX["rhip"], BONE_INDEX["spine"]]
+
+
+def move_blocks(model: PoseModel) -> list[tuple]:
+    """``(bones, coordinates, joints, sub-manifold)`` of every bone move: one bone with
+    coordinates (with the bones tied to it), its reduced coordinates, the joints it
+    displaces, and the product of its bones alone (whose coordinates are those)."""
+    from priors.factored import bone_groups
+
+    m = model.manifold
+    blocks = []
+    for bones in bone_groups(m):
+        js = np.unique(np.concatenate([SUBTREE_JOINTS[b] for b in bones]))
+        blocks.append((np.asarray(bones), m.coordinates_of(bones), js, m.sub_product(bones)))
+    return blocks
+
+
+def own_factors(model: PoseModel, blocks: list[tuple]) -> bool:
+    """Whether every move's prior factors read no bone another move changes, so that
+    each move's factors can be kept from move to move instead of recomputed (a prior
+    with the local form and ``factor_bones``)."""
+    span = model.factor_bones
+    if not (model.local and callable(span)):
+        return False
+    for i, (bones, *_) in enumerate(blocks):
+        others = [b for j, (b, *_) in enumerate(blocks) if j != i]
+        if others and np.intersect1d(np.asarray(span(bones), dtype=int), np.concatenate(others)).size:
+            return False
+    return True
+
+
+def log_haar(w: np.ndarray) -> np.ndarray:
+    """Log of the Haar density of SO(3) in rotation-vector coordinates, ``2 (1 - cos|w|) /
+    |w|^2`` (1 at the identity), ``(N,)``."""
+    a = np.linalg.norm(w, axis=-1)
+    return np.log(np.where(a > 1e-8, 2.0 * (1.0 - np.cos(a)) / np.maximum(a, 1e-8) ** 2, 1.0))
+
+
+class ResampleMove:
+    """Metropolis-Hastings sweeps over every particle's bones and root (module docstring).
+
+    Parameters
+    ----------
+    model : PoseModel
+        Its prior needs ``log_prob`` and a manifold, its likelihood ``per_keypoint``.
+    sweeps : int
+        Sweeps per frame.
+    acceptance : float
+        Acceptance rate the steps are adapted to.
+
+    Attributes
+    ----------
+    blocks : list of tuple or None
+        The bone moves of a sweep (:func:`move_blocks`), once :meth:`prepare` ran.
+    own : bool
+        Whether each move's prior factors are kept from move to move (:func:`own_factors`).
+    """
+
+    def __init__(self, model: PoseModel, sweeps: int, acceptance: float = 0.3) -> None:
+        self.model = model
+        self.sweeps = int(sweeps)
+        self.acceptance = float(acceptance)
+        self.blocks: list[tuple] | None = None
+        self.own = False
+
+    def prepare(self, blocks: list[tuple] | None = None, own: bool | None = None) -> None:
+        """Fix the bone moves (default :func:`move_blocks`) and whether their factors are
+        their own (default :func:`own_factors`)."""
+        self.blocks = move_blocks(self.model) if blocks is None else blocks
+        self.own = own_factors(self.model, self.blocks) if own is None else bool(own)
+
+    def move(self, particles: ParticleState, frame: Frame, rng: np.random.Generator, steps: np.ndarray,
+             root_step: np.ndarray | None = None, fixed_root: bool = False):
+        """Move every particle by :attr:`sweeps` sweeps (module docstring).
+
+        Parameters
+        ----------
+        particles : ParticleState
+        frame : Frame
+        rng : numpy.random.Generator
+        steps : ndarray, shape (M,)
+            The random-walk step of every bone move (radians); adapted in place.
+        root_step : ndarray, shape (3,), or None
+            The root moves' steps in units of the root model's noise (translation,
+            rotation, swivel); adapted in place.  Needed with a tracked root.
+        fixed_root : bool
+            The root is given: it is not moved.
+
+        Returns
+        -------
+        particles : ParticleState
+            The moved particles.
+        joints : ndarray, shape (N, 15, 3)
+            Their joints.
+        ll : ndarray, shape (N,)
+            Their whole-body log-likelihoods.
+        rate : ndarray, shape (M,)
+            The acceptance rate of every bone move.
+        """
+        model, n = self.model, particles.n
+        root = particles.root
+        joints = model.joints(particles)
+        terms = model.keypoint_terms(joints, frame)                       # (N, J)
+        local = model.local
+        parts = model.particle_parts(particles)
+        lp = model.combine(parts)
+        dirs = particles.directions.copy()
+        past = particles.previous, particles.before
+        accepted = np.zeros(len(self.blocks))
+        move_root = model.root_model is not None and root.previous is not None and not fixed_root
+        root_accepted = np.zeros(3)
+        own = [model.transition_parts(dirs, *past, b) for b, *_ in self.blocks] if self.own else None
+        for _ in range(self.sweeps):
+            if move_root:
+                for part in (0, 1):
+                    root, joints, terms, ok = self.move_root(root, joints, terms, frame, rng, part, root_step)
+                    root_accepted[part] += np.mean(ok)
+                swivelled, joints, terms, lp, parts, ok = self.swivel(
+                    ParticleState(root, dirs, *past), joints, terms, lp, parts, frame, rng, root_step)
+                root, dirs = swivelled.root, swivelled.directions
+                root_accepted[2] += np.mean(ok)
+                if own and ok.any():
+                    for i, (b, *_) in enumerate(self.blocks):
+                        own[i][ok] = model.transition_parts(dirs[ok], past[0][ok], past[1][ok], b)
+            for i, (bones, cols, js, sub) in enumerate(self.blocks):
+                cand = dirs.copy()
+                cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
+                cj = model.body.moved_joints(root.rotation, joints, dirs, cand, bones)
+                ct = model.keypoint_terms(cj, frame, select=js)
+                if local:
+                    new = model.transition_parts(cand, *past, bones)
+                    cparts = parts - (own[i] if own else model.transition_parts(dirs, *past, bones)) + new
+                else:
+                    cparts = model.transition_parts(cand, *past)
+                clp = model.combine(cparts)
+                log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
+                ok = np.log(rng.random(n)) < log_a
+                dirs[ok], joints[ok], lp[ok], parts[ok] = cand[ok], cj[ok], clp[ok], cparts[ok]
+                terms[np.ix_(ok, js)] = ct[ok]
+                if own:
+                    own[i][ok] = new[ok]
+                accepted[i] += np.mean(ok)
+        rate = accepted / self.sweeps
+        steps *= np.exp(rate - self.acceptance)
+        np.clip(steps, 1e-4, 0.5, out=steps)
+        if move_root:
+            root_step *= np.exp(root_accepted / self.sweeps - self.acceptance)
+            np.clip(root_step, 1e-2, 1e2, out=root_step)
+        return ParticleState(root, dirs, *past), joints, terms.sum(axis=1), rate
+
+    def move_root(self, root: RootState, joints: np.ndarray, terms: np.ndarray, frame: Frame,
+                  rng: np.random.Generator, part: int, root_step: np.ndarray):
+        """One Metropolis-Hastings move of every particle's root, the bone directions kept.
+
+        A random walk on one of the root model's own variables (``part`` 0: the
+        translation; 1: the per-frame rotation vector ``omega``, the rotation being
+        ``Exp(omega) R_{t-1}``; the velocity follows as ``t - t_{t-1}``), of
+        ``root_step[part]`` times the model's noise, accepted by the whole-body
+        likelihood times the root model's transition density
+        (:meth:`tracker.filter.root.ConstantVelocityRoot.log_transition`) from the particle's
+        own previous root: the target the weights stand for is left invariant.  The two
+        parts are moved in turn with steps adapted on their own (a translation and a
+        turn of the body are constrained by the keypoints very differently).  Every
+        keypoint depends on the root, so all are rescored.
+
+        Parameters
+        ----------
+        root : RootState
+            With ``previous``.
+        joints : ndarray, shape (N, 15, 3)
+        terms : ndarray, shape (N, 15)
+            The per-keypoint terms of ``joints`` (:meth:`PoseModel.keypoint_terms`).
+        frame : Frame
+        rng : numpy.random.Generator
+        part : {0, 1}
+        root_step : ndarray, shape (3,)
+
+        Returns
+        -------
+        root, joints, terms, ok
+            The moved root, its joints and terms, and the accepted mask ``(N,)``.
+        """
+        model = self.model
+        n = len(joints)
+        rm, prev = model.root_model, root.previous
+        s = root_step[part]
+        if part == 0:
+            dt, om = s * rm.sigma_translation_ * rng.standard_normal((n, 3)), root.omega
+        else:
+            dt, om = np.zeros((n, 3)), root.omega + s * rm.sigma_rotation_ * rng.standard_normal((n, 3))
+        rot = Rotation.from_rotvec(om).as_matrix() @ prev.rotation
+        cand = RootState(rot, root.translation + dt, om, root.velocity + dt, prev)
+        # joints move rigidly with the root: x' = R' R^T (x - t) + t'
+        rel = np.einsum("nij,nkj->nik", rot, root.rotation)
+        cj = np.einsum("nij,nkj->nki", rel, joints - root.translation[:, None]) + cand.translation[:, None]
+        ct = model.keypoint_terms(cj, frame)
+        log_a = (ct.sum(axis=1) - terms.sum(axis=1) + model.log_root_transition(prev, cand)
+                 - model.log_root_transition(prev, root))
+        ok = np.log(rng.random(n)) < np.nan_to_num(log_a, nan=-np.inf)
+        new = RootState(np.where(ok[:, None, None], cand.rotation, root.rotation),
+                        np.where(ok[:, None], cand.translation, root.translation),
+                        np.where(ok[:, None], cand.omega, root.omega),
+                        np.where(ok[:, None], cand.velocity, root.velocity), prev)
+        joints = np.where(ok[:, None, None], cj, joints)
+        terms = np.where(ok[:, None], ct, terms)
+        return new, joints, terms, ok
+
+    def swivel(self, particles: ParticleState, joints: np.ndarray, terms: np.ndarray, lp: np.ndarray,
+               parts: np.ndarray, frame: Frame, rng: np.random.Generator, root_step: np.ndarray):
+        """One Metropolis-Hastings move that turns every particle's body frame about its
+        spine and turns its bones back, so that only the hips swing.
+
+        The body frame is fixed by the hips and the neck; the hips are the loosest
+        keypoints, so the turn of the frame about the spine is the least certain part of
+        the root, and a frame turned by ``theta`` with every bone direction turned back by
+        ``-theta`` (all but :data:`SWIVEL_KEPT_BONES`, which the frame fixes) leaves every
+        joint in place but the hips and the legs hanging from them.  The plain root move
+        turns the whole body and is refused by the limbs' keypoints; this one moves along
+        the ridge of the likelihood, where the prior (the limbs' directions in the body
+        frame and their velocities) decides.  ``theta ~ N(0, s^2)``, ``s = root_step[2]
+        sigma_rotation`` of the root model.  The map is its own inverse at ``-theta`` and
+        preserves the measure of the bone directions (rotations of each sphere) and the
+        Haar measure of the rotation; in the rotation-vector coordinates ``omega`` of the
+        root model the Jacobian is ``h(omega) / h(omega')`` with the Haar density ``h``
+        (:func:`log_haar`), which enters the acceptance.
+
+        Parameters
+        ----------
+        particles : ParticleState
+            With the root's ``previous``.
+        joints : ndarray, shape (N, 15, 3)
+        terms : ndarray, shape (N, 15)
+        lp : ndarray, shape (N,)
+            The prior's log-density of the particles' directions.
+        parts : ndarray, shape (N, C)
+            Its factors (:meth:`PoseModel.particle_parts`).
+        frame : Frame
+        rng : numpy.random.Generator
+        root_step : ndarray, shape (3,)
+
+        Returns
+        -------
+        particles, joints, terms, lp, parts, ok
+            The moved particles, their joints, keypoint terms, prior log-density and
+            factors, and the accepted mask ``(N,)``.
+        """
+        model = self.model
+        root, dirs = particles.root, particles.directions
+        n = len(dirs)
+        rm, prev = model.root_model, root.previous
+        theta = root_step[2] * rm.sigma_rotation_ * rng.standard_normal(n)
+        c, s_ = np.cos(theta), np.sin(theta)
+        turn = np.zeros((n, 3, 3))
+        turn[:, 0, 0], turn[:, 0, 2], turn[:, 1, 1], turn[:, 2, 0], turn[:, 2, 2] = c, s_, 1.0, -s_, c
+        rot = np.einsum("nij,njk->nik", root.rotation, turn)               # R' = R Ry(theta)
+        om = rotvec_between(prev.rotation, rot)
+        cand = RootState(rot, root.translation, om, root.velocity, prev)
+        cdirs = np.einsum("nji,nbj->nbi", turn, dirs)                      # Ry(theta)^T d
+        cdirs[:, SWIVEL_KEPT_BONES] = dirs[:, SWIVEL_KEPT_BONES]
+        cj = model.body.joints(rot, root.translation, cdirs)
+        js = SWIVEL_JOINTS
+        ct = model.keypoint_terms(cj, frame, select=js)
+        cparts = model.transition_parts(cdirs, particles.previous, particles.before)
+        clp = model.combine(cparts)
+        log_a = (ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp + model.log_root_transition(prev, cand)
+                 - model.log_root_transition(prev, root) + log_haar(root.omega) - log_haar(om))
+        ok = np.log(rng.random(n)) < np.nan_to_num(log_a, nan=-np.inf)
+        new = RootState(np.where(ok[:, None, None], rot, root.rotation), root.translation,
+                        np.where(ok[:, None], om, root.omega), root.velocity, prev)
+        dirs = np.where(ok[:, None, None], cdirs, dirs)
+        joints = np.where(ok[:, None, None], cj, joints)
+        terms = terms.copy()
+        terms[np.ix_(ok, js)] = ct[ok]
+        return (ParticleState(new, dirs, particles.previous, particles.before), joints, terms,
+                np.where(ok, clp, lp), np.where(ok[:, None], cparts, parts), ok)
