@@ -40,14 +40,15 @@ from typing import Iterable, Iterator, Sequence
 
 import numpy as np
 
-from .coco import MAX_PIXELS, read_json_file
+from .coco import MAX_PIXELS
+from .rig_io import (MAX_TRANSLATION_M, CameraParameters, centre_distance, opencv_cameras, read_json_rig,
+                     rig_format, toml_cameras, write_rig)
 
 __all__ = ["Camera", "CameraRig", "MAX_DISTORTION", "MAX_TRANSLATION_M", "NEAR_M"]
 
 #: Points closer to the camera plane than this (metres, along the optical axis) have no image.
 NEAR_M = 1e-3
-#: Largest distance (metres) of a camera centre from the world origin, ``|t|``.
-MAX_TRANSLATION_M = 1e4
+# MAX_TRANSLATION_M, the largest |t| in metres, is observations.rig_io's: its readers apply it too.
 #: Largest absolute distortion coefficient.
 MAX_DISTORTION = 1e4
 #: Largest squared normalised radius a projection can meet (89.99994 degrees off axis).
@@ -55,12 +56,6 @@ _FOLD_RANGE = 1e12
 _ROTATION_TOL = 1e-6
 RIG_FORMAT = "kinetrack-camera-rig"
 RIG_VERSION = 1
-
-
-def read_json(path: Path, what: str):
-    """Parse a UTF-8 JSON file; ``FileNotFoundError`` or ``ValueError`` naming the file
-    (and the line of a syntax error): :func:`observations.coco.read_json_file`."""
-    return read_json_file(path, what)
 
 
 def _as_float_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
@@ -75,13 +70,6 @@ def _as_float_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: contains NaN or infinite values")
     return arr
-
-
-def _centre_distance(t: np.ndarray) -> float:
-    """``|t|``, the distance of the camera centre from the world origin (metres), without
-    overflowing: beyond :data:`MAX_TRANSLATION_M` the largest component stands for it."""
-    reach = float(np.abs(t).max())
-    return float(np.linalg.norm(t)) if reach <= MAX_TRANSLATION_M else reach
 
 
 def _fold_radius2(dist: np.ndarray) -> float:
@@ -264,7 +252,7 @@ class Camera:
                 f"{label}: R is not a rotation (max |R R^T - I| = {err:.3g}, det = {det:.6g})"
             )
         t = _as_float_array(t, (3,), f"{label}: t")
-        reach = _centre_distance(t)
+        reach = centre_distance(t)
         if reach > MAX_TRANSLATION_M:
             raise ValueError(
                 f"{label}: t: the camera is {reach:g} m from the world origin, beyond {MAX_TRANSLATION_M:g} m"
@@ -423,6 +411,30 @@ class Camera:
             return cls(fields["K"], fields["R"], fields["t"], fields.get("dist"), tuple(size), name)
         except ValueError as exc:
             raise ValueError(f"{where}: {exc}") from exc
+
+    @classmethod
+    def from_parameters(cls, parameters: CameraParameters) -> "Camera":
+        """The camera of a rig file's parameters (:mod:`observations.rig_io`); an error
+        names the file and the camera (``parameters.where``).
+
+        Parameters
+        ----------
+        parameters : CameraParameters
+
+        Returns
+        -------
+        Camera
+
+        Raises
+        ------
+        ValueError
+            Parameters no camera has (see the class).
+        """
+        p = parameters
+        try:
+            return cls(p.K, p.R, p.t, p.dist, p.size, p.name)
+        except ValueError as exc:
+            raise ValueError(f"{p.where}: {exc}") from exc
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, Camera):
@@ -672,6 +684,32 @@ class CameraRig:
         except ValueError as exc:
             raise ValueError(f"{where}: {exc}") from exc
 
+    @classmethod
+    def from_parameters(cls, cameras: Iterable[CameraParameters], where: str = "rig") -> "CameraRig":
+        """The rig of a rig file's cameras (:mod:`observations.rig_io`), each built as it
+        comes (:meth:`Camera.from_parameters`).
+
+        Parameters
+        ----------
+        cameras : iterable of CameraParameters
+        where : str
+            The file, the prefix of a message about the rig as a whole (duplicate names).
+
+        Returns
+        -------
+        CameraRig
+
+        Raises
+        ------
+        ValueError
+            Naming the file, and the camera and field where there is one.
+        """
+        built = [Camera.from_parameters(p) for p in cameras]
+        try:
+            return cls(built)
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from exc
+
     def save(self, path) -> Path:
         """Write the rig in the format of ``path``'s suffix, atomically; returns the path.
 
@@ -679,8 +717,6 @@ class CameraRig:
         ``.toml``: Anipose / Pose2Sim calibration; ``.yaml``, ``.yml``, ``.xml``: OpenCV
         FileStorage.  See :mod:`observations.rig_formats`.
         """
-        from .rig_formats import write_rig
-
         return write_rig(self, path)
 
     @classmethod
@@ -691,6 +727,9 @@ class CameraRig:
         scales the translations of TOML and OpenCV files; see
         :func:`observations.rig_formats.read_rig`.
         """
-        from .rig_formats import read_rig
-
-        return read_rig(path, translation_scale=translation_scale)
+        path = Path(path)
+        fmt = rig_format(path)
+        if fmt == "json":
+            return cls.from_dict(read_json_rig(path, translation_scale), where=str(path))
+        read = toml_cameras if fmt == "toml" else opencv_cameras
+        return cls.from_parameters(read(path, translation_scale=translation_scale), where=str(path))

@@ -13,12 +13,18 @@ value does not depend on a prior's choice of frame reference, and numbers from d
 priors are directly comparable (a prior that rescales velocities internally adds the
 Jacobian of that scaling).
 
-A *second-order* prior, ``p(x_{t+1} | x_t, x_{t-1})``, says so with the class attribute
-``order = 2`` and takes the poses of the frame before as a keyword,
-``sample(poses, rng, previous=...)`` and ``log_prob(poses, next_poses, previous=...)``
-(:class:`priors.momentum.MomentumPrior`); its ``fit`` takes pose triples.  The particle
-filter keeps every particle's previous directions for it.  First-order priors need no
-``order`` attribute.
+*Declared capabilities.*  Every kinetrack prior derives from :class:`BasePrior`, which
+declares what the tracker reads of a prior, so that no reader has to probe for it:
+
+* ``order``: 1 for a first-order prior; a *second-order* prior,
+  ``p(x_{t+1} | x_t, x_{t-1})``, has ``order = 2`` and takes the poses of the frame
+  before as a keyword, ``sample(poses, rng, previous=...)`` and ``log_prob(poses,
+  next_poses, previous=...)`` (:class:`priors.momentum.MomentumPrior`); its ``fit``
+  takes pose triples.  The particle filter keeps every particle's previous directions
+  for it;
+* ``factor_bones``: ``None``, or the method of the local form below that says which
+  bones the factors of some bones read;
+* ``manifold_``: the fitted prior's pose manifold, ``None`` before ``fit`` or ``load``.
 
 *Local evaluation.*  A prior whose density is a product of factors over groups of bones
 (diffusion, per-bone mixtures), or a mixture of a few such products (momentum on one),
@@ -34,19 +40,27 @@ may also offer
 bones))`` with ``P = log_prob_parts(x, y)``.  A sampler that changes one bone at a time
 (the particle filter's moves) then evaluates one factor instead of the body.  Such a
 prior may also say which bones those factors read, ``factor_bones(bones)`` (a set closed
-under the manifold's ties), so that a prior built on it computes only those.
+under the manifold's ties), so that a prior built on it computes only those; a prior that
+does not say leaves ``factor_bones`` ``None``.
 :func:`log_prob_parts` and :func:`combine_parts` give every prior that form, a prior
 without it being one factor over all bones.
+
+*Records.*  A prior's fitted state is a record, ``to_record() -> (metadata, arrays)``,
+and its class rebuilds it, ``from_record(metadata, arrays, bones=None)``; the class is
+registered under the record's ``kind`` (:func:`priors.registry.register`), and
+:mod:`priors.persist` writes and reads records as model files.
 """
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from pathlib import Path
+from typing import Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 from priors.manifold import BoneSpheres, reference_from_data, tangent_basis
+from priors.persist import read_prior, save_arrays
 
-__all__ = ["MotionPrior", "check_pairs", "checked_inflation", "check_frame_rate", "fitted_frame_rate", "checked_groups", "default_manifold",
+__all__ = ["MotionPrior", "BasePrior", "check_pairs", "checked_inflation", "check_frame_rate", "fitted_frame_rate", "checked_groups", "default_manifold",
            "resolve_manifold",
            "manifold_state", "manifold_from_state", "log_prob_parts", "combine_parts", "has_parts",
            "ProductOfFactors", "HeavyTail"]
@@ -54,7 +68,11 @@ __all__ = ["MotionPrior", "check_pairs", "checked_inflation", "check_frame_rate"
 
 @runtime_checkable
 class MotionPrior(Protocol):
-    """What the tracker needs of a prior over the next pose."""
+    """What the tracker needs of a prior over the next pose.
+
+    kinetrack's priors derive from :class:`BasePrior`, which also declares ``order``,
+    ``factor_bones`` and ``manifold_`` (module docstring).
+    """
 
     def fit(self, poses: np.ndarray, next_poses: np.ndarray) -> "MotionPrior":
         """Learn from consecutive pose pairs ``(M, B, 3)``, ``(M, B, 3)``."""
@@ -64,6 +82,86 @@ class MotionPrior(Protocol):
 
     def log_prob(self, poses: np.ndarray, next_poses: np.ndarray) -> np.ndarray:
         """``log p(v | x)`` of ``v = log_x(next)`` in reduced tangent coordinates, ``(N,)``."""
+
+
+class BasePrior:
+    """The base every kinetrack prior shares: its declared capabilities, and its model
+    files through records (module docstring).
+
+    A subclass implements ``fit``, ``sample`` and ``log_prob`` (:class:`MotionPrior`),
+    :meth:`to_record` and :meth:`from_record`, and is registered under its record's kind
+    (:func:`priors.registry.register`).  It overrides a capability it has.
+
+    Attributes
+    ----------
+    order : int
+        1: ``p(x_{t+1} | x_t)``; 2: ``p(x_{t+1} | x_t, x_{t-1})``, whose ``fit`` takes
+        pose triples and whose ``sample`` and ``log_prob`` take ``previous=``.
+    factor_bones : callable or None
+        ``None``, or ``factor_bones(bones) -> ndarray of int``: the bones the factors of
+        ``bones`` read, for a prior with the local form (``log_prob_parts`` and
+        ``combine_parts``).  The priors that are products over groups of bones define it
+        as a method.
+    manifold_ : BoneSpheres or None
+        The pose manifold of the fitted prior; ``None`` before ``fit`` or ``load``.
+    provenance_ : dict or None
+        What a loaded prior was fitted on (its file's provenance record); ``None`` for a
+        prior fitted in memory or a file without one.
+    record_kind : str or None
+        The ``kind`` of its records, set by :func:`priors.registry.register`.
+    """
+
+    order: ClassVar[int] = 1
+    factor_bones: Callable[[Sequence[int]], np.ndarray] | None = None
+    manifold_: BoneSpheres | None = None
+    provenance_: dict | None = None
+    record_kind: ClassVar[str | None] = None
+
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The fitted state: JSON-ready metadata (``kind``, ``format_version``, ``bones``
+        and the prior's own fields) and the arrays.
+
+        Returns
+        -------
+        metadata : dict
+        arrays : dict of str to ndarray
+        """
+        raise NotImplementedError(f"{type(self).__name__} has no record")
+
+    @classmethod
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "BasePrior":
+        """The prior of a record made by :meth:`to_record`.
+
+        Parameters
+        ----------
+        metadata : dict
+        arrays : dict of str to ndarray
+        bones : sequence of str, optional
+            The skeleton's bone names, checked when given.
+
+        Returns
+        -------
+        BasePrior
+
+        Raises
+        ------
+        ValueError
+            A record of another kind, format version or skeleton, or a corrupt one.
+        """
+        raise NotImplementedError(f"{cls.__name__} has no record")
+
+    def save(self, path: str | Path) -> Path:
+        """Write the fitted prior's record to ``path`` (``.npz`` with a JSON metadata
+        record), atomically (:func:`priors.persist.save_arrays`); returns the path."""
+        meta, arrays = self.to_record()
+        return save_arrays(path, meta, arrays)
+
+    @classmethod
+    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "BasePrior":
+        """Read a prior written by :meth:`save`; refuses another kind, version or
+        skeleton, naming the file (:func:`priors.persist.read_prior`)."""
+        return read_prior(path, bones, cls)
 
 
 def fitted_frame_rate(prior) -> float | None:

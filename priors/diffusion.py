@@ -14,14 +14,15 @@ covers.  ``log_prob`` is the density of ``v`` in the reduced tangent coordinates
 """
 from __future__ import annotations
 
-import numpy as np
-
-from pathlib import Path
 from typing import Sequence
 
-from priors.base import (ProductOfFactors, check_pairs, checked_inflation, manifold_from_state, manifold_state,
-                         resolve_manifold)
+import numpy as np
+
+from priors.base import (BasePrior, ProductOfFactors, check_pairs, checked_inflation, manifold_from_state,
+                         manifold_state, resolve_manifold)
 from priors.manifold import BoneSpheres
+from priors.persist import check_record
+from priors.registry import register
 
 __all__ = ["GaussianDiffusion", "LocalDiffusion"]
 
@@ -29,7 +30,7 @@ _LOG_2PI = np.log(2.0 * np.pi)
 FORMAT_VERSION = 1
 
 
-class _Diffusion(ProductOfFactors):
+class _Diffusion(ProductOfFactors, BasePrior):
     """Zero-mean Gaussian velocity with one sigma per group of coordinates."""
 
     per_bone = False
@@ -102,37 +103,37 @@ class _Diffusion(ProductOfFactors):
         """Mean log-likelihood per frame."""
         return float(np.mean(self.log_prob(poses, next_poses)))
 
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted prior to ``path`` (``.npz`` with a JSON metadata record)."""
-        from priors.persist import save_arrays
-
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The fitted sigmas and manifold, as ``(metadata, arrays)``
+        (:meth:`priors.base.BasePrior.to_record`)."""
         self._check_fitted()
-        meta = {"kind": self.kind, "format_version": FORMAT_VERSION,
+        meta = {"kind": self.record_kind, "format_version": FORMAT_VERSION,
                 "bones": list(self.manifold_.names), "n_train": int(self.n_samples_),
                 "inflation": checked_inflation(self.inflation)}
-        return save_arrays(path, meta, {"sigma": self.sigma_, **manifold_state(self.manifold_)})
+        return meta, {"sigma": self.sigma_, **manifold_state(self.manifold_)}
 
     @classmethod
-    def load(cls, path: str | Path, bones: Sequence[str] | None = None):
-        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
-        from priors.persist import load_arrays
-
-        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
-        prior = cls(inflation=meta.get("inflation", 1.0))
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "_Diffusion":
+        """The prior of a :meth:`to_record` record; refuses another kind, version or
+        skeleton (:meth:`priors.base.BasePrior.from_record`)."""
+        check_record(metadata, cls.record_kind, FORMAT_VERSION, bones)
+        prior = cls(inflation=metadata.get("inflation", 1.0))
         try:
-            prior.manifold_ = manifold_from_state(arrays, meta["bones"])
+            prior.manifold_ = manifold_from_state(arrays, metadata["bones"])
             sigma = np.asarray(arrays["sigma"], float)
         except KeyError as exc:
-            raise ValueError(f"{path}: corrupt {cls.kind} model (missing {exc})") from exc
+            raise ValueError(f"corrupt {cls.record_kind} model (missing {exc})") from exc
         if sigma.shape != (prior.manifold_.dim,) or not np.all(sigma > 0):
-            raise ValueError(f"{path}: corrupt {cls.kind} model (bad sigma)")
+            raise ValueError(f"corrupt {cls.record_kind} model (bad sigma)")
         prior.sigma_ = sigma
         g = prior._groups(prior.manifold_)
         prior.group_sigma_ = np.bincount(g, weights=sigma) / np.bincount(g)
-        prior.n_samples_ = meta.get("n_train", 0)
+        prior.n_samples_ = metadata.get("n_train", 0)
         return prior
 
 
+@register("diffusion")
 class GaussianDiffusion(_Diffusion):
     """Random walk with one sigma for all bones (radians per frame).
 
@@ -159,6 +160,7 @@ class GaussianDiffusion(_Diffusion):
     per_bone = False
 
 
+@register("local")
 class LocalDiffusion(_Diffusion):
     """Random walk with one sigma per bone (radians per frame).
 

@@ -24,16 +24,17 @@ from __future__ import annotations
 
 import time
 import warnings
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
+from priors.base import (BasePrior, HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
                          manifold_from_state, manifold_state, resolve_manifold)
 from priors.gfmm import ConvergenceWarning
 from priors.kinematic import GFMMPrior
 from priors.manifold import BoneSpheres
+from priors.persist import check_record
+from priors.registry import register
 
 __all__ = ["FactoredGFMM", "bone_groups"]
 
@@ -50,7 +51,8 @@ def bone_groups(m: BoneSpheres) -> list[list[int]]:
     return groups
 
 
-class FactoredGFMM(HeavyTail, ProductOfFactors):
+@register("factored")
+class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
     """Independent GFMM priors over groups of bones, multiplied.
 
     Parameters
@@ -192,10 +194,10 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         return float(np.mean(self.log_prob(poses, next_poses)))
 
-    def save(self, path: str | Path) -> Path:
-        """Write every group's mixture to one ``.npz`` with a JSON metadata record."""
-        from priors.persist import save_arrays
-
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """Every group's mixture, as ``(metadata, arrays)``: the groups' metadata in
+        ``parts``, their arrays as ``g<i>_weights``, ``g<i>_means``, ``g<i>_covariances``
+        (:meth:`priors.base.BasePrior.to_record`)."""
         self._check_fitted()
         self._widths()
         arrays = dict(manifold_state(self.manifold_))
@@ -205,31 +207,32 @@ class FactoredGFMM(HeavyTail, ProductOfFactors):
             for name, a in (("weights", prior.weights_), ("means", prior.means_),
                             ("covariances", prior.covariances_)):
                 arrays[f"g{i}_{name}"] = a
-        meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+        meta = {"kind": self.record_kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
                 "fps": self.fps, "parts": parts, "inflation": checked_inflation(self.inflation),
                 "tail_weight": float(self.tail_weight), "tail_inflation": float(self.tail_inflation)}
-        return save_arrays(path, meta, arrays)
+        return meta, arrays
 
     @classmethod
-    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "FactoredGFMM":
-        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
-        from priors.persist import load_arrays
-
-        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
-        prior = cls(groups=[p["group"] for p in meta["parts"]], fps=meta.get("fps"),
-                    inflation=meta.get("inflation", 1.0), tail_weight=meta.get("tail_weight", 0.0),
-                    tail_inflation=meta.get("tail_inflation", 16.0))
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "FactoredGFMM":
+        """The prior of a :meth:`to_record` record; refuses another kind, version or
+        skeleton (:meth:`priors.base.BasePrior.from_record`)."""
+        check_record(metadata, cls.record_kind, FORMAT_VERSION, bones)
         try:
-            m = manifold_from_state(arrays, meta["bones"])
+            prior = cls(groups=[p["group"] for p in metadata["parts"]], fps=metadata.get("fps"),
+                        inflation=metadata.get("inflation", 1.0), tail_weight=metadata.get("tail_weight", 0.0),
+                        tail_inflation=metadata.get("tail_inflation", 16.0))
+            m = manifold_from_state(arrays, metadata["bones"])
             prior.parts_ = []
-            for i, p in enumerate(meta["parts"]):
-                part = GFMMPrior(velocity_scale=p["velocity_scale"], covariance=p["covariance"], fps=p.get("fps"))
+            for i, p in enumerate(metadata["parts"]):
+                part = GFMMPrior(velocity_scale=p["velocity_scale"], covariance=p["covariance"], fps=p.get("fps"),
+                                 inflation=p.get("inflation", 1.0))
                 part.manifold_ = m.subset(p["group"])
                 part.n_train_ = p.get("n_train", 0)
                 part._set_components(arrays[f"g{i}_weights"], arrays[f"g{i}_means"], arrays[f"g{i}_covariances"])
                 prior.parts_.append((list(p["group"]), part))
-        except (KeyError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
-            raise ValueError(f"{path}: corrupt factored GFMM model ({exc})") from exc
+            prior.n_train_ = prior.parts_[0][1].n_train_
+        except (KeyError, IndexError, TypeError, ValueError, np.linalg.LinAlgError) as exc:
+            raise ValueError(f"corrupt factored GFMM model ({exc})") from exc
         prior.manifold_ = m
-        prior.n_train_ = prior.parts_[0][1].n_train_
         return prior

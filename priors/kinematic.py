@@ -30,15 +30,17 @@ convention of :mod:`priors.base`: ``log p(v | x) = log p(u | x) + D log s``.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
-from priors.base import check_pairs, checked_inflation, manifold_from_state, manifold_state, resolve_manifold
+from priors.base import (BasePrior, check_pairs, checked_inflation, manifold_from_state, manifold_state,
+                         resolve_manifold)
 from priors.conditional import ConditionalGaussians
 from priors.pruned import BoneBlockConditional, PoseMarginal, is_bone_block
 from priors.manifold import BoneSpheres, Euclidean, ProductManifold
+from priors.persist import check_record
+from priors.registry import register
 
 __all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
 
@@ -163,7 +165,8 @@ class ConditionalMixture:
         return self.log_prob_velocities(_scaled_log(m, self.pose[None], nxt, 1.0))
 
 
-class GFMMPrior:
+@register("gfmm")
+class GFMMPrior(BasePrior):
     """Kinematic prior: a geodesic mixture on pose x velocity, conditioned on the pose.
 
     Parameters
@@ -448,8 +451,10 @@ class GFMMPrior:
 
     # -- persistence --------------------------------------------------------------
     def _metadata(self) -> dict:
+        """The metadata of :meth:`to_record` (also each group's in
+        :class:`priors.factored.FactoredGFMM`)."""
         return {
-            "kind": "gfmm",
+            "kind": self.record_kind,
             "format_version": FORMAT_VERSION,
             "bones": list(self.manifold_.names),
             "fps": self.fps,
@@ -461,33 +466,34 @@ class GFMMPrior:
             "n_train": int(getattr(self, "n_train_", 0)),
         }
 
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted prior to ``path`` (``.npz``) with a JSON metadata record."""
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The fitted mixture and manifold, as ``(metadata, arrays)``
+        (:meth:`priors.base.BasePrior.to_record`)."""
         self._check_fitted()
-        from priors.persist import save_arrays
-
-        return save_arrays(path, self._metadata(), {
+        return self._metadata(), {
             "weights": self.weights_, "means": self.means_, "covariances": self.covariances_,
             **manifold_state(self.manifold_),
-        })
+        }
 
     @classmethod
-    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "GFMMPrior":
-        """Read a prior written by :meth:`save`.
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "GFMMPrior":
+        """The prior of a :meth:`to_record` record.
 
-        Raises ``ValueError`` for a file of another format version, another kind of
-        prior, or (when ``bones`` is given) another skeleton.
+        Raises ``ValueError`` for a record of another format version, another kind of
+        prior, or (when ``bones`` is given) another skeleton, and for a corrupt one.
         """
-        from priors.persist import load_arrays
-
-        meta, arrays = load_arrays(path, "gfmm", FORMAT_VERSION, bones)
-        groups = meta.get("groups", "bone")
-        prior = cls(velocity_scale=meta["velocity_scale"], covariance=meta["covariance"],
-                    groups=groups, fps=meta.get("fps"), inflation=meta.get("inflation", 1.0))
-        prior.manifold_ = manifold_from_state(arrays, meta["bones"])
-        prior.n_train_ = meta.get("n_train", 0)
+        check_record(metadata, cls.record_kind, FORMAT_VERSION, bones)
+        try:
+            prior = cls(velocity_scale=metadata["velocity_scale"], covariance=metadata["covariance"],
+                        groups=metadata.get("groups", "bone"), fps=metadata.get("fps"),
+                        inflation=metadata.get("inflation", 1.0))
+            prior.manifold_ = manifold_from_state(arrays, metadata["bones"])
+        except KeyError as exc:
+            raise ValueError(f"corrupt GFMM model (missing {exc})") from exc
+        prior.n_train_ = metadata.get("n_train", 0)
         try:
             prior._set_components(arrays["weights"], arrays["means"], arrays["covariances"])
         except (KeyError, IndexError, ValueError, np.linalg.LinAlgError) as exc:
-            raise ValueError(f"{path}: corrupt GFMM model ({exc})") from exc
+            raise ValueError(f"corrupt GFMM model ({exc})") from exc
         return prior

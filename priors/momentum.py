@@ -41,13 +41,14 @@ the mean step ``A tau`` is not scaled.
 from __future__ import annotations
 
 import copy
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from priors.base import (check_pairs, checked_inflation, log_prob_parts, manifold_from_state, manifold_state,
-                         resolve_manifold)
+from priors.base import (BasePrior, check_pairs, checked_inflation, log_prob_parts, manifold_from_state,
+                         manifold_state, resolve_manifold)
+from priors.persist import check_record, pack, unpack
+from priors.registry import register
 
 __all__ = ["MomentumPrior", "fit_damping", "fit_mixing_weight"]
 
@@ -84,7 +85,8 @@ FORMAT_VERSION = 1
 _COMPONENTS = ("residual", "first")
 
 
-class MomentumPrior:
+@register("momentum")
+class MomentumPrior(BasePrior):
     """Damped constant velocity with a first-order fallback (module docstring).
 
     Parameters
@@ -273,14 +275,13 @@ class MomentumPrior:
         return np.logaddexp(lm + np.log1p(-e), lf + np.log(e))
 
     # -- persistence --------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted prior to one ``.npz``: the damping, the fallback weight, and
-        both fitted components, each as its own ``save`` records it (so the base must be
-        a prior that can be saved)."""
-        from priors.persist import pack, save_arrays
-
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The damping, the fallback weight and both fitted components, as ``(metadata,
+        arrays)``: each component's record (:func:`priors.persist.pack`, so the base must
+        be a prior that can be saved) is the metadata's ``residual`` or ``first`` entry,
+        and its arrays are prefixed ``residual.`` or ``first.``."""
         self._check_fitted()
-        meta = {"kind": "momentum", "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+        meta = {"kind": self.record_kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
                 "base_kind": getattr(self.first_, "kind", type(self.first_).__name__),
                 "reset": float(self.reset_), "inflation": checked_inflation(self.inflation),
                 "n_train": int(getattr(self, "n_samples_", 0))}
@@ -289,29 +290,30 @@ class MomentumPrior:
             part_meta, part_arrays = pack(getattr(self, name + "_"))
             meta[name] = part_meta
             arrays.update({f"{name}.{k}": v for k, v in part_arrays.items()})
-        return save_arrays(path, meta, arrays)
+        return meta, arrays
 
     @classmethod
-    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "MomentumPrior":
-        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
-        from priors.persist import load_arrays, unpack
-
-        meta, arrays = load_arrays(path, "momentum", FORMAT_VERSION, bones)
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "MomentumPrior":
+        """The prior of a :meth:`to_record` record, each component built by the class of
+        its own record's kind (:func:`priors.persist.unpack`); refuses another kind,
+        version or skeleton (:meth:`priors.base.BasePrior.from_record`)."""
+        check_record(metadata, cls.record_kind, FORMAT_VERSION, bones)
         try:
-            parts = {name: unpack(meta[name], {k[len(name) + 1:]: v for k, v in arrays.items()
-                                               if k.startswith(name + ".")}, meta["bones"])
+            parts = {name: unpack(metadata[name], {k[len(name) + 1:]: v for k, v in arrays.items()
+                                                   if k.startswith(name + ".")}, metadata["bones"])
                      for name in _COMPONENTS}
-            m = manifold_from_state(arrays, meta["bones"])
+            m = manifold_from_state(arrays, metadata["bones"])
             damping = np.asarray(arrays["damping"], float)
-            reset = float(meta["reset"])
+            reset = float(metadata["reset"])
         except (KeyError, TypeError) as exc:
-            raise ValueError(f"{path}: corrupt momentum model (missing {exc})") from exc
+            raise ValueError(f"corrupt momentum model (missing {exc})") from exc
         except ValueError as exc:
-            raise ValueError(f"{path}: corrupt momentum model ({exc})") from exc
+            raise ValueError(f"corrupt momentum model ({exc})") from exc
         if damping.shape != (m.dim,) or not np.all((damping >= 0) & (damping <= 1)) or not 0 <= reset <= 1:
-            raise ValueError(f"{path}: corrupt momentum model (bad damping or fallback weight)")
-        prior = cls(parts["first"], reset=reset, inflation=meta.get("inflation", 1.0))
+            raise ValueError("corrupt momentum model (bad damping or fallback weight)")
+        prior = cls(parts["first"], reset=reset, inflation=metadata.get("inflation", 1.0))
         prior.manifold_, prior.damping_, prior.reset_ = m, damping, reset
         prior.residual_, prior.first_ = parts["residual"], parts["first"]
-        prior.n_samples_ = meta.get("n_train", 0)
+        prior.n_samples_ = metadata.get("n_train", 0)
         return prior

@@ -1,5 +1,13 @@
 """Saving and loading fitted priors: ``.npz`` arrays plus one JSON metadata record.
 
+Every prior gives its fitted state as a *record*, ``(metadata, arrays)``
+(``to_record``), and is rebuilt from one by its class (``from_record``,
+:class:`priors.base.BasePrior`).  This module holds the file format of a record: an
+atomic write of the arrays with the metadata as one JSON string, the reading, and the
+checks every file passes (no NaN or infinite numbers, mixture weights that are a
+distribution, a positive frame rate).  :func:`load_prior` finds the class of the
+file's ``kind`` through :mod:`priors.registry`; no prior module is imported here.
+
 Files are read with ``allow_pickle=False``; the metadata names the kind of prior, the
 format version and the skeleton's bone names, so a file of another version, another kind
 or another skeleton is refused with a message instead of being misread.
@@ -8,11 +16,14 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-__all__ = ["save_arrays", "load_arrays", "load_prior", "save_prior", "pack", "unpack"]
+from priors.registry import prior_class
+
+__all__ = ["save_arrays", "read_metadata", "load_arrays", "check_record", "load_prior", "save_prior", "pack",
+           "unpack", "read_prior"]
 
 
 def save_arrays(path: str | Path, metadata: dict, arrays: dict[str, np.ndarray]) -> Path:
@@ -71,64 +82,154 @@ def _check_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
                                  f"sum to 1 (sum {np.round(np.ravel(total)[:3], 6).tolist()})")
 
 
-def load_arrays(path, kind: str, version: int, bones: Sequence[str] | None = None):
-    """Read a file of the given ``kind`` and ``version``; check the skeleton if ``bones``."""
-    meta, arrays = read_metadata(path)
-    if meta["kind"] != kind:
-        raise ValueError(f"{path}: holds a '{meta['kind']}' prior, not '{kind}'")
-    if meta["format_version"] != version:
-        raise ValueError(f"{path}: model format version {meta['format_version']}, this kinetrack "
+def check_record(metadata: dict, kind: str, version: int, bones: Sequence[str] | None = None) -> None:
+    """Refuse a record of another kind, format version or skeleton.
+
+    Parameters
+    ----------
+    metadata : dict
+        The record's metadata.
+    kind, version : str, int
+        What the reader reads.
+    bones : sequence of str, optional
+        The skeleton's bone names, checked when given.
+
+    Raises
+    ------
+    ValueError
+        Saying which differs; a file's reader prefixes its path.
+    """
+    if metadata.get("kind") != kind:
+        raise ValueError(f"holds a '{metadata.get('kind')}' prior, not '{kind}'")
+    if metadata.get("format_version") != version:
+        raise ValueError(f"model format version {metadata.get('format_version')}, this kinetrack "
                          f"reads version {version}; refit the model")
-    if bones is not None and list(meta.get("bones", [])) != list(bones):
-        raise ValueError(f"{path}: model is for the skeleton {meta.get('bones')}, not {list(bones)}")
+    if bones is not None and list(metadata.get("bones", [])) != list(bones):
+        raise ValueError(f"model is for the skeleton {metadata.get('bones')}, not {list(bones)}")
+
+
+def load_arrays(path: str | Path, kind: str, version: int,
+                bones: Sequence[str] | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read a file of the given ``kind`` and ``version``; check the skeleton if ``bones``
+    (:func:`check_record`, the message prefixed with the path)."""
+    meta, arrays = read_metadata(path)
+    try:
+        check_record(meta, kind, version, bones)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
     return meta, arrays
 
 
-def save_prior(prior, path: str | Path, provenance: dict | None = None) -> Path:
-    """Save any fitted kinetrack prior (each implements ``save``), atomically.
+def pack(prior: Any) -> tuple[dict, dict[str, np.ndarray]]:
+    """A fitted prior's record: what its file holds.
 
-    ``provenance`` (what it was fitted on and how: subjects, frame rate, settings, the
-    kinetrack version) is stored in the metadata record and comes back as the loaded
-    prior's ``provenance_``.
+    Parameters
+    ----------
+    prior : object
+        A fitted prior with ``to_record``.
+
+    Returns
+    -------
+    metadata : dict
+    arrays : dict of str to ndarray
+
+    Raises
+    ------
+    ValueError
+        The prior cannot be saved: it has no ``to_record``, or its ``save`` is not
+        callable (a class sets ``save = None`` to say so).
     """
-    if provenance is None:
-        return prior.save(path)
-    meta, arrays = pack(prior)
-    return save_arrays(path, {**meta, "provenance": provenance}, arrays)
-
-
-def pack(prior) -> tuple[dict, dict[str, np.ndarray]]:
-    """A fitted prior's record as ``(metadata, arrays)``, what its ``save`` writes, for a
-    prior that holds others (:class:`priors.momentum.MomentumPrior`)."""
-    import tempfile
-
-    if not callable(getattr(prior, "save", None)):
+    opted_out = hasattr(prior, "save") and not callable(prior.save)
+    if opted_out or not callable(getattr(prior, "to_record", None)):
         raise ValueError(f"a {type(prior).__name__} prior cannot be saved")
-    with tempfile.TemporaryDirectory() as tmp:
-        return read_metadata(prior.save(Path(tmp) / "part.npz"))
+    return prior.to_record()
 
 
-def unpack(metadata: dict, arrays: dict[str, np.ndarray], bones: Sequence[str] | None = None):
-    """The prior of a record made by :func:`pack` (checked as :func:`load_prior` checks a file)."""
-    import tempfile
+def unpack(metadata: dict, arrays: dict[str, np.ndarray], bones: Sequence[str] | None = None) -> Any:
+    """The prior of a record made by :func:`pack`.
 
-    with tempfile.TemporaryDirectory() as tmp:
-        return load_prior(save_arrays(Path(tmp) / "part.npz", metadata, arrays), bones)
+    Parameters
+    ----------
+    metadata : dict
+    arrays : dict of str to ndarray
+    bones : sequence of str, optional
+        The skeleton's bone names, checked when given.
+
+    Returns
+    -------
+    object
+        The prior, built by the class of the record's ``kind``
+        (:func:`priors.registry.prior_class`).
+
+    Raises
+    ------
+    ValueError
+        An unknown kind, another format version or skeleton, a corrupt record.
+    """
+    if not isinstance(metadata, dict):
+        raise ValueError(f"a record's metadata must be an object, got {type(metadata).__name__}")
+    return prior_class(metadata.get("kind")).from_record(metadata, arrays, bones)
 
 
-def load_prior(path: str | Path, bones: Sequence[str] | None = None):
-    """Load a prior of whatever kind the file holds."""
-    from priors.diffusion import GaussianDiffusion, LocalDiffusion
-    from priors.factored import FactoredGFMM
-    from priors.kinematic import GFMMPrior
-    from priors.momentum import MomentumPrior
-    from priors.tangent_gmm import TangentGMMPrior
+def save_prior(prior: Any, path: str | Path, provenance: dict | None = None) -> Path:
+    """Save any fitted kinetrack prior, atomically.
 
-    meta, _ = read_metadata(path)
-    classes = {"gfmm": GFMMPrior, "diffusion": GaussianDiffusion, "local": LocalDiffusion,
-               "factored": FactoredGFMM, "momentum": MomentumPrior, "sklearn": TangentGMMPrior}
-    if meta["kind"] not in classes:
-        raise ValueError(f"{path}: unknown prior kind '{meta['kind']}'")
-    prior = classes[meta["kind"]].load(path, bones=bones)
+    Parameters
+    ----------
+    prior : object
+        A fitted prior (:func:`pack`).
+    path : str or Path
+        The ``.npz`` file to write.
+    provenance : dict, optional
+        What it was fitted on and how (subjects, frame rate, settings, the kinetrack
+        version): stored in the metadata record, and the loaded prior's ``provenance_``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    meta, arrays = pack(prior)
+    if provenance is not None:
+        meta = {**meta, "provenance": provenance}
+    return save_arrays(path, meta, arrays)
+
+
+def read_prior(path: str | Path, bones: Sequence[str] | None = None, cls: type | None = None) -> Any:
+    """The prior in a model file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file written by :func:`save_prior` (or a prior's ``save``).
+    bones : sequence of str, optional
+        The skeleton's bone names, checked when given.
+    cls : type, optional
+        The class to build it; ``None``: the class of the file's kind
+        (:func:`priors.registry.prior_class`).
+
+    Returns
+    -------
+    object
+        The prior; its ``provenance_`` is the file's provenance record, or ``None``.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Naming the file: not a model file, a corrupt one, an unknown kind (and the known
+        ones), another kind than ``cls``'s, another format version or skeleton.
+    """
+    meta, arrays = read_metadata(path)
+    try:
+        prior = (prior_class(meta["kind"]) if cls is None else cls).from_record(meta, arrays, bones)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
     prior.provenance_ = meta.get("provenance")
     return prior
+
+
+def load_prior(path: str | Path, bones: Sequence[str] | None = None) -> Any:
+    """Load a prior of whatever kind the file holds (:func:`read_prior`)."""
+    return read_prior(path, bones)

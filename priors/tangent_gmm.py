@@ -18,22 +18,24 @@ can be compared with and without one.
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
-from priors.base import (HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
+from priors.base import (BasePrior, HeavyTail, ProductOfFactors, check_pairs, checked_groups, checked_inflation,
                          manifold_from_state, manifold_state, resolve_manifold)
 from priors.conditional import ConditionalGaussians
 from priors.manifold import BoneSpheres, frechet_mean
+from priors.persist import check_record
+from priors.registry import register
 
 __all__ = ["TangentGMMPrior"]
 
 FORMAT_VERSION = 1
 
 
-class TangentGMMPrior(HeavyTail, ProductOfFactors):
+@register("sklearn")
+class TangentGMMPrior(HeavyTail, ProductOfFactors, BasePrior):
     """Conditional tangent-plane Gaussian mixture (scikit-learn), a benchmark baseline.
 
     Parameters
@@ -126,14 +128,14 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
             self.parts_.append((mu[:, :d], ConditionalGaussians(w, mu[:, d:], cov, d)))
 
     # -- persistence --------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
-        """Write the fitted prior to ``path`` (``.npz`` with a JSON metadata record)."""
-        from priors.persist import save_arrays
-
+    def to_record(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The fitted mixtures, as ``(metadata, arrays)``: per group ``i`` its coordinates
+        and joint mixture, ``g<i>_coords``, ``g<i>_weights``, ``g<i>_means``,
+        ``g<i>_covariances`` (:meth:`priors.base.BasePrior.to_record`)."""
         if not hasattr(self, "parts_"):
             raise ValueError("this TangentGMMPrior is not fitted yet; call fit first")
         structure = self.structure if isinstance(self.structure, str) else [list(map(int, g)) for g in self.structure]
-        meta = {"kind": self.kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
+        meta = {"kind": self.record_kind, "format_version": FORMAT_VERSION, "bones": list(self.manifold_.names),
                 "fps": self.fps, "velocity_scale": float(self.velocity_scale), "structure": structure,
                 "n_components": int(self.n_components), "reg_covar": float(self.reg_covar),
                 "inflation": checked_inflation(self.inflation), "tail_weight": float(self.tail_weight),
@@ -141,27 +143,27 @@ class TangentGMMPrior(HeavyTail, ProductOfFactors):
         arrays = {"mean": self.mean_, **manifold_state(self.manifold_)}
         for i, (g, (w, mu, cov)) in enumerate(zip(self.groups_, self.mixtures_)):
             arrays.update({f"g{i}_coords": g, f"g{i}_weights": w, f"g{i}_means": mu, f"g{i}_covariances": cov})
-        return save_arrays(path, meta, arrays)
+        return meta, arrays
 
     @classmethod
-    def load(cls, path: str | Path, bones: Sequence[str] | None = None) -> "TangentGMMPrior":
-        """Read a prior written by :meth:`save`; refuses another kind, version or skeleton."""
-        from priors.persist import load_arrays
-
-        meta, arrays = load_arrays(path, cls.kind, FORMAT_VERSION, bones)
+    def from_record(cls, metadata: dict, arrays: dict[str, np.ndarray],
+                    bones: Sequence[str] | None = None) -> "TangentGMMPrior":
+        """The prior of a :meth:`to_record` record; refuses another kind, version or
+        skeleton (:meth:`priors.base.BasePrior.from_record`)."""
+        check_record(metadata, cls.record_kind, FORMAT_VERSION, bones)
         try:
-            prior = cls(n_components=meta["n_components"], structure=meta["structure"],
-                        velocity_scale=meta["velocity_scale"], reg_covar=meta["reg_covar"],
-                        inflation=meta["inflation"], tail_weight=meta["tail_weight"],
-                        tail_inflation=meta["tail_inflation"], fps=meta.get("fps"))
-            m = manifold_from_state(arrays, meta["bones"])
-            n = int(meta["n_groups"])
+            prior = cls(n_components=metadata["n_components"], structure=metadata["structure"],
+                        velocity_scale=metadata["velocity_scale"], reg_covar=metadata["reg_covar"],
+                        inflation=metadata["inflation"], tail_weight=metadata["tail_weight"],
+                        tail_inflation=metadata["tail_inflation"], fps=metadata.get("fps"))
+            m = manifold_from_state(arrays, metadata["bones"])
+            n = int(metadata["n_groups"])
             groups = [arrays[f"g{i}_coords"] for i in range(n)]
             mixtures = [(arrays[f"g{i}_weights"], arrays[f"g{i}_means"], arrays[f"g{i}_covariances"])
                         for i in range(n)]
             prior._set_mixtures(m, np.asarray(arrays["mean"], float), groups, mixtures)
         except (KeyError, IndexError, ValueError, TypeError, np.linalg.LinAlgError) as exc:
-            raise ValueError(f"{path}: corrupt {cls.kind} model ({exc})") from exc
+            raise ValueError(f"corrupt {cls.record_kind} model ({exc})") from exc
         return prior
 
     def _coords(self, poses):

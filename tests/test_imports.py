@@ -19,17 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("tracker", "priors", "observations")
 
 #: Circles the graph holds today, each as the sorted modules of one strongly connected
-#: component:
-#:
-#: * ``CameraRig.load`` and ``CameraRig.save`` import ``observations.rig_formats``, which
-#:   builds cameras and rigs;
-#: * ``priors.persist.load_prior`` imports every prior class to read a file of any kind,
-#:   and the priors import ``priors.persist`` to save and load themselves;
-KNOWN = [
-    ["observations.camera", "observations.rig_formats"],
-    ["priors.diffusion", "priors.factored", "priors.kinematic", "priors.momentum", "priors.persist",
-     "priors.tangent_gmm"],
-]
+#: component: none.
+KNOWN: list[list[str]] = []
 
 
 def _modules() -> dict[str, Path]:
@@ -139,9 +130,6 @@ def test_the_parser_sees_module_and_function_level_imports():
     assert "tracker.api" in g["tracker"]                         # a package's names on first use
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known circles (KNOWN): observations.camera -> observations.rig_formats -> observations.camera; "
-    "priors.diffusion -> priors.persist -> priors.diffusion (and factored, kinematic, momentum, tangent_gmm)"))
 def test_the_import_graph_has_no_circle():
     g = import_graph()
     found = cycles(g)
@@ -152,7 +140,7 @@ def test_no_circle_but_the_known_ones():
     g = import_graph()
     found = cycles(g)
     assert [c for c in found if c not in KNOWN] == [], f"new import circles: {_describe(g, found)}"
-    assert found == KNOWN, "a known circle is gone: remove it from KNOWN (and the xfail above)"
+    assert found == KNOWN, "a known circle is gone: remove it from KNOWN"
 
 
 def test_observations_and_priors_import_nothing_of_the_tracker_but_file_writing():
