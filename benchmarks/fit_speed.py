@@ -2,7 +2,7 @@
 
 The limb prior is :class:`priors.factored.FactoredGFMM` with the settings of ``kinetrack
 fit --prior limbs`` (``tracker.presets.LIMB_PARAMS``: one geodesic mixture per limb, K0 = 30,
-full covariances, Ledoit-Wolf, floor 1e-4); scikit-learn's is
+full covariances, Ledoit-Wolf, floor 1e-4, EM tolerance 1e-5); scikit-learn's is
 :class:`priors.tangent_gmm.TangentGMMPrior` as ``kinetrack fit --prior sklearn`` builds it
 (one ``GaussianMixture`` per bone, K = 20).  Both are fitted, one after the other in one
 process, on the pose pairs of the recordings chosen (default: the whole shared corpus at

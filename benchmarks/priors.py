@@ -104,7 +104,7 @@ def bench_loglik(args) -> dict:
         }
         if args.products:
             from priors.factored import FactoredGFMM
-            from tracker.app.cli import FACTORED_PARAMS, LIMB_PARAMS
+            from tracker.presets import FACTORED_PARAMS, LIMB_PARAMS
 
             priors["gfmm per bone"] = lambda: FactoredGFMM(body.fitted_pose_manifold, random_state=0,
                                                            **FACTORED_PARAMS)

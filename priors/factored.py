@@ -71,6 +71,14 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
         (:class:`priors.base.HeavyTail`); 0: none.  Used by ``sample`` and ``log_prob``, not by ``fit``.
     tail_inflation : float
         ``W >= 1``: the wide component's variance over the prior's own.
+    tol : float or None
+        Convergence tolerance of every group's EM (:class:`priors.gfmm.GeodesicMixture`'s
+        ``tol``: the change of the log-likelihood per point, relative above one nat);
+        ``None``: the mixture's default (1e-6).  Most of a group's EM iterations are
+        spent taking the model the search chose from ``search_tol`` on to ``tol``
+        (``history_``: 120-210 of about 160-260 per group on the whole corpus), so a
+        looser ``tol`` cuts the fit most; ``docs/results/speed.md`` measures what it costs
+        in held-out log-likelihood.
     """
 
     kind = "factored"
@@ -80,8 +88,9 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
                  covariance: str = "full", reg_covar: float = 1e-4, shrinkage: str | None = "ledoit_wolf",
                  subsample: float = 1.0,
                  fps: float | None = None, random_state=0, verbose: int = 0, inflation: float = 1.0,
-                 tail_weight: float = 0.0, tail_inflation: float = 16.0) -> None:
+                 tail_weight: float = 0.0, tail_inflation: float = 16.0, tol: float | None = None) -> None:
         self.manifold = manifold
+        self.tol = tol
         self.groups = groups
         self.max_components = max_components
         self.velocity_scale = velocity_scale
@@ -122,7 +131,7 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
             prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
                               covariance=self.covariance, reg_covar=self.reg_covar, shrinkage=self.shrinkage,
                               subsample=self.subsample, fps=self.fps, random_state=np.random.default_rng(seed),
-                              verbose=self.verbose)
+                              verbose=self.verbose, mixture_params=None if self.tol is None else {"tol": self.tol})
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))

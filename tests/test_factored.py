@@ -136,3 +136,20 @@ def test_the_tangent_plane_baseline_refuses_groups_that_miss_or_repeat_a_bone():
     for bad in (body.limb_groups()[1:], body.limb_groups() + [[body.BONE_INDEX["head"]]], "limbs"):
         with pytest.raises(ValueError, match="structure"):
             TangentGMMPrior(m, n_components=2, structure=bad).fit(x, x)
+
+
+def test_the_tolerance_reaches_every_group_and_a_looser_one_takes_fewer_iterations():
+    from priors.factored import FactoredGFMM
+    from tracker import body
+    from tracker.data.dataset import pose_pairs, prepare
+    from tracker.data.synthetic import make_corpus
+
+    pairs = pose_pairs([prepare(s, 30.0) for s in make_corpus(n_subjects=2, seconds=4.0, seed=0)])
+    fits = {}
+    for tol in (1e-6, 1e-3):
+        p = FactoredGFMM(body.fitted_pose_manifold, groups=body.limb_groups(), max_components=6, tol=tol,
+                         random_state=0).fit(pairs.poses, pairs.next_poses)
+        assert all(part.mixture_.tol == tol for _, part in p.parts_)
+        fits[tol] = sum(part.mixture_.n_iter_ for _, part in p.parts_)
+    assert fits[1e-3] < fits[1e-6]
+    assert FactoredGFMM(body.fitted_pose_manifold).tol is None  # the mixture's own default unless asked

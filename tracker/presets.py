@@ -67,11 +67,14 @@ TAILED = ("factored", "limbs", "sklearn", "sklearn-limbs")
 _TAIL_OWNERS = f"only the products of mixtures ({', '.join(TAILED)}, also with +momentum) have a tail"
 #: The per-bone product of geodesic mixtures as measured in the README: 20 components at
 #: the start of each bone's MML search, floor 1e-4, Ledoit-Wolf shrinkage.
-FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf")
+FACTORED_PARAMS = dict(groups="bone", max_components=20, reg_covar=1e-4, shrinkage="ledoit_wolf", tol=1e-5)
 #: One geodesic mixture per limb (:data:`tracker.body.LIMBS`), otherwise as the per-bone
 #: product; a limb's mixture (up to three bones, pose x velocity dimension 12) starts its
 #: MML search from 30 components.
-LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf")
+#: EM's tolerance 1e-5 in both products (:class:`priors.factored.FactoredGFMM`'s ``tol``):
+#: the limb prior fits in about half the time of 1e-6, held-out log-likelihoods within EM
+#: noise of it (docs/results/speed.md).
+LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shrinkage="ledoit_wolf", tol=1e-5)
 #: The whole-body GFMM's covariance floor for tracking.  A particle filter proposes from
 #: the prior, and a sharper conditional serves it better than the one of best held-out
 #: density: on the shared corpus (two held-out subjects, 4 cameras, 100 particles) the
