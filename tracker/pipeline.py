@@ -110,6 +110,7 @@ def track_detections(
     lengths: np.ndarray | None = None,
     init: InitialState | None = None,
     root_weight: float = 0.0,
+    root_proposal: str | None = None,
     rrd: str | Path | None = None,
     log_particles: int = 100,
     fps: float = 30.0,
@@ -146,6 +147,11 @@ def track_detections(
         22.8 at 0.1, 23.6 / 24.9 at 0.5; occluded 45.0 / 51.4, 48.8 / 53.9, 49.7 / 53.2.
         The model's density all but refuses hypotheses off its prediction, so the drawn
         ones are particles lost.
+    root_proposal : {None, "laplace"}
+        ``"laplace"``: draw the root translation from a mixture of the root model and the
+        Laplace approximation of each particle's translation posterior
+        (:class:`tracker.filter.laplace.LaplaceRootProposal`, its defaults); not with
+        ``root_weight``.  None: as ``root_weight`` says.
     rrd : path, optional
         Write a Rerun recording.
     truth : (T, 15, 3), optional
@@ -182,8 +188,17 @@ def track_detections(
         lengths = start.lengths if lengths is None else lengths
         init = start.state if init is None else init
     threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
-    root_proposal = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
-                     if root_weight > 0 and len(rig) >= 2 else None)
+    if root_proposal is not None:
+        from tracker.filter.laplace import ROOT_PROPOSALS, LaplaceRootProposal
+
+        if root_proposal not in ROOT_PROPOSALS:
+            raise ValueError(f"unknown root proposal {root_proposal!r}; choose from {list(ROOT_PROPOSALS)}")
+        if root_weight > 0:
+            raise ValueError("root_weight (the torso-triangulation proposal) and root_proposal do not combine")
+        proposer = LaplaceRootProposal(likelihood, root_model)
+    else:
+        proposer = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
+                    if root_weight > 0 and len(rig) >= 2 else None)
     reseeder = None
     if recover and len(rig) >= 2:
         from tracker.filter.recovery import DetectionReseeder
@@ -191,7 +206,7 @@ def track_detections(
         reseeder = DetectionReseeder(rig, lengths, threshold_px=max(25.0, 5.0 * float(np.mean(sigma_px))),
                                      inlier_px=threshold)
     pf = ParticleFilter(prior, likelihood, BodyModel(lengths), n_particles, anneal_layers=anneal_layers,
-                        root_model=root_model, proposal=proposal, moves=moves, root_proposal=root_proposal,
+                        root_model=root_model, proposal=proposal, moves=moves, root_proposal=proposer,
                         reseeder=reseeder)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
@@ -241,6 +256,7 @@ def track_prepared(
     moves: int = 0,
     root_weight: float = 0.0,
     smooth: str | None = None,
+    root_proposal: str | None = None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -249,6 +265,7 @@ def track_prepared(
     found from the detections and tracked (:func:`tracker.pipeline.track_detections`);
     the recording scores the estimate.  With ``oracle_root`` (the prior-only ablation)
     the true bone lengths, first pose and root of every frame are handed to the filter.
+    ``root_proposal`` is :func:`track_detections`' (unused with ``oracle_root``).
 
     Returns
     -------
@@ -283,7 +300,8 @@ def track_prepared(
     else:
         out = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
                                root_model=root_model, n_particles=n_particles, seed=pf_seq, proposal=proposal,
-                               moves=moves, anneal_layers=anneal_layers, root_weight=root_weight, rrd=rrd,
+                               moves=moves, anneal_layers=anneal_layers, root_weight=root_weight,
+                               root_proposal=root_proposal, rrd=rrd,
                                log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
                                smooth=smooth)
         res = out.result

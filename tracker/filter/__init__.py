@@ -16,6 +16,8 @@
 - :mod:`tracker.filter.resampling`: resampling schemes and log-weight bookkeeping;
 - :mod:`tracker.filter.root`: the root's motion model, and
   :mod:`tracker.filter.root_proposal` its detection-driven proposal;
+- :mod:`tracker.filter.laplace`: the Laplace (locally optimal) proposal of the root
+  translation;
 - :mod:`tracker.filter.initialise`: where a track starts, from the detections;
 - :mod:`tracker.filter.recovery`: lost-track detection and re-seeding;
 - :mod:`tracker.filter.smoother`: the offline particle smoother;

@@ -105,9 +105,12 @@ class ParticleFilter:
     move_acceptance : float
         Acceptance rate the random-walk step of every move is adapted to, frame by frame
         (the bone steps start at ``anneal_sigma``).
-    root_proposal : DetectionRootProposal or None
+    root_proposal : DetectionRootProposal, LaplaceRootProposal, "laplace" or None
         Draws the next root from a mixture of ``root_model`` and the root observed in the
-        detections (:mod:`tracker.filter.root_proposal`), with ``p / q`` in the weights
+        detections (:mod:`tracker.filter.root_proposal`), or of ``root_model`` and the
+        Laplace approximation of each particle's translation posterior
+        (:mod:`tracker.filter.laplace`; ``"laplace"``: its defaults, with the filter's
+        likelihood and root model), with ``p / q`` in the weights
         (:class:`tracker.filter.proposals.DetectionDrivenProposal`); None: the root model
         alone proposes.  Its root model is the filter's.
     reseeder : DetectionReseeder or None
@@ -174,6 +177,8 @@ class ParticleFilter:
             if not model.has_keypoint_terms:
                 raise ValueError("moves need a likelihood with per_keypoint "
                                  "(joints, uv, visible, confidence) -> (N, C, J)")
+        if isinstance(root_proposal, str):
+            root_proposal = _named_root_proposal(root_proposal, likelihood, root_model)
         if root_proposal is not None:
             if root_model is None:
                 model.root_model = root_proposal.root_model
@@ -511,6 +516,18 @@ class ParticleFilter:
         moved, joints, terms, lp, parts, ok = self.mover.swivel(particles, joints, terms, lp, parts,
                                                                 Frame(uv, vis, conf), rng, self._root_step)
         return moved.root, moved.directions, joints, terms, lp, parts, ok
+
+
+def _named_root_proposal(name: str, likelihood, root_model: ConstantVelocityRoot | None):
+    """The root proposal of a name (:data:`tracker.filter.laplace.ROOT_PROPOSALS`) with its
+    defaults, on the filter's likelihood and root model."""
+    from tracker.filter.laplace import ROOT_PROPOSALS, LaplaceRootProposal
+
+    if name not in ROOT_PROPOSALS:
+        raise ValueError(f"unknown root proposal {name!r}; choose from {list(ROOT_PROPOSALS)}")
+    if root_model is None:
+        raise ValueError(f"the {name!r} root proposal needs a root_model")
+    return LaplaceRootProposal(likelihood, root_model)
 
 
 def _spread(joints: np.ndarray, weights: np.ndarray, estimate: np.ndarray) -> np.ndarray:

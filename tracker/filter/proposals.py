@@ -19,7 +19,9 @@ weighted as they are.
 **Detection-driven root** (:class:`DetectionDrivenProposal`).  As the bootstrap, but the
 root is drawn from a mixture of the root model and a Gaussian around the root the
 detections show (:class:`tracker.filter.root_proposal.DetectionRootProposal`, or its
-one-camera counterpart :class:`tracker.filter.monocular.PnPRootProposal`), and the
+one-camera counterpart :class:`tracker.filter.monocular.PnPRootProposal`), or the
+translation from a mixture of the root model and the Laplace approximation of each
+particle's translation posterior (:class:`tracker.filter.laplace.LaplaceRootProposal`), and the
 weights are multiplied by ``p / q``: ``log w_i += l_i + log p(r_i | r_{t-1}) - log q(r_i |
 r_{t-1}, x_i, z_t)``.  The log-evidence increment is ``log sum_i W_i (p_i / q_i)
 exp(l_i)``.
@@ -236,7 +238,7 @@ class DetectionDrivenProposal(BootstrapProposal):
     Parameters
     ----------
     model : PoseModel
-    root_proposal : DetectionRootProposal
+    root_proposal : DetectionRootProposal or LaplaceRootProposal
         ``propose(root, rng, uv, visible, confidence, directions, lengths) -> (root, log p/q,
         observed)``; its root model is the model's.
     """
