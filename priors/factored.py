@@ -131,7 +131,7 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
             prior = GFMMPrior(sub, velocity_scale=self.velocity_scale, max_components=self.max_components,
                               covariance=self.covariance, reg_covar=self.reg_covar, shrinkage=self.shrinkage,
                               subsample=self.subsample, fps=self.fps, random_state=np.random.default_rng(seed),
-                              verbose=self.verbose, mixture_params=None if self.tol is None else {"tol": self.tol})
+                              verbose=self.verbose, **({} if self.tol is None else {"mixture_params": {"tol": self.tol}}))
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 self.parts_.append((g, prior.fit(poses[:, g], next_poses[:, g])))
