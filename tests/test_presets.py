@@ -107,7 +107,7 @@ def _cli_args(*argv):
 
 @pytest.mark.parametrize("kind", ["limbs", "factored", "gfmm", "local", "diffusion", "sklearn", "sklearn-limbs"])
 def test_an_unfitted_prior_is_the_command_lines(kind):
-    from tracker.app.cli import _inflate, _named_prior
+    from tracker.app.fitting import inflate as _inflate, named_prior as _named_prior
 
     args = _cli_args("--tail", "0.1", "--inflation", "2") if kind in presets.TAILED else _cli_args("--inflation", "2")
     theirs = _named_prior(kind, args)
@@ -137,7 +137,7 @@ def test_a_preset_names_its_prior_with_its_tail_and_width():
 
 def test_fit_prior_fits_as_the_command_line_does(tmp_path):
     """The limb prior fitted from Python and by ``kinetrack track``'s path agree to the last digit."""
-    from tracker.app.cli import _fit_named_prior, _inflate, _prepared
+    from tracker.app.fitting import fit_named_prior as _fit_named_prior, inflate as _inflate, prepared as _prepared
     from tracker.data.synthetic import make_corpus
 
     seqs = make_corpus(n_subjects=1, seconds=2.0)

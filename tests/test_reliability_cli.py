@@ -178,7 +178,7 @@ def test_strict_json_from_track(tmp_path, sequence):
 
 def test_a_track_that_is_mostly_degenerate_fails(capsys):
     """Item 9: most frames degenerate is reported and the exit status is 1; a few are a warning."""
-    from tracker.app.cli import _lost_track_status
+    from tracker.app.commands.track import lost_track_status as _lost_track_status
 
     assert _lost_track_status({"degenerate_frames": 75, "frames": 75}) == 1
     assert "75 of 75 frames were degenerate" in capsys.readouterr().err

@@ -227,14 +227,26 @@ class Preset:
     def summary(self, prior: str | None = None) -> str:
         """One line: the prior and the filter (``prior``: what to call a prior given in
         place of the preset's)."""
+        prior_text = prior if prior is not None else self.prior + self._width()
+        return self._line(f"prior {prior_text}", f"{self.n_particles} particles")
+
+    def grid_summary(self, priors: Iterable[str], particles: Iterable[int]) -> str:
+        """One line as :meth:`summary` for a comparison: the ``priors`` and particle
+        counts of its grid in place of the preset's prior and particles, with the
+        preset's tail, width and filter."""
+        return self._line(f"priors {', '.join(priors)}{self._width()}",
+                          f"{', '.join(str(n) for n in particles)} particles")
+
+    def _width(self) -> str:
         extra = [f"tail {self.tail:g}"] if self.tail is not None else []
         extra += [f"inflation {self.inflation:g}"] if self.inflation is not None else []
+        return f" ({', '.join(extra)})" if extra else ""
+
+    def _line(self, prior_text: str, particles_text: str) -> str:
         moves = f", {self.moves} sweep{'s' * (self.moves > 1)} of moves" if self.moves else ""
         anneal = f", {self.anneal} annealing layer{'s' * (self.anneal > 1)}" if self.anneal else ""
         smooth = f", smoothed offline ({self.smooth})" if self.smooth else ""
-        prior_text = prior if prior is not None else self.prior + (f" ({', '.join(extra)})" if extra else "")
-        return (f"{self.name}: prior {prior_text}, {self.n_particles} particles, {self.proposal}"
-                f"{moves}{anneal}{smooth}")
+        return f"{self.name}: {prior_text}, {particles_text}, {self.proposal}{moves}{anneal}{smooth}"
 
 
 #: The named presets (module docstring).  Measured with ``python benchmarks/presets.py
