@@ -1,4 +1,4 @@
-"""The same comparison with ``--jobs J`` and with ``--scheduler dask`` (a LocalCluster of J
+"""The same comparison (``--preset paper``: the bootstrap filter) with ``--jobs J`` and with ``--scheduler dask`` (a LocalCluster of J
 workers): wall time of each, and whether ``results.json`` holds the same numbers (every
 run's figures but its speed, ``fps``).
 
@@ -32,7 +32,7 @@ def main() -> int:
     p.add_argument("--max-test", type=int, default=2)
     args = p.parse_args()
     root = Path(tempfile.mkdtemp(prefix="kinetrack-schedulers-"))
-    base = [sys.executable, "-m", "tracker.app.cli", "compare", "--train", *args.train, "--test", *args.test,
+    base = [sys.executable, "-m", "tracker.app.cli", "compare", "--preset", "paper", "--train", *args.train, "--test", *args.test,
             "--priors", args.priors, "--particles", args.particles, "--seeds", str(args.seeds),
             "--frames", str(args.frames), "--scenarios", args.scenarios, "--jobs", str(args.jobs),
             "--max-test", str(args.max_test)] + (["--data", args.data] if args.data else [])

@@ -1,7 +1,7 @@
 """Soak run: a comparison killed at random points, then resumed, gives the numbers of one
 that was never interrupted.
 
-``kinetrack compare --jobs J`` runs into one folder; at a random moment the whole process
+``kinetrack compare --preset paper --jobs J`` (the bootstrap filter: short runs) runs into one folder; at a random moment the whole process
 group gets ``SIGKILL``, ``SIGTERM`` or ``SIGINT`` (Ctrl-C), chosen at random; the same
 command is started again; after ``--kills`` interruptions it runs to the end.  A second
 folder holds the same comparison run once without interruption.  The script prints every
@@ -36,7 +36,7 @@ def _default_sigint() -> None:
 
 
 def compare_command(args, out: Path) -> list[str]:
-    cmd = [sys.executable, "-m", "tracker.app.cli", "compare", "--train", *args.train, "--test", *args.test,
+    cmd = [sys.executable, "-m", "tracker.app.cli", "compare", "--preset", "paper", "--train", *args.train, "--test", *args.test,
            "--priors", args.priors, "--particles", args.particles, "--seeds", str(args.seeds),
            "--frames", str(args.frames), "--scenarios", args.scenarios, "--jobs", str(args.jobs),
            "--out", str(out)]
