@@ -521,3 +521,49 @@ def test_rerun_verifies_the_file(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "verified without error" in done.stdout + done.stderr
+
+
+def test_detections_are_coloured_by_their_confidence(tmp_path):
+    from tracker.viz.rerun import LOW_CONFIDENCE_COLOUR, _pack_rgba, confidence_colours
+
+    assert confidence_colours(np.array([0.0]))[0] == _pack_rgba(np.array(LOW_CONFIDENCE_COLOUR, np.uint8))
+    assert confidence_colours(np.array([1.0]))[0] == _pack_rgba(np.array(KEYPOINT_COLOUR, np.uint8))
+    assert confidence_colours(np.array([np.nan]))[0] == confidence_colours(np.array([0.0]))[0]
+    run = fake_run(seed=3)
+    conf = np.random.default_rng(1).random(run.visible.shape)
+    path = tmp_path / "conf.rrd"
+    with RerunLogger(path, cameras=run.cams, max_particles=0) as logger:
+        logger.set_keypoints(run.uv, run.visible, conf)
+        for k in range(T):
+            logger(k, estimate=run.est[k])
+    data = read_back(path)
+    for i in range(2):
+        for k in range(T):
+            got = data[f"/world/cameras/cam{i}/keypoints"][k]["Points2D:colors"]
+            np.testing.assert_array_equal(got, confidence_colours(conf[i, k][run.visible[i, k]]))
+
+
+def test_a_track_records_the_moves_acceptance_and_its_flags(tmp_path):
+    """The pipeline logs, once a track is done, each frame's acceptance of the moves and its
+    flags: one more plot in the layout, titled with its unit."""
+    from types import SimpleNamespace as NS
+
+    from tracker.pipeline import log_outcome
+
+    run = fake_run(seed=4)
+    path = tmp_path / "outcome.rrd"
+    acc = np.full((T, 3), 0.5)
+    acc[0] = np.nan                       # frame 0 is not moved
+    acc[2, 1] = np.nan                    # a bone not moved in frame 2
+    res = NS(estimates=run.est, acceptance=acc, degenerate=np.arange(T) == 3, reseeded=np.arange(T) == 1)
+    with RerunLogger(path, cameras=run.cams, max_particles=0) as logger:
+        for k in range(T):
+            logger(k, estimate=run.est[k], ess=1.0)
+        log_outcome(logger, res)
+    data = read_back(path)
+    assert frames(data["/metrics/acceptance"]) == list(range(1, T))
+    np.testing.assert_allclose([data["/metrics/acceptance"][k]["Scalars:scalars"][0] for k in range(1, T)], 0.5)
+    assert frames(data["/flags/degenerate"]) == [3] and frames(data["/flags/reseeded"]) == [1]
+    plots = of_kind(read_blueprint(path), "TimeSeries")
+    assert plots["metrics/acceptance"]["name"] == "acceptance of the moves (fraction)"
+    log_outcome(None, res)                # no recording: nothing to do

@@ -81,8 +81,26 @@ def rerun_log(rrd, rig, keypoints, max_particles: int, fps: float):
     from tracker.viz.rerun import RerunLogger
 
     with RerunLogger(rrd, cameras=list(rig), max_particles=max_particles, fps=fps) as logger:
-        logger.set_keypoints(keypoints.uv, keypoints.visible)
+        logger.set_keypoints(keypoints.uv, keypoints.visible, getattr(keypoints, "confidence", None))
         yield logger
+
+
+def log_outcome(logger, result: TrackResult) -> None:
+    """What a track knows only once a frame is done, into its Rerun recording (``logger``
+    may be ``None``): each frame's mean acceptance of the moves (``acceptance``, when the
+    filter moved) and its ``degenerate`` and ``reseeded`` flags."""
+    if logger is None:
+        return
+    acc = np.asarray(result.acceptance, float)
+    rate = np.full(len(result.estimates), np.nan)
+    if acc.ndim == 2 and acc.shape[1] and acc.shape[0] == rate.size:
+        seen = np.isfinite(acc).any(axis=1)
+        rate[seen] = np.nanmean(acc[seen], axis=1)
+    reseeded = np.asarray(result.reseeded, bool) if np.size(result.reseeded) else np.zeros(rate.size, bool)
+    for k in range(rate.size):
+        if np.isfinite(rate[k]):
+            logger.log_scalars(k, acceptance=rate[k])
+        logger.log_flags(k, degenerate=bool(result.degenerate[k]), reseeded=bool(reseeded[k]))
 
 
 def default_root_model() -> ConstantVelocityRoot:
@@ -212,6 +230,7 @@ def track_detections(
     with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress,
                      keep_history=smooth == "particles")
+        log_outcome(logger, res)
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
@@ -339,5 +358,7 @@ def _track_oracle(prep, t, prior, likelihood, keypoints, rig, n_particles, annea
                         anneal_layers=anneal_layers, proposal=proposal, moves=moves)
     init = InitialState.from_decomposition(prep.rotation, prep.translation, prep.directions, 0)
     with rerun_log(rrd, rig, keypoints, log_particles, prep.fps) as logger:
-        return pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
-                      root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)
+        res = pf.run(keypoints, init, np.random.default_rng(pf_seq), log=logger, init_noise=init_noise,
+                     root_truth=(prep.rotation[:t], prep.translation[:t]), truth=truth, progress=progress)
+        log_outcome(logger, res)
+        return res

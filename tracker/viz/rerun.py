@@ -209,6 +209,19 @@ def particle_style(weights: np.ndarray | None, n: int) -> tuple[np.ndarray, np.n
     return rgb, radii
 
 
+#: Colour of a detection of confidence 0, on the way to the full detection colour at 1.
+LOW_CONFIDENCE_COLOUR = (40, 40, 90)
+
+
+def confidence_colours(confidence: np.ndarray) -> np.ndarray:
+    """Packed RGBA colours ``(..., )`` of detections with ``confidence`` in ``[0, 1]``: a
+    straight blend from :data:`LOW_CONFIDENCE_COLOUR` (0) to the detections' colour (1);
+    non-finite confidences count as 0."""
+    c = np.clip(np.nan_to_num(np.asarray(confidence, float), nan=0.0), 0.0, 1.0)[..., None]
+    rgb = (1.0 - c) * np.asarray(LOW_CONFIDENCE_COLOUR, float) + c * np.asarray(KEYPOINT_COLOUR, float)
+    return _pack_rgba(np.round(rgb).astype(np.uint8))
+
+
 def _boxes(uv: np.ndarray) -> np.ndarray:
     """Each camera's box ``(C, 2, 2)`` (lo, hi) of its finite points ``uv (C, J, 2)``;
     NaN for a camera without one."""
@@ -534,6 +547,7 @@ class RerunLogger:
         visible: np.ndarray | None = None,
         projected: np.ndarray | None = None,
         truth_projected: np.ndarray | None = None,
+        confidence: np.ndarray | None = None,
     ) -> None:
         """Log one frame's skeletons, particle cloud and 2D keypoints.
 
@@ -557,6 +571,9 @@ class RerunLogger:
             The estimate projected into each camera, pixels (NaN joints are skipped).
         truth_projected : (C, 15, 2) array, optional
             The truth projected into each camera, pixels (NaN joints are skipped).
+        confidence : (C, 15) array, optional
+            The detections' confidences in ``[0, 1]``: each keypoint's colour runs from
+            dark (0) to the full detection colour (1) (:func:`confidence_colours`).
 
         Raises
         ------
@@ -567,12 +584,13 @@ class RerunLogger:
         self._set_frame(frame)
         with self._strictness():
             self._log_frame(truth, estimate, particles, weights, keypoints, visible, projected,
-                            truth_projected)
+                            truth_projected, confidence)
 
     def _log_frame(self, truth: np.ndarray | None, estimate: np.ndarray | None,
                    particles: np.ndarray | None, weights: np.ndarray | None,
                    keypoints: np.ndarray | None, visible: np.ndarray | None,
-                   projected: np.ndarray | None, truth_projected: np.ndarray | None) -> None:
+                   projected: np.ndarray | None, truth_projected: np.ndarray | None,
+                   confidence: np.ndarray | None = None) -> None:
         images = {}
         for what, joints, given, name in (("truth", truth, truth_projected, "truth_projected"),
                                           ("estimate", estimate, projected, "projected")):
@@ -593,9 +611,12 @@ class RerunLogger:
             vis = np.isfinite(uv).all(axis=-1)
             if visible is not None:
                 vis &= _array(visible, uv.shape[:2], "visible", dtype=bool)
+            colours = (None if confidence is None
+                       else confidence_colours(_array(confidence, uv.shape[:2], "confidence")))
             for i in range(uv.shape[0]):
                 self._log(f"{self.camera_path(i)}/keypoints",
-                          rr.Points2D.from_fields(positions=uv[i][vis[i]]))
+                          rr.Points2D.from_fields(positions=uv[i][vis[i]],
+                                                  colors=None if colours is None else colours[i][vis[i]]))
             self._image_boxes["keypoints"].append(_boxes(np.where(vis[..., None], uv, np.nan)))
             self._drawn_2d.add("keypoints")
         for what, uv in images.items():
@@ -670,16 +691,20 @@ class RerunLogger:
                     self._flags[name] = True
                     self._log(f"flags/{name}", rr.Scalars(1.0))
 
-    def set_keypoints(self, uv: np.ndarray, visible: np.ndarray | None = None) -> None:
+    def set_keypoints(self, uv: np.ndarray, visible: np.ndarray | None = None,
+                      confidence: np.ndarray | None = None) -> None:
         """Store a whole sequence's detections ``uv (C, T, 15, 2)``, ``visible (C, T, 15)``
-        so that :meth:`__call__` logs frame ``k``'s keypoints with it."""
+        and, optionally, the detector's ``confidence (C, T, 15)`` in ``[0, 1]``, so that
+        :meth:`__call__` logs frame ``k``'s keypoints with it (coloured by confidence)."""
         n = len(self._cams)
         if n == 0:
             raise ValueError("uv: give the cameras to RerunLogger to log 2D points")
         uv = _array(uv, (n, None, N_JOINTS, 2), "uv")
         vis = (np.isfinite(uv).all(axis=-1) if visible is None
                else _array(visible, uv.shape[:3], "visible", dtype=bool))
-        self._keypoints = (uv, vis)
+        conf = (np.ones(uv.shape[:3]) if confidence is None
+                else np.clip(np.nan_to_num(_array(confidence, uv.shape[:3], "confidence"), nan=0.0), 0.0, 1.0))
+        self._keypoints = (uv, vis, conf)
 
     def __call__(
         self,
@@ -704,11 +729,11 @@ class RerunLogger:
         the frame's ``mpjpe_mm``; and :meth:`log_flags` with ``degenerate`` and
         ``reseeded`` when they are given.
         """
-        keypoints = visible = None
+        keypoints = visible = confidence = None
         if self._keypoints is not None:
-            keypoints, visible = (a[:, frame] for a in self._keypoints)
+            keypoints, visible, confidence = (a[:, frame] for a in self._keypoints)
         self.log_frame(frame, truth=truth, estimate=estimate, particles=particles,
-                       weights=weights, keypoints=keypoints, visible=visible)
+                       weights=weights, keypoints=keypoints, visible=visible, confidence=confidence)
         if truth is not None and estimate is not None:
             scalars.setdefault("mpjpe_mm", metrics.mpjpe(np.asarray(estimate)[None],
                                                          np.asarray(truth)[None]))

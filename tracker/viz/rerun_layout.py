@@ -87,6 +87,7 @@ SERIES: dict[str, SeriesSpec] = {
     "log_evidence": SeriesSpec("log-evidence per frame", "nats", (80, 200, 160)),
     "mpjpe_mm": SeriesSpec("MPJPE", "mm", (220, 80, 200), y_from_zero=True),
     "reprojection_px": SeriesSpec("reprojection error", "px", (120, 170, 255), y_from_zero=True),
+    "acceptance": SeriesSpec("acceptance of the moves", "fraction", (170, 220, 90), y_from_zero=True),
 }
 
 @dataclass(frozen=True)
