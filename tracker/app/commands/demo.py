@@ -21,7 +21,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     FitOptions.add_to(p)
     PriorOptions.add_to(p, "inflation")
     FilterOptions.add_to(p, "preset", "proposal", "moves", "anneal")
-    GridOptions.add_to(p, "particles", particles=(50, 200, 500))
+    GridOptions.add_to(p, "particles", particles=(50, 100, 200))
     RecordingOptions.add_to(p, "frames", frames=150)
     OutputOptions.add_to(p, "out", out="kinetrack-demo")
     p.add_argument("--test-subject", default=None,
