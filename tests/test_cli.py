@@ -48,12 +48,13 @@ def test_compare_writes_all_three_outputs(tmp_path):
 
 
 def test_compare_reports_the_oracle_root_apart(tmp_path, capsys):
-    """One camera's detections alone are refused (naming the option); with --oracle-root
-    the rows carry the ablation's label, so they are never read as tracking results."""
+    """One camera's detections are tracked; with --oracle-root the rows carry the
+    ablation's label, so they are never read as tracking results."""
     base = ["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "diffusion", "--particles",
-            "20", "--scenarios", "monocular", "--seeds", "1", "--frames", "6", "--max-test", "1"]
-    assert main(base + ["--out", str(tmp_path / "a")]) == 2
-    assert "--scenarios monocular" in capsys.readouterr().err
+            "20", "--scenarios", "monocular", "--seeds", "1", "--frames", "12", "--max-test", "1", "--moves", "1"]
+    assert main(base + ["--out", str(tmp_path / "a")]) == 0
+    tracked = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert [r["prior"] for r in tracked["runs"]] == ["diffusion"] and tracked["runs"][0]["oracle_root"] is False
     assert main(base + ["--oracle-root", "--out", str(tmp_path / "b")]) == 0
     res = json.loads((tmp_path / "b" / "results.json").read_text())
     assert [r["prior"] for r in res["runs"]] == ["diffusion (oracle root)"]
@@ -363,7 +364,7 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--keypoints", "K", "--rig", "R"], "not both"),
     (["SEQ", "--truth", "T"], "--truth scores real detections"),
     ([], "nothing to track"),
-    (["SEQ", "--cameras", "1"], "one camera"),
+    (["SEQ", "--height", "1.7"], "--height sets the skeleton of a one-camera track"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]

@@ -330,3 +330,123 @@ def test_without_detections_the_model_alone_proposes(walk, rig):
         np.testing.assert_array_equal(new.translation, ref.translation)
     with pytest.raises(ValueError, match="sigma_depth"):
         PnPRootProposal(rig, model, sigma_depth=0.0)
+
+
+# -- 5. one camera end to end ------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def simulated_files(tmp_path_factory):
+    """``kinetrack simulate`` of a procedural walk (subject 11, 2 s) in the monocular
+    scenario: one camera's COCO file, its rig and the truth; and the walk's height."""
+    from tracker.app.cli import main
+    from tracker.data.io import save_npz
+    from tracker.data.synthetic import generate, make_subject
+    from tracker.filter.initialise import skeleton_height
+
+    root = tmp_path_factory.mktemp("mono")
+    seq = generate(make_subject(11), "walk", 2.0, 30.0, np.random.default_rng(0))
+    save_npz(seq, root / "walk.npz")
+    sim = root / "sim"
+    assert main(["simulate", str(root / "walk.npz"), "--scenario", "monocular", "--seed", "2", "--frames", "24",
+                 "--out", str(sim)]) == 0
+    from tracker.data.dataset import prepare
+
+    return sim, skeleton_height(prepare(seq, 30.0).lengths)
+
+
+def _track_cli(sim, out, *extra):
+    from tracker.app.cli import main
+
+    return main(["track", "--keypoints", str(sim), "--rig", str(sim / "rig.json"), "--truth", str(sim / "truth.npz"),
+                 "--prior", "local", "--train", "synth_00", "--particles", "30", "--proposal", "partitioned",
+                 "--moves", "2", "--seed", "4", "--estimates", str(out), *extra])
+
+
+def test_one_camera_track_runs_end_to_end_from_the_command_line(simulated_files, tmp_path, capsys):
+    """One camera's detections and rig, no recording: the track runs, prints both MPJPEs
+    against ``--truth``, writes the estimates, and the same seed writes the same track."""
+    from tracker.estimates import TrackEstimates
+
+    sim, height = simulated_files
+    assert sorted(p.name for p in sim.iterdir()) == ["cam0.json", "rig.json", "rig.toml", "truth.npz"]
+    assert _track_cli(sim, tmp_path / "a.npz", "--height", f"{height:.3f}") == 0
+    cap = capsys.readouterr()
+    assert f"the default adult skeleton at {height:.2f} m" in cap.err
+    assert "root tracked from the detections" in cap.out
+    line = next(s for s in cap.out.splitlines() if "MPJPE" in s)
+    assert "root-aligned" in line
+    est = TrackEstimates.load(tmp_path / "a.npz")
+    assert est.joints.shape == (24, 15, 3) and np.isfinite(est.joints).all()
+    assert _track_cli(sim, tmp_path / "b.npz", "--height", f"{height:.3f}") == 0
+    np.testing.assert_array_equal(TrackEstimates.load(tmp_path / "b.npz").joints, est.joints)
+
+
+def test_one_camera_without_a_height_uses_the_default_and_says_so(simulated_files, tmp_path, capsys):
+    from tracker.app.cli import main
+
+    sim, _ = simulated_files
+    assert _track_cli(sim, tmp_path / "d.npz", "--frames", "6") == 0
+    assert "(the default height; --height gives the person's)" in capsys.readouterr().err
+    # --height is a one-camera setting: refused with four cameras, before any work
+    assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--height", "1.7", "--frames", "4"]) == 2
+    assert "--height sets the skeleton of a one-camera track" in capsys.readouterr().err
+    assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--height", "3.5"]) == 2
+
+
+def _mono_track(walk, rig, seed, frames, root_proposal="auto"):
+    from observations.keypoints import KeypointLikelihood
+    from tracker.data.simulation import SCENARIOS, detector_noise
+    from tracker.filter.initialise import skeleton_height
+    from tracker.pipeline import track_detections
+    from tracker import presets
+
+    noise = detector_noise(SCENARIOS["monocular"])
+    kp = simulate(walk.positions[:frames], rig, noise, np.random.default_rng(seed))
+    prior = _mono_prior()
+    out = track_detections(kp, rig, prior, likelihood=KeypointLikelihood.from_noise(rig, noise),
+                           sigma_px=noise.sigma_px, n_particles=60, seed=seed, proposal="partitioned", moves=2,
+                           root_proposal=root_proposal, height=skeleton_height(walk.lengths))
+    return out.result.estimates
+
+
+_PRIOR = {}
+
+
+def _mono_prior():
+    """A per-bone diffusion (inflation 2) fitted on a procedural walk of another subject."""
+    if "p" not in _PRIOR:
+        from tracker import presets
+        from tracker.data.dataset import prepare
+        from tracker.data.synthetic import generate, make_subject
+
+        train = [prepare(generate(make_subject(7), "walk", 6.0, 30.0, np.random.default_rng(1)), 30.0)]
+        _PRIOR["p"] = presets.fit_prior("local", train, fps=30.0)
+        presets.set_width(_PRIOR["p"], None, 2.0)
+    return _PRIOR["p"]
+
+
+def test_one_camera_track_holds_depth_over_a_short_track_and_is_reproducible(walk, rig):
+    """The first 16 frames of the walk (already under way, 37 mm a frame along the camera
+    ray), the monocular scenario's detector, the default skeleton at the walk's height,
+    seeds 0 and 1: the hip centre stays within :data:`DEPTH_BOUND_M` of the truth along
+    the camera ray and :data:`LATERAL_BOUND_M` across it at every frame, and a seed gives
+    the same track twice.  A start at rest along the ray (``velocity="lateral"``, the
+    earlier one-camera start) falls behind at the walking speed: 0.49 m at frame 8 and
+    0.75 m at frame 15 (seed 0)."""
+    cam = rig[0]
+    for seed in (0, 1):
+        est = _mono_track(walk, rig, seed, 16)
+        truth = walk.positions[:16]
+        err = est[:, 0] - truth[:, 0]
+        ray = truth[:, 0] - cam.position
+        ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+        along = np.sum(err * ray, axis=-1)
+        across = np.linalg.norm(err - along[:, None] * ray, axis=-1)
+        assert np.max(np.abs(along)) < DEPTH_BOUND_M, along
+        assert np.max(across) < LATERAL_BOUND_M, across
+    np.testing.assert_array_equal(_mono_track(walk, rig, 1, 12), _mono_track(walk, rig, 1, 12))
+
+
+#: Bounds of :func:`test_one_camera_track_holds_depth_over_a_short_track_and_is_reproducible`
+#: (metres; measured at most 0.29 along the ray and 0.03 across it, seeds 0 and 1).
+DEPTH_BOUND_M = 0.35
+LATERAL_BOUND_M = 0.08

@@ -34,9 +34,11 @@ from tracker.data.dataset import Prepared
 from tracker.data.simulation import Scenario, detector_noise, simulated_detections
 from tracker.metrics import mpjpe
 from tracker.filter.particle import InitialState, ParticleFilter, TrackResult
+from tracker.filter.initialise import DEFAULT_HEIGHT
 from tracker.filter.root import ConstantVelocityRoot
 
-__all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS", "SMOOTHERS"]
+__all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS",
+           "SMOOTHERS", "ROOT_PROPOSALS", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
 SMOOTHERS = (None, "rts", "particles")
@@ -46,6 +48,36 @@ SMOOTHERS = (None, "rts", "particles")
 #: frame) of all the CMU and HDM05 recordings of ``../shared/data/mocap`` resampled
 #: to 30 frames/s (world axes x, y up, z).
 DEFAULT_ROOT_SIGMAS = (np.array([0.0022, 0.0043, 0.0026]), 0.0099)
+
+#: The named root proposals of :func:`track_detections`: ``"laplace"``, the Laplace
+#: proposal on the torso keypoints (:class:`tracker.filter.laplace.LaplaceRootProposal`,
+#: its defaults); ``"laplace-all"``, the same fitted to every keypoint of the particle's
+#: skeleton; ``"pnp"``, the one-camera PnP proposal
+#: (:class:`tracker.filter.monocular.PnPRootProposal`, its defaults).
+ROOT_PROPOSALS = ("laplace", "laplace-all", "pnp")
+
+#: The root proposal of a one-camera track when none is named (``root_proposal="auto"``):
+#: none, the root model alone.  Measured (``benchmarks/monocular.py``: cmu_131 and
+#: hdm05_bk, 150 frames, seeds 0 and 1) neither the Laplace proposal on every keypoint nor
+#: the PnP proposal held the depth better than the model alone, and PnP halves the speed.
+MONOCULAR_ROOT_PROPOSAL = None
+
+
+def named_root_proposal(name: str, rig, likelihood, root_model: ConstantVelocityRoot):
+    """The root proposal called ``name`` (:data:`ROOT_PROPOSALS`) on a track's rig,
+    likelihood and root model.
+
+    Raises ``ValueError`` for an unknown name.
+    """
+    if name in ("laplace", "laplace-all"):
+        from tracker.filter.laplace import LaplaceRootProposal
+
+        return LaplaceRootProposal(likelihood, root_model, joints="all" if name == "laplace-all" else "torso")
+    if name == "pnp":
+        from tracker.filter.monocular import PnPRootProposal
+
+        return PnPRootProposal(rig, root_model)
+    raise ValueError(f"unknown root proposal {name!r}; choose from {list(ROOT_PROPOSALS)}")
 
 
 @dataclass
@@ -128,7 +160,7 @@ def track_detections(
     lengths: np.ndarray | None = None,
     init: InitialState | None = None,
     root_weight: float = 0.0,
-    root_proposal: str | None = None,
+    root_proposal="auto",
     rrd: str | Path | None = None,
     log_particles: int = 100,
     fps: float = 30.0,
@@ -136,6 +168,7 @@ def track_detections(
     progress: Callable[[int, int], None] | None = None,
     smooth: str | None = None,
     recover: bool = True,
+    height: float | None = None,
 ) -> TrackOutput:
     """Track the person of ``keypoints`` seen by ``rig`` (module docstring).
 
@@ -157,6 +190,14 @@ def track_detections(
     lengths, init : optional
         The skeleton and the first state; found from the detections when not given
         (:func:`tracker.filter.initialise.initialise_multiview`, two cameras or more).
+        With one camera the skeleton is the default adult one at ``height``
+        (:func:`tracker.filter.initialise.default_lengths`) and the first pose and root
+        come from the pose-library search and PnP
+        (:func:`tracker.filter.monocular.initialise_monocular`, ``velocity="ray"``).
+    height : float, optional
+        Standing height (metres) of a one-camera track's skeleton; default
+        :data:`tracker.filter.initialise.DEFAULT_HEIGHT`.  Refused with two cameras or
+        more when the skeleton is to be triangulated.
     root_weight : float
         Share of root hypotheses drawn around the triangulated torso (``alpha`` of
         :class:`tracker.filter.root_proposal.DetectionRootProposal`); default 0, the root model
@@ -165,11 +206,13 @@ def track_detections(
         22.8 at 0.1, 23.6 / 24.9 at 0.5; occluded 45.0 / 51.4, 48.8 / 53.9, 49.7 / 53.2.
         The model's density all but refuses hypotheses off its prediction, so the drawn
         ones are particles lost.
-    root_proposal : {None, "laplace"}
-        ``"laplace"``: draw the root translation from a mixture of the root model and the
-        Laplace approximation of each particle's translation posterior
-        (:class:`tracker.filter.laplace.LaplaceRootProposal`, its defaults); not with
-        ``root_weight``.  None: as ``root_weight`` says.
+    root_proposal : {"auto", None, "laplace", "laplace-all", "pnp"} or a proposal object
+        A named root proposal (:data:`ROOT_PROPOSALS`, :func:`named_root_proposal`), or
+        one built already (``propose`` as
+        :class:`tracker.filter.root_proposal.DetectionRootProposal`'s); not with
+        ``root_weight``.  None: as ``root_weight`` says (with one camera a positive
+        ``root_weight`` is the PnP proposal's ``alpha``).  ``"auto"`` (default):
+        :data:`MONOCULAR_ROOT_PROPOSAL` with one camera, else None.
     rrd : path, optional
         Write a Rerun recording.
     truth : (T, 15, 3), optional
@@ -196,27 +239,38 @@ def track_detections(
 
     check_frame_rate(prior, fps)
     root_model = default_root_model() if root_model is None else root_model
+    monocular = len(rig) < 2
+    if height is not None and not monocular and lengths is None:
+        raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more the "
+                         "skeleton is measured from the triangulated detections")
     if lengths is None or init is None:
-        if len(rig) < 2:
-            raise ValueError("one camera: tracking one camera's detections alone is not built yet (the "
-                             "skeleton and first pose come from two views or more; from Python, give lengths "
-                             "and init, e.g. tracker.filter.monocular.initialise_monocular; --oracle-root for the "
-                             "prior-only ablation)")
-        start = initialise_multiview(keypoints, rig, sigma_px)
-        lengths = start.lengths if lengths is None else lengths
-        init = start.state if init is None else init
-    threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
-    if root_proposal is not None:
-        from tracker.filter.laplace import ROOT_PROPOSALS, LaplaceRootProposal
+        if monocular:
+            from tracker.filter.initialise import default_lengths
+            from tracker.filter.monocular import initialise_monocular
 
-        if root_proposal not in ROOT_PROPOSALS:
-            raise ValueError(f"unknown root proposal {root_proposal!r}; choose from {list(ROOT_PROPOSALS)}")
-        if root_weight > 0:
-            raise ValueError("root_weight (the torso-triangulation proposal) and root_proposal do not combine")
-        proposer = LaplaceRootProposal(likelihood, root_model)
+            lengths = default_lengths(DEFAULT_HEIGHT if height is None else height) if lengths is None else lengths
+            if init is None:
+                init = initialise_monocular(keypoints, rig, lengths, velocity="ray").state
+        else:
+            start = initialise_multiview(keypoints, rig, sigma_px)
+            lengths = start.lengths if lengths is None else lengths
+            init = start.state if init is None else init
+    threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
+    if root_proposal == "auto":
+        root_proposal = MONOCULAR_ROOT_PROPOSAL if monocular and root_weight == 0 else None
+    if root_proposal is not None and root_weight > 0:
+        raise ValueError("root_weight (the torso-triangulation proposal) and root_proposal do not combine")
+    if root_proposal is not None and not isinstance(root_proposal, str):
+        proposer = root_proposal
+    elif root_proposal is not None:
+        proposer = named_root_proposal(root_proposal, rig, likelihood, root_model)
+    elif root_weight > 0 and monocular:
+        from tracker.filter.monocular import PnPRootProposal
+
+        proposer = PnPRootProposal(rig, root_model, weight=root_weight)
     else:
         proposer = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
-                    if root_weight > 0 and len(rig) >= 2 else None)
+                    if root_weight > 0 else None)
     reseeder = None
     if recover and len(rig) >= 2:
         from tracker.filter.recovery import DetectionReseeder
@@ -275,7 +329,9 @@ def track_prepared(
     moves: int = 0,
     root_weight: float = 0.0,
     smooth: str | None = None,
-    root_proposal: str | None = None,
+    root_proposal="auto",
+    height: float | None = None,
+    lengths: np.ndarray | None = None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -322,7 +378,7 @@ def track_prepared(
                                moves=moves, anneal_layers=anneal_layers, root_weight=root_weight,
                                root_proposal=root_proposal, rrd=rrd,
                                log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
-                               smooth=smooth)
+                               smooth=smooth, height=height, lengths=lengths)
         res = out.result
     return res, run_summary(res, truth, oracle_root, moves)
 

@@ -408,12 +408,15 @@ class DetectionOptions(OptionGroup):
     outlier_rate: float = option("--outlier-rate", type=real(0, 1, hi_open=True), default=0.05,
                                  help="detections that are wrong (simulated, and the likelihood's)")
     swap_rate: float = option("--swap-rate", type=real(0, 1), default=0.0, help="simulated left-right swaps")
+    height: float | None = option("--height", type=real(0.5, 2.6), shown="the default adult's, 1.65 m",
+                                  help="standing height in metres of the person seen by one camera: the default "
+                                       "adult skeleton is scaled to it (one camera only; with two or more the "
+                                       "skeleton is triangulated)")
     scenario: str = option("--scenario", default="multiview",
                            help="the simulated rig and detector (tracker.data.simulation.SCENARIOS): multiview, "
                                 "occluded, twoview or monocular")
     scenarios: Sequence[str] = option("--scenarios", type=name_list, default=("multiview", "occluded", "twoview"),
-                                      help="a comma list of scenarios: multiview, occluded, twoview, monocular "
-                                           "(monocular: with --oracle-root only)")
+                                      help="a comma list of scenarios: multiview, occluded, twoview, monocular")
 
     def custom_scenario(self):
         """The scenario of ``--cameras``, ``--noise-px``, ``--dropout``, ``--outlier-rate``

@@ -64,6 +64,15 @@ consistent ordering between the settings.  The particles' own PnP roots stay wit
 metre or two of the person while the estimate runs off: a root the model cannot reach
 in a frame (its sigma is 4 mm a frame) gets ``p / q`` near zero, so the proposal cannot
 pull a drifted track back, and one frame's depth (decimetres off) is too weak a pull.
+
+**One camera through the pipeline.**  :func:`tracker.pipeline.track_detections` (and
+``kinetrack track`` / ``compare`` with one camera) starts from this search with
+``velocity="ray"``: a person walking along the ray is otherwise started at rest along it
+and falls behind at the walking speed (a procedural walk: 0.75 m in 15 frames); the
+slope of :data:`DEPTH_FRAMES` frames' depths starts it within a few millimetres a frame.
+That holds the first half second (``tests/test_monocular.py``: within 0.3 m along the
+ray over 16 frames), not 150 frames: ``benchmarks/monocular.py`` still measures
+decimetres to metres of drift along the ray and root-aligned MPJPE of 145-267 mm.
 """
 from __future__ import annotations
 
@@ -81,7 +90,12 @@ from tracker.filter.root import ConstantVelocityRoot
 from tracker.filter.root_proposal import DetectionRootProposal
 
 __all__ = ["LOSSES", "MIN_POINTS", "PnPFit", "PnPFits", "pnp_fit", "pnp_fit_many", "pnp_root", "candidate_library",
-           "mirror_poses", "LIBRARY_ACTIONS", "MonocularInitialisation", "initialise_monocular", "PnPRootProposal"]
+           "mirror_poses", "LIBRARY_ACTIONS", "DEPTH_FRAMES", "MonocularInitialisation", "initialise_monocular", "PnPRootProposal"]
+
+#: Frames whose best roots give the first velocity along the camera ray
+#: (:func:`initialise_monocular` with ``velocity="ray"``): the slope of 30 frames' depths,
+#: each decimetres off, is a few millimetres a frame off.
+DEPTH_FRAMES = 30
 
 #: Fewest weighted points of a PnP fit (OpenCV's general solvers need four).
 MIN_POINTS = 4
@@ -448,7 +462,8 @@ def _cauchy_score(residual: np.ndarray, w: np.ndarray, scale: float) -> np.ndarr
 
 def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int = START_FRAMES, *, camera: int = 0,
                          scale_px: float = 10.0, ransac_px: float | None = 30.0, min_points: int = 6,
-                         score_frames: int = 1, velocity: str = "lateral") -> MonocularInitialisation:
+                         score_frames: int = 1, velocity: str = "lateral",
+                         depth_frames: int = DEPTH_FRAMES) -> MonocularInitialisation:
     """First pose and root of a track from one camera's detections (module docstring).
 
     Parameters
@@ -473,17 +488,22 @@ def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int =
     score_frames : int
         The first pose is the candidate of least mean score over this many frames from
         the first usable one, each fitted on its own.
-    velocity : {"lateral", "full", "none"}
+    velocity : {"lateral", "ray", "full", "none"}
         The first velocity: the Theil-Sen slope of the first frames' roots across the
         camera ray (its component along the ray dropped: one frame's depth is decimetres
-        off, and the slope of eight of them tens of millimetres a frame), the whole
-        slope, or none (at rest).
+        off, and the slope of eight of them tens of millimetres a frame); ``"ray"``, that
+        slope across the ray plus, along it, the slope of the best roots of the first
+        ``depth_frames`` frames (a procedural walk under way, 5 px: 41 mm a frame against
+        the true 37, where the lateral start says 0); the whole slope of ``frames``; or
+        none (at rest).
+    depth_frames : int
+        Frames whose best roots give the velocity along the ray (``velocity="ray"``).
 
     Raises ``ValueError`` when no frame has ``min_points`` detections, or no candidate
     fits the first of them.
     """
-    if velocity not in ("lateral", "full", "none"):
-        raise ValueError(f"velocity must be 'lateral', 'full' or 'none', got {velocity!r}")
+    if velocity not in ("lateral", "ray", "full", "none"):
+        raise ValueError(f"velocity must be 'lateral', 'ray', 'full' or 'none', got {velocity!r}")
     cam = _camera(rig, camera)
     lengths = np.asarray(lengths, float)
     if lengths.shape != (N_BONES,):
@@ -500,9 +520,10 @@ def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int =
         raise ValueError(f"no frame has {need} detections in camera {camera}: cannot place the body")
     start = int(usable[0])
     window = max(int(frames), start + 1)
+    long = max(window, start + int(depth_frames)) if velocity == "ray" else window
     local = compose(np.eye(3), np.zeros(3), cand, lengths)          # (K, 15, 3)
     fits, scores = {}, {}
-    for f in usable[usable < max(window, start + int(score_frames))]:
+    for f in usable[usable < max(long, start + int(score_frames))]:
         uv, w = _detections(keypoints, camera, int(f))
         fit = pnp_fit_many(cam, local, uv, w, loss="cauchy", scale_px=scale_px, ransac_px=ransac_px,
                            min_points=need)
@@ -527,9 +548,14 @@ def initialise_monocular(keypoints, rig, lengths, candidates=None, frames: int =
     r0, _, d0, _ = decompose(compose(rots[start], t0, poses[start], lengths)[None], "the searched first pose")
     fitted = np.full((window, N_JOINTS, 3), np.nan)
     fitted[ok] = compose(rots[ok], trans[ok], poses[ok], lengths)
-    if velocity == "lateral":
+    if velocity in ("lateral", "ray"):
         ray = (t0 - cam.position) / np.linalg.norm(t0 - cam.position)
         vel = vel - (vel @ ray) * ray
+        if velocity == "ray":
+            best = {f: fit.translation[int(np.argmin(scores[f]))] for f, fit in fits.items()}
+            fr = np.array(sorted(f for f in best if np.isfinite(best[f]).all()), float)
+            if fr.size >= 2:
+                vel = vel + (_theil_sen(fr, np.array([best[int(f)] for f in fr]))[1] @ ray) * ray
     elif velocity == "none":
         vel = np.zeros(3)
     state = InitialState(r0[0], np.asarray(t0, float), d0[0], np.asarray(vel, float))

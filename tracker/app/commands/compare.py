@@ -116,9 +116,6 @@ def run(args: argparse.Namespace) -> int:
     for sc in scenarios:
         if sc not in SCENARIOS:
             raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
-        if SCENARIOS[sc].cameras < 2 and not flt.oracle_root:
-            raise ValueError(f"--scenarios {sc}: tracking one camera's detections alone is not built yet "
-                             "(the first pose needs two views); add --oracle-root for the prior-only ablation")
     overlap = set(subjects.train) & set(subjects.test)
     if overlap:
         raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")

@@ -30,7 +30,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     SubjectOptions.add_to(p, "train")
     FilterOptions.add_to(p)
     DetectionOptions.add_to(p, "keypoints", "rig", "rig_scale", "truth", "cameras", "noise_px", "dropout",
-                            "outlier_rate", "swap_rate")
+                            "outlier_rate", "swap_rate", "height")
     RecordingOptions.add_to(p)
     OutputOptions.add_to(p, "estimates", "bvh", "trc", "rrd", "log_particles", "json")
     p.set_defaults(func=run)
@@ -139,10 +139,20 @@ def run(args: argparse.Namespace) -> int:
     cameras = len(rig) if real else det.cameras
     check_memory(n, cameras, "--particles", n_frames=keypoints.n_frames if real else (rec.frames or 0),
                  keep_history=preset.smooth == "particles")
+    if det.height is not None and (cameras >= 2 or oracle):
+        raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more (or "
+                         "--oracle-root) the skeleton is measured, not given")
     if not oracle and cameras < 2:
-        raise ValueError("one camera: tracking one camera's detections alone is not built yet (the skeleton "
-                         "and first pose come from two views or more); add --oracle-root for the prior-only "
-                         "ablation")
+        from tracker.filter.initialise import DEFAULT_HEIGHT
+        from tracker.pipeline import MONOCULAR_ROOT_PROPOSAL
+
+        height = DEFAULT_HEIGHT if det.height is None else det.height
+        info(f"one camera: the default adult skeleton at {height:.2f} m"
+             + (" (the default height; --height gives the person's)" if det.height is None else "")
+             + ", the first pose searched over a pose library and placed by PnP, root proposal "
+             + (MONOCULAR_ROOT_PROPOSAL or "the root model alone")
+             + "; one view does not hold the depth: measured, the track drifts by decimetres to metres "
+             "along the camera ray over 150 frames (docs/results/tracking.md)")
     truth_path = det.truth or args.sequence
     prep = prepare(load_sequence(truth_path, fps=rec.seq_fps), fit.fps) if truth_path else None
     from priors import pretrained as shipped
@@ -197,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
             res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
                                    root_model=root_model, seed=fit.seed, fps=fit.fps, truth=truth,
                                    rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
-                                   **preset.filter_options()).result
+                                   height=det.height, **preset.filter_options()).result
             summary = run_summary(res, truth, False, preset.moves)
         name = Path(det.keypoints).name
     else:
@@ -207,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
         res, summary = track_prepared(prep, prior, scenario, n, seed=fit.seed, oracle_root=oracle,
                                       root_model=root_model, anneal_layers=preset.anneal, max_frames=n_frames,
                                       rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
-                                      proposal=preset.proposal, moves=preset.moves, smooth=preset.smooth)
+                                      proposal=preset.proposal, moves=preset.moves, smooth=preset.smooth,
+                                      height=det.height)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if oracle else "root tracked from the detections"
     label = f"{preset.prior} (shipped)" if pretrained else preset.prior

@@ -1,0 +1,149 @@
+"""One camera: the track's absolute and root-aligned error and its depth along the camera ray.
+
+    nice -n 5 python benchmarks/monocular.py [--frames 150] [--seeds 0,1]
+        [--subjects cmu_131,hdm05_bk] [--priors recommended,limbs]
+        [--root-proposals none,laplace,laplace-all,pnp]
+
+Fits the priors (through :func:`benchmarks.presets._fitted`, its cache) and the root model
+(:func:`tracker.pipeline.fit_root_model`) on the training subjects of
+``benchmarks/presets.py`` (cmu_05, cmu_07, cmu_55, cmu_64, cmu_87, hdm05_bd, hdm05_dg),
+then tracks the first ``--frames`` frames of the first recording of each held-out subject
+from the ``monocular`` scenario's detections (one camera, 5 px, 5 % dropout, 2 %
+outliers; :func:`tracker.pipeline.track_prepared`, the path of ``kinetrack track``), the
+root tracked from the detections, once per seed, prior and root proposal.  The filter is
+the ``recommended`` preset's (100 particles, partitioned, eight sweeps of moves); the
+priors are its per-bone diffusion (inflation 2, ``recommended``) and the limb prior
+(``limbs``, its own tail and width).  The skeleton is the default adult one scaled to the
+subject's height (:func:`tracker.filter.initialise.default_lengths` of
+:func:`tracker.filter.initialise.skeleton_height` of the recording's skeleton), not its
+true bone lengths; the first pose and root come from the pose-library search and PnP of
+:func:`tracker.filter.monocular.initialise_monocular`.
+
+Root proposals (``--root-proposals``; :data:`tracker.pipeline.ROOT_PROPOSALS`): ``none``
+(the root model alone), ``laplace`` (the Laplace proposal on the torso keypoints),
+``laplace-all`` (on every keypoint), ``pnp`` (the PnP proposal).
+
+Prints one row per recording, seed, prior and proposal: MPJPE, root-aligned MPJPE
+(:func:`tracker.metrics.mpjpe`), the pelvis's error along the camera ray (mean of its
+absolute value over the frames, and at the last frame, signed: positive is further
+away) and across it (mean norm), and frames per CPU second (``time.process_time`` over
+the whole track, initialisation included); then the means per prior and proposal.  Runs
+on one core (``NUMBA_NUM_THREADS``, ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` set to 1
+unless set).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import copy  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from _common import corpus_root  # noqa: E402
+
+
+def depth_errors(estimates: np.ndarray, truth: np.ndarray, camera_position: np.ndarray) -> tuple[np.ndarray,
+                                                                                                  np.ndarray]:
+    """The pelvis's error along the camera ray (signed, metres, positive further from the
+    camera) and across it (norm), per frame ``(T,)`` each."""
+    err = estimates[:, 0] - truth[:, 0]
+    ray = truth[:, 0] - camera_position
+    ray /= np.linalg.norm(ray, axis=-1, keepdims=True)
+    along = np.sum(err * ray, axis=-1)
+    return along, np.linalg.norm(err - along[:, None] * ray, axis=-1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--seeds", default="0,1")
+    ap.add_argument("--subjects", default="cmu_131,hdm05_bk", help="held-out subjects (first recording of each)")
+    ap.add_argument("--priors", default="recommended,limbs")
+    ap.add_argument("--root-proposals", default="none,laplace,laplace-all,pnp")
+    ap.add_argument("--fps", type=float, default=30.0)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+
+    from presets import TRAIN, _fitted
+
+    from tracker import presets
+    from tracker.data.dataset import prepare, select_subjects
+    from tracker.data.io import load_corpus
+    from tracker.data.simulation import SCENARIOS, simulated_detections
+    from tracker.filter.initialise import default_lengths, skeleton_height
+    from tracker.metrics import mpjpe
+    from tracker.pipeline import fit_root_model, track_prepared
+
+    seqs = load_corpus(corpus_root())
+    train = [prepare(s, args.fps) for s in select_subjects(seqs, list(TRAIN))]
+    tests = []
+    for subject in args.subjects.split(","):
+        first = next((s for s in seqs if s.subject == subject), None)
+        if first is None:
+            raise SystemExit(f"--subjects: no recording of {subject} in the corpus")
+        if subject in TRAIN:
+            raise SystemExit(f"--subjects: {subject} is a training subject")
+        tests.append(prepare(first, args.fps))
+    rec = presets.get("recommended")
+    priors = {}
+    for name in args.priors.split(","):
+        kind, tail, inflation = (rec.prior, rec.tail, rec.inflation) if name == "recommended" else (name, None, None)
+        prior = _fitted(kind, train, args.fps, list(TRAIN))
+        presets.set_width(prior, tail, inflation)
+        priors[name] = prior
+    proposals = [None if p in ("none", "") else p for p in args.root_proposals.split(",")]
+    root_model = fit_root_model(train)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    sc = SCENARIOS["monocular"]
+    print(f"train {', '.join(TRAIN)}; test {', '.join(f'{p.name} ({p.subject})' for p in tests)}; "
+          f"{args.frames} frames; seeds {seeds}; monocular scenario; {rec.n_particles} particles, {rec.proposal}, "
+          f"{rec.moves} sweeps of moves; NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}", flush=True)
+    for prep in tests:
+        h = skeleton_height(prep.lengths)
+        print(f"  {prep.name}: skeleton the default one at the subject's height {h:.3f} m "
+              f"(bone lengths {1e3 * np.mean(np.abs(default_lengths(h) - prep.lengths)):.0f} mm off the true "
+              "ones on average)", flush=True)
+    print()
+    print("| recording | seed | prior | root proposal | MPJPE (mm) | root-aligned (mm) | depth mean abs (mm) "
+          "| depth last (mm) | lateral (mm) | frames/CPU s |")
+    print("|---|---:|---|---|---:|---:|---:|---:|---:|---:|")
+    rows = []
+    for prep in tests:
+        height = skeleton_height(prep.lengths)
+        for seed in seeds:
+            p, kp, rig, _ = simulated_detections(prep, sc, seed, args.frames)
+            truth = p.positions[:kp.n_frames]
+            for pname, prior0 in priors.items():
+                for proposal in proposals:
+                    prior = copy.deepcopy(prior0)
+                    c0 = time.process_time()
+                    res, s = track_prepared(prep, prior, sc, rec.n_particles, seed=seed, root_model=root_model,
+                                            max_frames=args.frames, proposal=rec.proposal, moves=rec.moves,
+                                            root_proposal=proposal, height=height)
+                    cpu = time.process_time() - c0
+                    along, across = depth_errors(res.estimates, truth, rig[0].position)
+                    row = (p.name, seed, pname, proposal or "none", mpjpe(res.estimates, truth),
+                           mpjpe(res.estimates, truth, root_aligned=True), 1e3 * np.mean(np.abs(along)),
+                           1e3 * along[-1], 1e3 * np.mean(across), s["frames"] / cpu)
+                    rows.append(row)
+                    print("| {} | {} | {} | {} | {:.1f} | {:.1f} | {:.0f} | {:+.0f} | {:.0f} | {:.1f} |".format(*row),
+                          flush=True)
+    print()
+    print("| prior | root proposal | MPJPE (mm) | root-aligned (mm) | worst root-aligned (mm) | depth mean abs (mm) "
+          "| lateral (mm) | frames/CPU s |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for pname in priors:
+        for proposal in proposals:
+            sel = np.array([r[4:] for r in rows if r[2] == pname and r[3] == (proposal or "none")])
+            print(f"| {pname} | {proposal or 'none'} | {sel[:, 0].mean():.1f} | {sel[:, 1].mean():.1f} | "
+                  f"{sel[:, 1].max():.1f} | {sel[:, 2].mean():.0f} | {sel[:, 4].mean():.0f} | {sel[:, 5].mean():.1f} |")
+
+
+if __name__ == "__main__":
+    main()
