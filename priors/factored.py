@@ -36,7 +36,7 @@ from priors.manifold import BoneSpheres
 from priors.persist import check_record
 from priors.registry import register
 
-__all__ = ["FactoredGFMM", "bone_groups"]
+__all__ = ["FactoredGFMM", "GivenFactors", "bone_groups"]
 
 FORMAT_VERSION = 1
 
@@ -194,6 +194,22 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
                 out += self._tailed(lambda fs: prior.log_prob_widths(x, y, fs), f, w, wide)
         return out[:, None]
 
+    def given(self, poses: np.ndarray) -> "GivenFactors":
+        """The factors of next poses given fixed ``poses (N, B, 3)``, every group's pose
+        part computed once (:class:`GivenFactors`): ``given(x).log_prob_parts(y, bones)``
+        is :meth:`log_prob_parts` ``(x, y, bones)`` to the digit."""
+        self._check_fitted()
+        return GivenFactors(self, poses)
+
+    def factor_groups(self, bones) -> tuple[int, ...]:
+        """The indices of the groups holding any of ``bones``, in order: the factors
+        :meth:`log_prob_parts` of ``bones`` sums, from zero in this order, so two sets of
+        bones with the same groups have the same parts, sets with no group in common share
+        no factor, and the parts of all bones are the running sum of every group's."""
+        self._check_fitted()
+        wanted = set(np.asarray(bones, dtype=int).tolist())
+        return tuple(i for i, (g, _) in enumerate(self.parts_) if wanted.intersection(g))
+
     def factor_bones(self, bones) -> np.ndarray:
         """The bones of the groups holding any of ``bones``."""
         self._check_fitted()
@@ -245,3 +261,49 @@ class FactoredGFMM(HeavyTail, ProductOfFactors, BasePrior):
             raise ValueError(f"corrupt factored GFMM model ({exc})") from exc
         prior.manifold_ = m
         return prior
+
+
+class GivenFactors:
+    """:meth:`FactoredGFMM.log_prob_parts` for fixed poses ``x (N, B, 3)`` and any next
+    poses: every group's :class:`priors.kinematic.GivenPoses`, made when the group is first
+    evaluated, keeps what depends on the poses alone, so a factor costs its velocity part
+    (the particle filter's moves evaluate the moved group's factor many times per frame
+    at the same previous directions).
+
+    Parameters
+    ----------
+    prior : FactoredGFMM
+        Fitted.
+    poses : ndarray, shape (N, B, 3)
+    """
+
+    def __init__(self, prior: FactoredGFMM, poses: np.ndarray) -> None:
+        self.prior = prior
+        self.poses = prior.manifold_.check_points(poses)
+        self._given: dict[int, object] = {}
+
+    def _group(self, i: int):
+        if i not in self._given:
+            g, part = self.prior.parts_[i]
+            self._given[i] = part.given(self.poses[:, g])
+        return self._given[i]
+
+    def log_prob(self, next_poses: np.ndarray) -> np.ndarray:
+        """:meth:`FactoredGFMM.log_prob` of the poses and ``next_poses``: ``(N,)``."""
+        return self.log_prob_parts(next_poses)[:, 0]
+
+    def log_prob_parts(self, next_poses: np.ndarray, bones=None) -> np.ndarray:
+        """:meth:`FactoredGFMM.log_prob_parts` of the poses and ``next_poses (N, B, 3)``:
+        ``(N, 1)``."""
+        p = self.prior
+        next_poses = p.manifold_.check_points(next_poses, "next_poses")
+        if next_poses.shape != self.poses.shape:
+            raise ValueError(f"poses and next_poses differ in shape: {self.poses.shape} vs {next_poses.shape}")
+        f, w, wide = p._widths()
+        wanted = None if bones is None else set(np.asarray(bones, dtype=int).tolist())
+        out = np.zeros(self.poses.shape[0])
+        for i, (g, _) in enumerate(p.parts_):
+            if wanted is None or wanted.intersection(g):
+                given, y = self._group(i), next_poses[:, g]
+                out += p._tailed(lambda fs: given.log_prob_widths(y, fs), f, w, wide)
+        return out[:, None]

@@ -50,9 +50,9 @@ import types
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "sample_one_pose",
-           "exp_poses", "log_poses", "log_pairs", "diff_pairs", "block_moments", "block_mahalanobis",
-           "logsumexp_rows"]
+__all__ = ["pose_bounds", "pose_log_weights", "sample_block", "log_prob_block", "pose_terms", "log_prob_terms",
+           "sample_one_pose", "exp_poses", "log_poses", "log_pairs", "diff_pairs", "block_moments",
+           "block_mahalanobis", "logsumexp_rows"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -410,6 +410,66 @@ def log_prob_block(x, u, coef, margin, base, mu, e, ab, bstart, pd, po, swap,
                     a[t] = a[t] - lse_pose + _mixture_term(k, ui, ls[t], mean_u, gd, go, qd, qo, swap, res) \
                         + logdet_c[k] - half
                 out[i] = _lse(a, m)
+    return out
+
+
+@_parallel
+def pose_terms(x, coef, margin, base, mu, e, ab, bstart, pd, po, swap):
+    """The pose part of :func:`log_prob_block`, which does not depend on the velocity.
+
+    Per point, the components the pose bound keeps in the order :func:`log_prob_block`
+    scans them, their normalised pose log-weights ``log pi_k(x)`` and their log-map
+    coordinates ``l_k(x)``: ``cand (N, K)`` (the first ``count[i]`` entries of row
+    ``i``), ``logw (N, K)``, ``coords (N, K, D)`` and ``count (N,)``.  With them
+    :func:`log_prob_terms` gives :func:`log_prob_block`'s values to the digit for any
+    velocities at the same points (a sampler that moves the velocity and keeps the pose
+    computes this once).
+    """
+    n, kk = x.shape[0], base.shape[0]
+    d = e.shape[1]
+    cands = np.zeros((n, kk), np.int64)
+    logw = np.full((n, kk), -np.inf)
+    coords = np.zeros((n, kk, d))
+    count = np.zeros(n, np.int64)
+    nch = max(1, min(n, 64))
+    for ch in prange(nch):
+        cand, a, ls, mono, bnd = _scratch(kk, d, coef.shape[0])
+        lo, hi = ch * n // nch, (ch + 1) * n // nch
+        for i0 in range(lo, hi, _GROUP):
+            p = min(_GROUP, hi - i0)
+            _bounds_into(x, i0, p, ab, coef, base, mono, bnd)
+            for q in range(p):
+                i = i0 + q
+                m, best = _candidates(x[i], bnd[q], margin, base, mu, e, ab, bstart, pd, po, cand, a, ls)
+                lse_pose = _lse(a, m)
+                count[i] = m
+                for t in range(m):
+                    cands[i, t] = cand[t]
+                    logw[i, t] = a[t] - lse_pose
+                    for j in range(d):
+                        coords[i, t, j] = ls[t, j]
+    return cands, logw, coords, count
+
+
+@_parallel
+def log_prob_terms(u, cands, logw, coords, count, mean_u, gd, go, qd, qo, logdet_c, swap):
+    """:func:`log_prob_block` from the pose part :func:`pose_terms` of the same points:
+    ``log p(u | x)`` per point, ``(N,)``, the same arithmetic in the same order."""
+    n, d = u.shape
+    out = np.empty(n)
+    half = 0.5 * d * _LOG_2PI
+    nch = max(1, min(n, 64))
+    for ch in prange(nch):
+        a = np.empty(cands.shape[1])
+        res = np.empty(d)
+        for i in range(ch * n // nch, (ch + 1) * n // nch):
+            ui = u[i]
+            m = count[i]
+            for t in range(m):
+                k = cands[i, t]
+                a[t] = logw[i, t] + _mixture_term(k, ui, coords[i, t], mean_u, gd, go, qd, qo, swap, res) \
+                    + logdet_c[k] - half
+            out[i] = _lse(a, m)
     return out
 
 

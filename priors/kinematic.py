@@ -42,7 +42,7 @@ from priors.manifold import BoneSpheres, Euclidean, ProductManifold
 from priors.persist import check_record
 from priors.registry import register
 
-__all__ = ["GFMMPrior", "ConditionalMixture", "FORMAT_VERSION"]
+__all__ = ["GFMMPrior", "ConditionalMixture", "GivenPoses", "FORMAT_VERSION"]
 
 FORMAT_VERSION = 1
 _LOG_2PI = np.log(2.0 * np.pi)
@@ -163,6 +163,98 @@ class ConditionalMixture:
         nxt = np.ascontiguousarray(self.manifold.check_points(next_poses, "next_poses"))
         m = self.manifold
         return self.log_prob_velocities(_scaled_log(m, self.pose[None], nxt, 1.0))
+
+
+class GivenPoses:
+    """``log p(v | x)`` of a :class:`GFMMPrior` for fixed poses ``x (N, B, 3)`` and any
+    next poses: :meth:`GFMMPrior.given`.
+
+    What depends on the poses alone is computed once: for a per-bone block model the
+    components in play, their pose log-weights and log-map coordinates
+    (:meth:`priors.pruned.BoneBlockConditional.pose_terms`, one per ``prune``); else the
+    pose seen from every component, its responsibilities and conditional means, and the
+    tangent frames at the poses.  :meth:`log_prob_widths` then gives
+    :meth:`GFMMPrior.log_prob_widths` of the same poses to the digit (the same arithmetic
+    in the same order) at the cost of the velocity part alone, for a sampler that moves
+    the next poses of fixed current ones (the particle filter's moves).
+
+    Parameters
+    ----------
+    prior : GFMMPrior
+        Fitted.
+    poses : ndarray, shape (N, B, 3)
+    """
+
+    def __init__(self, prior: "GFMMPrior", poses: np.ndarray) -> None:
+        prior._check_fitted()
+        self.prior = prior
+        self.poses = prior.manifold_.check_points(poses)
+        self._terms: dict[bool, tuple] = {}
+        self._dense = None
+
+    def _pose_terms(self, prune: bool) -> tuple:
+        if prune not in self._terms:
+            self._terms[prune] = self.prior._fast.pose_terms(self.poses, prune=prune)
+        return self._terms[prune]
+
+    def _dense_terms(self) -> tuple:
+        """``(means, resp, axes)``: the conditional means ``(K, N, Du)`` and log
+        responsibilities ``(N, K)`` of the poses, and each bone's base point and tangent
+        frame at the poses, ``(N, B, 3, 3)`` (:meth:`priors.manifold.BoneSpheres.log`)."""
+        if self._dense is None:
+            p, x = self.prior, self.poses
+            m = p.manifold_
+            l = p._pose_coords(x)
+            axes = np.concatenate([x[..., None, :], m.frames(x)], axis=-2)
+            self._dense = (p._cond.means(l), p._cond.log_resp(l), axes)
+        return self._dense
+
+    def _log(self, next_poses: np.ndarray) -> np.ndarray:
+        """``log_x(next)`` in reduced coordinates, as :meth:`priors.manifold.BoneSpheres.log`
+        computes it, with the frames at the poses kept."""
+        from priors.manifold import _sinc
+
+        axes = self._dense_terms()[2]
+        q = np.matmul(axes, next_poses[..., None])[..., 0]
+        c, t = q[..., 0], q[..., 1:]
+        s = np.sqrt(t[..., 0] ** 2 + t[..., 1] ** 2)
+        if np.any((s < 1e-12) & (c < 0)):               # an antipode: the manifold's own form
+            return self.prior.manifold_.log(next_poses, self.poses)
+        full = t / _sinc(np.arctan2(s, c))[..., None]
+        return self.prior.manifold_.to_reduced(full)
+
+    def log_prob(self, next_poses: np.ndarray, prune: bool = False) -> np.ndarray:
+        """:meth:`GFMMPrior.log_prob` of the poses and ``next_poses (N, B, 3)``: ``(N,)``."""
+        return self.log_prob_widths(next_poses, (self.prior.inflation,), prune)[0]
+
+    def log_prob_widths(self, next_poses: np.ndarray, inflations, prune: bool = False) -> np.ndarray:
+        """:meth:`GFMMPrior.log_prob_widths` of the poses and ``next_poses (N, B, 3)``:
+        ``(len(inflations), N)``."""
+        from priors.kernels import logsumexp_rows
+
+        p = self.prior
+        next_poses = p.manifold_.check_points(next_poses, "next_poses")
+        if next_poses.shape != self.poses.shape:
+            raise ValueError(f"poses and next_poses differ in shape: {self.poses.shape} vs {next_poses.shape}")
+        inflations = [checked_inflation(f) for f in inflations]
+        s = p.velocity_scale
+        if p._fast is not None:
+            u = _scaled_log(p.manifold_, self.poses, next_poses, s)
+            terms = self._pose_terms(bool(prune))
+            lp = np.stack([p._fast.log_prob_given(u, terms, f) for f in inflations])
+        else:
+            cond = p._cond
+            means, resp, _ = self._dense_terms()
+            u = s * self._log(next_poses)                                     # (N, D)
+            # ConditionalGaussians.log_prob_widths with the pose part kept
+            r = u[None] - means
+            w = r @ cond.prec_c
+            maha = np.sum(w * w, axis=-1).T                                 # (N, K)
+            lp = np.empty((len(inflations), u.shape[0]))
+            for i, f in enumerate(inflations):
+                logdet = cond.logdet_c - 0.5 * cond.du * (np.log(f) + _LOG_2PI)
+                lp[i] = logsumexp_rows((-0.5 / f) * maha + logdet + resp)
+        return lp + p.manifold_.dim * np.log(s)
 
 
 @register("gfmm")
@@ -444,6 +536,12 @@ class GFMMPrior(BasePrior):
             u = s * self.manifold_.log(next_poses, poses)                 # (N, D)
             lp = self._cond.log_prob_widths(u, self._pose_coords(poses), inflations)
         return lp + self.manifold_.dim * np.log(s)
+
+    def given(self, poses: np.ndarray) -> GivenPoses:
+        """The density of next poses given fixed ``poses (N, B, 3)``, with what depends
+        on the poses alone computed once: ``given(x).log_prob_widths(y, fs)`` is
+        :meth:`log_prob_widths` ``(x, y, fs)`` to the digit (:class:`GivenPoses`)."""
+        return GivenPoses(self, poses)
 
     def score(self, poses: np.ndarray, next_poses: np.ndarray) -> float:
         """Mean log-likelihood per frame."""

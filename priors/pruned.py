@@ -213,3 +213,22 @@ class BoneBlockConditional:
         return log_prob_block(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float),
                               coef, margin if prune else np.inf, *rest,
                               self.mean_u, *self.gain, *prec, self.logdet_c - self.du * np.log(r))
+
+    def pose_terms(self, x: np.ndarray, prune: bool = True) -> tuple:
+        """The part of :meth:`log_prob` that depends on the poses ``x (N, B, 3)`` alone
+        (:func:`priors.kernels.pose_terms`): for :meth:`log_prob_given` of any velocities
+        at the same poses."""
+        from priors.kernels import pose_terms
+
+        coef, margin, *rest = self.marg.model_args()
+        return pose_terms(np.ascontiguousarray(x, dtype=float), coef, margin if prune else np.inf, *rest)
+
+    def log_prob_given(self, u: np.ndarray, terms: tuple, inflation: float = 1.0) -> np.ndarray:
+        """:meth:`log_prob` of ``u (N, D)`` at the poses of ``terms`` (:meth:`pose_terms`,
+        with the same ``prune``): ``(N,)``, the same values to the digit."""
+        from priors.kernels import log_prob_terms
+
+        r = np.sqrt(inflation)
+        prec = self.prec if inflation == 1.0 else (self.prec[0] / r, self.prec[1] / r)
+        return log_prob_terms(np.ascontiguousarray(u, dtype=float), *terms, self.mean_u, *self.gain, *prec,
+                              self.logdet_c - self.du * np.log(r), self.marg.swap)

@@ -22,7 +22,7 @@ an older release) is read with the defaults of a first-order prior: order 1, no
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 
@@ -194,6 +194,30 @@ class PoseModel:
         second-order prior) that involve ``bones`` (all for None), ``(N, C)``
         (:func:`priors.base.log_prob_parts`)."""
         return log_prob_parts(self.prior, previous, directions, bones, previous=before)
+
+    def given_parts(self, previous: np.ndarray, before: np.ndarray) -> Callable[..., np.ndarray]:
+        """:meth:`transition_parts` with the past fixed: a function ``(directions,
+        bones=None) -> (N, C)`` of the same values to the digit, for ``directions`` of
+        the same particles (all ``N`` rows).
+
+        A first-order prior with ``given(poses)`` (:meth:`priors.kinematic.GFMMPrior.given`,
+        :meth:`priors.factored.FactoredGFMM.given`) computes what depends on the past
+        alone once, here; any other prior is evaluated as :meth:`transition_parts` does.
+        """
+        make = getattr(self.prior, "given", None)
+        if not callable(make) or self.order != 1:
+            return lambda directions, bones=None: self.transition_parts(directions, previous, before, bones)
+        given = make(previous)
+        if self.local:
+            return lambda directions, bones=None: np.asarray(given.log_prob_parts(directions, bones), float)
+        return lambda directions, bones=None: np.asarray(given.log_prob(directions), float)[:, None]
+
+    @property
+    def factor_groups(self):
+        """The prior's ``factor_groups(bones)`` (the factors :meth:`transition_parts` of
+        ``bones`` sums, :meth:`priors.factored.FactoredGFMM.factor_groups`), or None."""
+        f = getattr(self.prior, "factor_groups", None)
+        return f if self.local and callable(f) else None
 
     def particle_parts(self, particles: ParticleState, bones=None) -> np.ndarray:
         """:meth:`transition_parts` of the particles' own directions and past."""

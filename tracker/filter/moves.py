@@ -25,7 +25,12 @@ One sweep, outward from the torso:
   :mod:`priors.base` (a product over bones, or momentum on one) only evaluates the bone's
   factors at the candidate (its factors at the current directions are kept from move to
   move when no other move's bones enter them, :func:`own_factors`, else recomputed); any
-  other prior is evaluated whole, so the kernel is exact for every prior.
+  other prior is evaluated whole, so the kernel is exact for every prior.  Moves whose
+  bones share their factors (the bones of a limb under a prior with one factor per limb)
+  keep those factors at the current directions together (:func:`shared_factors`), and
+  the prior is evaluated with the past fixed for the frame (:meth:`PoseModel.given_parts`:
+  a geodesic mixture's pose part, which depends on the previous directions alone, is
+  computed once per frame), with the values of the full evaluation to the digit.
 
 The steps (one per bone move, radians; and the root moves' in units of the root model's
 noise: translation, rotation, swivel) are adapted after the frame towards the acceptance
@@ -38,6 +43,8 @@ every move.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -46,7 +53,8 @@ from tracker.filter.model import Frame, PoseModel
 from tracker.filter.root import RootState, rotvec_between
 from tracker.filter.state import ParticleState
 
-__all__ = ["ResampleMove", "move_blocks", "own_factors", "SWIVEL_JOINTS", "SWIVEL_KEPT_BONES", "log_haar"]
+__all__ = ["ResampleMove", "move_blocks", "own_factors", "shared_factors", "whole_order", "SWIVEL_JOINTS",
+           "SWIVEL_KEPT_BONES", "log_haar"]
 
 #: The joints a swivel of the body frame moves: the hips and the legs.
 SWIVEL_JOINTS = np.array([JOINT_INDEX[j] for j in ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")])
@@ -83,6 +91,45 @@ def own_factors(model: PoseModel, blocks: list[tuple]) -> bool:
     return True
 
 
+def shared_factors(model: PoseModel, blocks: list[tuple]) -> list[int] | None:
+    """For every move, the index of the set of prior factors it changes, moves that change
+    the same factors sharing one (e.g. the bones of one limb under a prior with a factor
+    per limb), or None.
+
+    Needs a prior with the local form that names the factors of some bones
+    (:attr:`PoseModel.factor_groups`), and any two moves changing either the same factors
+    or none in common: then the factors of every set at the current directions are kept
+    from move to move, replaced where a move of the set is accepted, instead of
+    recomputed at every move.
+    """
+    groups = model.factor_groups
+    if groups is None:
+        return None
+    keys = [tuple(groups(bones)) for bones, *_ in blocks]
+    distinct = list(dict.fromkeys(keys))
+    for i, a in enumerate(distinct):
+        if any(set(a) & set(b) for b in distinct[i + 1:]):
+            return None
+    return [distinct.index(k) for k in keys]
+
+
+def whole_order(model: PoseModel, blocks: list[tuple], shared: list[int]) -> list[int] | None:
+    """The sets of :func:`shared_factors` in the order of the prior's factors, when every
+    set is one factor and the sets hold all of them, or None.
+
+    The whole density of the local form is then the running sum, from zero in that
+    order, of the sets' factors (:meth:`priors.factored.FactoredGFMM.factor_groups`),
+    which a move of all bones at once (the swivel) uses to keep every set's factor."""
+    groups = model.factor_groups
+    keys: dict[int, tuple] = {}
+    for (bones, *_), k in zip(blocks, shared):
+        keys[k] = tuple(groups(bones))
+    every = tuple(groups(np.concatenate([b for b, *_ in blocks])))
+    if any(len(v) != 1 for v in keys.values()) or sorted(v[0] for v in keys.values()) != list(every):
+        return None
+    return sorted(keys, key=lambda k: keys[k][0])
+
+
 def log_haar(w: np.ndarray) -> np.ndarray:
     """Log of the Haar density of SO(3) in rotation-vector coordinates, ``2 (1 - cos|w|) /
     |w|^2`` (1 at the identity), ``(N,)``."""
@@ -108,6 +155,14 @@ class ResampleMove:
         The bone moves of a sweep (:func:`move_blocks`), once :meth:`prepare` ran.
     own : bool
         Whether each move's prior factors are kept from move to move (:func:`own_factors`).
+    shared : list of int or None
+        Without :attr:`own`: the set of factors of every move (:func:`shared_factors`),
+        whose values at the current directions are kept from move to move; None: each
+        move recomputes its factors at the current directions.
+    whole : list of int or None
+        With :attr:`shared`: the sets in the prior's order when every set is one factor
+        and together they are the density (:func:`whole_order`), so the swivel's density
+        is summed from its sets' factors, which are then kept.
     """
 
     def __init__(self, model: PoseModel, sweeps: int, acceptance: float = 0.3) -> None:
@@ -116,12 +171,17 @@ class ResampleMove:
         self.acceptance = float(acceptance)
         self.blocks: list[tuple] | None = None
         self.own = False
+        self.shared: list[int] | None = None
+        self.whole: list[int] | None = None
 
     def prepare(self, blocks: list[tuple] | None = None, own: bool | None = None) -> None:
-        """Fix the bone moves (default :func:`move_blocks`) and whether their factors are
-        their own (default :func:`own_factors`)."""
+        """Fix the bone moves (default :func:`move_blocks`), whether their factors are
+        their own (default :func:`own_factors`) and, if not, the factors they share
+        (:func:`shared_factors`)."""
         self.blocks = move_blocks(self.model) if blocks is None else blocks
         self.own = own_factors(self.model, self.blocks) if own is None else bool(own)
+        self.shared = None if self.own else shared_factors(self.model, self.blocks)
+        self.whole = None if self.shared is None else whole_order(self.model, self.blocks, self.shared)
 
     def move(self, particles: ParticleState, frame: Frame, rng: np.random.Generator, steps: np.ndarray,
              root_step: np.ndarray | None = None, fixed_root: bool = False):
@@ -156,36 +216,49 @@ class ResampleMove:
         joints = model.joints(particles)
         terms = model.keypoint_terms(joints, frame)                       # (N, J)
         local = model.local
-        parts = model.particle_parts(particles)
-        lp = model.combine(parts)
-        dirs = particles.directions.copy()
         past = particles.previous, particles.before
+        parts_of = model.given_parts(*past)        # the prior's factors, the past fixed for the frame
+        dirs = particles.directions.copy()
+        parts = parts_of(dirs)
+        lp = model.combine(parts)
         accepted = np.zeros(len(self.blocks))
         move_root = model.root_model is not None and root.previous is not None and not fixed_root
         root_accepted = np.zeros(3)
-        own = [model.transition_parts(dirs, *past, b) for b, *_ in self.blocks] if self.own else None
+        own = [parts_of(dirs, b) for b, *_ in self.blocks] if self.own else None
+        slot = self.shared if local and not own else None
+        if slot is not None:                       # the factors of every set, at the current directions
+            first = {k: self.blocks[i][0] for i, k in reversed(list(enumerate(slot)))}
+            held = [parts_of(dirs, first[k]) for k in range(len(first))]
         for _ in range(self.sweeps):
             if move_root:
                 for part in (0, 1):
                     root, joints, terms, ok = self.move_root(root, joints, terms, frame, rng, part, root_step)
                     root_accepted[part] += np.mean(ok)
-                swivelled, joints, terms, lp, parts, ok = self.swivel(
-                    ParticleState(root, dirs, *past), joints, terms, lp, parts, frame, rng, root_step)
+                sets = None if slot is None or self.whole is None else [first[k] for k in self.whole]
+                swivelled, joints, terms, lp, parts, ok, turned = self._swivel(
+                    ParticleState(root, dirs, *past), joints, terms, lp, parts, frame, rng, root_step, parts_of, sets)
                 root, dirs = swivelled.root, swivelled.directions
                 root_accepted[2] += np.mean(ok)
                 if own and ok.any():
                     for i, (b, *_) in enumerate(self.blocks):
                         own[i][ok] = model.transition_parts(dirs[ok], past[0][ok], past[1][ok], b)
+                if slot is not None and ok.any():
+                    if turned is None:
+                        held = [parts_of(dirs, first[k]) for k in range(len(first))]
+                    else:
+                        for k, value in zip(self.whole, turned):
+                            held[k] = np.where(ok[:, None], value, held[k])
             for i, (bones, cols, js, sub) in enumerate(self.blocks):
                 cand = dirs.copy()
                 cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
                 cj = model.body.moved_joints(root.rotation, joints, dirs, cand, bones)
                 ct = model.keypoint_terms(cj, frame, select=js)
                 if local:
-                    new = model.transition_parts(cand, *past, bones)
-                    cparts = parts - (own[i] if own else model.transition_parts(dirs, *past, bones)) + new
+                    new = parts_of(cand, bones)
+                    old = own[i] if own else (held[slot[i]] if slot is not None else parts_of(dirs, bones))
+                    cparts = parts - old + new
                 else:
-                    cparts = model.transition_parts(cand, *past)
+                    cparts = parts_of(cand)
                 clp = model.combine(cparts)
                 log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
                 ok = np.log(rng.random(n)) < log_a
@@ -193,6 +266,8 @@ class ResampleMove:
                 terms[np.ix_(ok, js)] = ct[ok]
                 if own:
                     own[i][ok] = new[ok]
+                elif slot is not None:
+                    held[slot[i]][ok] = new[ok]
                 accepted[i] += np.mean(ok)
         rate = accepted / self.sweeps
         steps *= np.exp(rate - self.acceptance)
@@ -260,7 +335,8 @@ class ResampleMove:
         return new, joints, terms, ok
 
     def swivel(self, particles: ParticleState, joints: np.ndarray, terms: np.ndarray, lp: np.ndarray,
-               parts: np.ndarray, frame: Frame, rng: np.random.Generator, root_step: np.ndarray):
+               parts: np.ndarray, frame: Frame, rng: np.random.Generator, root_step: np.ndarray,
+               parts_of: Callable[..., np.ndarray] | None = None):
         """One Metropolis-Hastings move that turns every particle's body frame about its
         spine and turns its bones back, so that only the hips swing.
 
@@ -291,6 +367,10 @@ class ResampleMove:
         frame : Frame
         rng : numpy.random.Generator
         root_step : ndarray, shape (3,)
+        parts_of : callable, optional
+            The prior's factors of directions of these particles
+            (:meth:`PoseModel.given_parts` of their past); default
+            :meth:`PoseModel.transition_parts`.
 
         Returns
         -------
@@ -298,6 +378,14 @@ class ResampleMove:
             The moved particles, their joints, keypoint terms, prior log-density and
             factors, and the accepted mask ``(N,)``.
         """
+        return self._swivel(particles, joints, terms, lp, parts, frame, rng, root_step, parts_of)[:6]
+
+    def _swivel(self, particles: ParticleState, joints: np.ndarray, terms: np.ndarray, lp: np.ndarray,
+                parts: np.ndarray, frame: Frame, rng: np.random.Generator, root_step: np.ndarray,
+                parts_of: Callable[..., np.ndarray] | None = None, sets: list | None = None):
+        """:meth:`swivel`, and with ``sets`` (the bones of every factor set in the order of
+        :attr:`whole`) the density summed from their factors at the turned directions,
+        which it also returns (else None) as a seventh item."""
         model = self.model
         root, dirs = particles.root, particles.directions
         n = len(dirs)
@@ -314,7 +402,16 @@ class ResampleMove:
         cj = model.body.joints(rot, root.translation, cdirs)
         js = SWIVEL_JOINTS
         ct = model.keypoint_terms(cj, frame, select=js)
-        cparts = model.transition_parts(cdirs, particles.previous, particles.before)
+        turned = None
+        if parts_of is None:
+            cparts = model.transition_parts(cdirs, particles.previous, particles.before)
+        elif sets is None:
+            cparts = parts_of(cdirs)
+        else:                                        # the running sum of the factors, as the prior's own
+            turned = [parts_of(cdirs, bones) for bones in sets]
+            cparts = np.zeros((n, 1))
+            for value in turned:
+                cparts += value
         clp = model.combine(cparts)
         log_a = (ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp + model.log_root_transition(prev, cand)
                  - model.log_root_transition(prev, root) + log_haar(root.omega) - log_haar(om))
@@ -326,4 +423,4 @@ class ResampleMove:
         terms = terms.copy()
         terms[np.ix_(ok, js)] = ct[ok]
         return (ParticleState(new, dirs, particles.previous, particles.before), joints, terms,
-                np.where(ok, clp, lp), np.where(ok[:, None], cparts, parts), ok)
+                np.where(ok, clp, lp), np.where(ok[:, None], cparts, parts), ok, turned)
