@@ -567,3 +567,15 @@ def test_a_track_records_the_moves_acceptance_and_its_flags(tmp_path):
     plots = of_kind(read_blueprint(path), "TimeSeries")
     assert plots["metrics/acceptance"]["name"] == "acceptance of the moves (fraction)"
     log_outcome(None, res)                # no recording: nothing to do
+
+
+def test_the_heaviest_particles_are_drawn_as_faint_skeletons(recording):
+    from tracker.viz.rerun import PARTICLE_SKELETONS
+
+    run, data, _ = recording
+    for k in range(T):
+        strips = data["/world/particles/skeletons"][k]["LineStrips3D:strips"]
+        heavy = np.argsort(-run.weights[k], kind="stable")[:PARTICLE_SKELETONS]
+        want = run.particles[k][heavy][:, np.asarray(SKELETON_EDGES)].reshape(-1, 3)
+        np.testing.assert_allclose(np.concatenate([np.asarray(s, float).reshape(-1, 3) for s in strips]), want,
+                                   rtol=1e-6, atol=1e-6)

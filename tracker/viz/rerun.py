@@ -8,6 +8,8 @@ A recording holds, on the ``frame`` timeline (sequence numbers, one per tracked 
 ``world/estimate``                estimated skeleton, same layout, and ``world/estimate/tag``
 ``world/particles``               joints of the ``max_particles`` heaviest particles, sized and
                                   coloured by normalised weight (see below)
+``world/particles/skeletons``     the :data:`PARTICLE_SKELETONS` heaviest of them as faint
+                                  skeletons (thin, dim bones)
 ``world/cameras/cam{i}``          static camera pose (``Transform3D``) and intrinsics
                                   (``Pinhole``, drawn as a frustum); its children live in that
                                   camera's image, pixels:
@@ -102,6 +104,11 @@ TRUTH_JOINT_RADIUS_M = 0.016
 TRUTH_BONE_RADIUS_M = 0.006
 #: Radius of the heaviest particle's joints, metres; lighter ones shrink as sqrt(weight).
 PARTICLE_RADIUS_M = 0.014
+#: The heaviest particles also drawn as faint skeletons, their bones' radius (metres) and
+#: colour.
+PARTICLE_SKELETONS = 5
+PARTICLE_BONE_RADIUS_M = 0.002
+PARTICLE_BONE_COLOUR = (110, 120, 170)
 #: The smallest particle joint drawn, metres.
 PARTICLE_MIN_RADIUS_M = 0.004
 #: Where on viridis the lightest particle sits (0 = its dark end, invisible on black).
@@ -647,6 +654,10 @@ class RerunLogger:
                   rr.Points3D.from_fields(positions=p[idx].reshape(-1, 3),
                                           colors=np.repeat(_pack_rgba(rgb), N_JOINTS),
                                           radii=np.repeat(radii, N_JOINTS)))
+        heavy = p[idx[:PARTICLE_SKELETONS]]                 # idx is heaviest first
+        bones = heavy[:, self.skeleton_edges].reshape(-1, 2, 3)
+        self._log("world/particles/skeletons",
+                  rr.LineStrips3D(bones, colors=PARTICLE_BONE_COLOUR, radii=PARTICLE_BONE_RADIUS_M))
 
     def log_scalars(self, frame: int, **values: float | None) -> None:
         """Log time series under ``metrics/<name>``, e.g. ``ess=``, ``mpjpe_mm=``,
