@@ -104,6 +104,14 @@ class BasePrior:
         as a method.
     manifold_ : BoneSpheres or None
         The pose manifold of the fitted prior; ``None`` before ``fit`` or ``load``.
+    given : callable or None
+        ``None``, or ``given(poses)``: the prior with the past fixed, whose ``log_prob``
+        (and ``log_prob_parts``) give the same values to the digit with what depends on the
+        past alone computed once (:meth:`priors.kinematic.GFMMPrior.given`,
+        :meth:`priors.factored.FactoredGFMM.given`).  The filter's moves use it.
+    factor_groups : callable or None
+        ``None``, or ``factor_groups(bones)``: the factors the local form's parts of
+        ``bones`` sum (:meth:`priors.factored.FactoredGFMM.factor_groups`).
     provenance_ : dict or None
         What a loaded prior was fitted on (its file's provenance record); ``None`` for a
         prior fitted in memory or a file without one.
@@ -114,6 +122,8 @@ class BasePrior:
     order: ClassVar[int] = 1
     factor_bones: Callable[[Sequence[int]], np.ndarray] | None = None
     manifold_: BoneSpheres | None = None
+    given: Callable | None = None
+    factor_groups: Callable | None = None
     provenance_: dict | None = None
     record_kind: ClassVar[str | None] = None
 

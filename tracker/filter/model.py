@@ -34,8 +34,10 @@ from tracker.filter.state import ParticleState
 __all__ = ["Frame", "Likelihood", "PoseModel", "declared", "DECLARED_DEFAULTS"]
 
 #: What a prior that does not declare an attribute is read as: a first-order prior,
-#: without the local form's ``factor_bones`` and without a manifold.
-DECLARED_DEFAULTS = {"order": 1, "factor_bones": None, "manifold_": None}
+#: without the local form's ``factor_bones``, without a manifold, and without the forms
+#: with the past fixed (``given``) or the factors' groups (``factor_groups``)
+#: (:class:`priors.base.BasePrior` declares them all).
+DECLARED_DEFAULTS = {"order": 1, "factor_bones": None, "manifold_": None, "given": None, "factor_groups": None}
 
 
 def declared(prior, name: str):
@@ -204,7 +206,7 @@ class PoseModel:
         :meth:`priors.factored.FactoredGFMM.given`) computes what depends on the past
         alone once, here; any other prior is evaluated as :meth:`transition_parts` does.
         """
-        make = getattr(self.prior, "given", None)
+        make = declared(self.prior, "given")
         if not callable(make) or self.order != 1:
             return lambda directions, bones=None: self.transition_parts(directions, previous, before, bones)
         given = make(previous)
@@ -216,7 +218,7 @@ class PoseModel:
     def factor_groups(self):
         """The prior's ``factor_groups(bones)`` (the factors :meth:`transition_parts` of
         ``bones`` sums, :meth:`priors.factored.FactoredGFMM.factor_groups`), or None."""
-        f = getattr(self.prior, "factor_groups", None)
+        f = declared(self.prior, "factor_groups")
         return f if self.local and callable(f) else None
 
     def particle_parts(self, particles: ParticleState, bones=None) -> np.ndarray:
