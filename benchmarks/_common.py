@@ -28,3 +28,24 @@ def reexec_without_coretype(script: str) -> None:
     print("re-running with OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE unset", flush=True)
     argv = [a for a in sys.argv[1:] if a != "--fast-blas"]
     os.execve(sys.executable, [sys.executable, script] + argv, env)
+
+
+def held_out_fold(subjects: str, train_subjects, fps: float = 30.0):
+    """The recordings of a fold: ``(seqs, train, tests)``, every corpus recording, the
+    training subjects' recordings prepared at ``fps``, and the first recording of each
+    held-out subject of the comma list ``subjects`` prepared at ``fps``; exit naming a
+    subject with no recording or one that is also trained on."""
+    from tracker.data.dataset import prepare, select_subjects
+    from tracker.data.io import load_corpus
+
+    seqs = load_corpus(corpus_root())
+    train = [prepare(s, fps) for s in select_subjects(seqs, list(train_subjects))]
+    tests = []
+    for subject in subjects.split(","):
+        first = next((s for s in seqs if s.subject == subject), None)
+        if first is None:
+            sys.exit(f"--subjects: no recording of {subject} in the corpus")
+        if subject in train_subjects:
+            sys.exit(f"--subjects: {subject} is a training subject")
+        tests.append(prepare(first, fps))
+    return seqs, train, tests

@@ -45,7 +45,7 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root  # noqa: E402
+from _common import held_out_fold  # noqa: E402
 
 
 def depth_errors(estimates: np.ndarray, truth: np.ndarray, camera_position: np.ndarray) -> tuple[np.ndarray,
@@ -73,23 +73,12 @@ def main() -> None:
     from presets import TRAIN, _fitted
 
     from tracker import presets
-    from tracker.data.dataset import prepare, select_subjects
-    from tracker.data.io import load_corpus
     from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.filter.initialise import default_lengths, skeleton_height
     from tracker.metrics import mpjpe
     from tracker.pipeline import fit_root_model, track_prepared
 
-    seqs = load_corpus(corpus_root())
-    train = [prepare(s, args.fps) for s in select_subjects(seqs, list(TRAIN))]
-    tests = []
-    for subject in args.subjects.split(","):
-        first = next((s for s in seqs if s.subject == subject), None)
-        if first is None:
-            raise SystemExit(f"--subjects: no recording of {subject} in the corpus")
-        if subject in TRAIN:
-            raise SystemExit(f"--subjects: {subject} is a training subject")
-        tests.append(prepare(first, args.fps))
+    _, train, tests = held_out_fold(args.subjects, TRAIN, args.fps)
     rec = presets.get("recommended")
     priors = {}
     for name in args.priors.split(","):

@@ -43,7 +43,7 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root  # noqa: E402
+from _common import held_out_fold  # noqa: E402
 
 
 def _config(text: str) -> tuple[str, dict]:
@@ -78,22 +78,11 @@ def main() -> None:
 
     from tracker import presets
     from tracker.baseline.triangulation import run_baseline
-    from tracker.data.dataset import prepare, select_subjects
-    from tracker.data.io import load_corpus
     from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.metrics import mpjpe
     from tracker.pipeline import fit_root_model, track_prepared
 
-    seqs = load_corpus(corpus_root())
-    train = [prepare(s, args.fps) for s in select_subjects(seqs, list(TRAIN))]
-    tests = []
-    for subject in args.subjects.split(","):
-        first = next((s for s in seqs if s.subject == subject), None)
-        if first is None:
-            raise SystemExit(f"--subjects: no recording of {subject} in the corpus")
-        if subject in TRAIN:
-            raise SystemExit(f"--subjects: {subject} is a training subject")
-        tests.append(prepare(first, args.fps))
+    _, train, tests = held_out_fold(args.subjects, TRAIN, args.fps)
     rec = presets.get("recommended")
     base = dict(n_particles=rec.n_particles, moves=rec.moves, root_proposal=None)
     configs = ([] if args.variants_only else
