@@ -12,8 +12,8 @@ from the ``monocular`` scenario's detections (one camera, 5 px, 5 % dropout, 2 %
 outliers; :func:`tracker.pipeline.track_prepared`, the path of ``kinetrack track``), the
 root tracked from the detections, once per seed, prior and root proposal.  The filter is
 the ``recommended`` preset's (100 particles, partitioned, eight sweeps of moves); the
-priors are its per-bone diffusion (inflation 2, ``recommended``) and the limb prior
-(``limbs``, its own tail and width).  The skeleton is the default adult one scaled to the
+priors are the per-bone diffusion (``local``, inflation 2) and the limb prior (``limbs``,
+its own tail and width).  The skeleton is the default adult one scaled to the
 subject's height (:func:`tracker.filter.initialise.default_lengths` of
 :func:`tracker.filter.initialise.skeleton_height` of the recording's skeleton), not its
 true bone lengths; the first pose and root come from the pose-library search and PnP of
@@ -59,12 +59,16 @@ def depth_errors(estimates: np.ndarray, truth: np.ndarray, camera_position: np.n
     return along, np.linalg.norm(err - along[:, None] * ray, axis=-1)
 
 
+#: Prior name -> (kind, tail, inflation) where it is not the kind's own defaults.
+WIDTHS = {"local": ("local", None, 2.0)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--subjects", default="cmu_131,hdm05_bk", help="held-out subjects (first recording of each)")
-    ap.add_argument("--priors", default="recommended,limbs")
+    ap.add_argument("--priors", default="local,limbs", help="prior names (default local,limbs)")
     ap.add_argument("--root-proposals", default="none,laplace,laplace-all,pnp")
     ap.add_argument("--fps", type=float, default=30.0)
     args = ap.parse_args()
@@ -82,7 +86,7 @@ def main() -> None:
     rec = presets.get("recommended")
     priors = {}
     for name in args.priors.split(","):
-        kind, tail, inflation = (rec.prior, rec.tail, rec.inflation) if name == "recommended" else (name, None, None)
+        kind, tail, inflation = WIDTHS.get(name, (name, None, None))
         prior = _fitted(kind, train, args.fps, list(TRAIN))
         presets.set_width(prior, tail, inflation)
         priors[name] = prior

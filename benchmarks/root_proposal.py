@@ -4,7 +4,7 @@
         [--scenarios multiview,occluded,twoview] [--subjects cmu_131,hdm05_bk]
         [--variant NAME:field=value,...] [--variants-only]
 
-Fits the recommended preset's prior (per-bone diffusion, inflation 2; through
+Fits ``--prior`` (default the per-bone diffusion, ``local``; inflation 2; through
 :func:`benchmarks.presets._fitted`, its cache) and the root model
 (:func:`tracker.pipeline.fit_root_model`) on the training subjects of
 ``benchmarks/presets.py`` (cmu_05, cmu_07, cmu_55, cmu_64, cmu_87, hdm05_bd, hdm05_dg),
@@ -70,6 +70,7 @@ def main() -> None:
     ap.add_argument("--variant", action="append", default=[], help="NAME:field=value,... (repeatable)")
     ap.add_argument("--variants-only", action="store_true",
                     help="track only the --variant configurations (and RANSAC + Kalman)")
+    ap.add_argument("--prior", default="local", help="the prior (default local; a tailed one gets tail 0.1)")
     ap.add_argument("--fps", type=float, default=30.0)
     args = ap.parse_args()
     warnings.simplefilter("ignore")
@@ -90,12 +91,12 @@ def main() -> None:
     for v in args.variant:
         name, changes = _config(v)
         configs.append((name, dict(base, **changes)))
-    prior0 = _fitted(rec.prior, train, args.fps, list(TRAIN))
-    presets.set_width(prior0, rec.tail, rec.inflation)
+    prior0 = _fitted(args.prior, train, args.fps, list(TRAIN))
+    presets.set_width(prior0, 0.1 if args.prior in presets.TAILED else None, 2.0)
     root_model = fit_root_model(train)
     seeds = [int(s) for s in args.seeds.split(",")]
     print(f"train {', '.join(TRAIN)}; test {', '.join(f'{p.name} ({p.subject})' for p in tests)}; "
-          f"{args.frames} frames; seeds {seeds}; prior {rec.prior} (inflation {rec.inflation:g}), partitioned; "
+          f"{args.frames} frames; seeds {seeds}; prior {args.prior} (inflation 2), partitioned; "
           f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']}", flush=True)
     print()
     print("| recording | scenario | seed | configuration | MPJPE (mm) | pelvis (mm) | frames/CPU s |")

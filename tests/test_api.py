@@ -274,6 +274,6 @@ def test_the_shipped_prior_serves_the_presets_of_its_kind(sim, tmp_path, monkeyp
     got = shipped_prior(limbs)
     assert (got.tail_weight, got.inflation) == (0.2, 3.0)
     assert shipped_prior(limbs, fps=60.0) is None
-    assert shipped_prior(presets.get("recommended").replace(prior="local")) is None
+    assert shipped_prior(presets.get("recommended").replace(prior="local", tail=None)) is None
     tracker = Tracker(sim[1], preset=limbs, verbose=0)
     assert tracker.track(sim[0]).n_frames == N_FRAMES and type(tracker.prior_).__name__ == "FactoredGFMM"

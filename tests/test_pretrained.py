@@ -43,9 +43,9 @@ def test_track_without_a_prior_uses_the_shipped_one(tmp_path, capsys):
     out = tmp_path / "t.json"
     assert main(["track", str(seq), "--particles", "20", "--frames", "6", "--json", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "settings: preset recommended: prior local (inflation 2), 20 particles" in err
-    assert "prior: the shipped pretrained prior (local fitted on" in err and "no --data" not in err
-    assert json.loads(out.read_text())["prior"] == "local (shipped)"
+    assert "settings: preset recommended: prior limbs (tail 0.1, inflation 2), 20 particles" in err
+    assert "prior: the shipped pretrained prior (limbs fitted on" in err and "no --data" not in err
+    assert json.loads(out.read_text())["prior"] == "limbs (shipped)"
     # at another frame rate it is refused, saying both
     assert main(["track", str(seq), "--particles", "20", "--frames", "6", "--fps", "60"]) == 2
     assert "fitted at 30 frames/s, but the tracking runs at 60" in capsys.readouterr().err

@@ -10,7 +10,7 @@ benchmarks and the README read them from here.
 name          what it is
 ============  ===========================================================================
 recommended   the most accurate setting that keeps at least 10 frames/s on one core:
-              per-bone diffusion, 100 particles, partitioned sampling, 8 sweeps of moves
+              the limb prior (tail 0.1), 100 particles, partitioned sampling, 8 sweeps
 realtime      at least 30 frames/s on one core: per-bone diffusion, 70 particles,
               partitioned sampling, 3 sweeps of moves
 paper         the whole-body GFMM of Simo-Serra et al. (MVA 2015) in a bootstrap filter,
@@ -250,24 +250,25 @@ class Preset:
 
 
 #: The named presets (module docstring).  Measured with ``python benchmarks/presets.py
-#: --seeds 2`` (131_01, 150 frames, four simulated cameras, priors fitted on seven other
-#: subjects, one core, frames per second of CPU time): at equal CPU time the per-bone
-#: diffusion beats the limb prior, whose conditional costs more at every move (the limb
-#: prior with 100 particles and ten sweeps, the README's setting, tracks to 23.5 mm at
-#: 5.3 frames/s; with five sweeps, at 10.4 frames/s, to 31.2 mm), so the two fast presets
-#: use the diffusion.
+#: --seeds 4`` (131_01, 150 frames, four simulated cameras, priors fitted on seven other
+#: subjects, one core) and on the held-out fold of docs/results/speed.md (cmu_131 and
+#: hdm05_bk, 100 particles, eight sweeps, two seeds): the limb prior, its moves computed
+#: with the past fixed, keeps 12 frames/s and is the most accurate on average over the
+#: multiview, occluded and two-view scenarios (25.0 / 50.9 / 32.9 mm against the per-bone
+#: diffusion's 24.6 / 58.9 / 34.2); at 30 frames/s the diffusion stays ahead (40.4 against
+#: 45.0 mm), so ``realtime`` keeps it.
 PRESETS: dict[str, Preset] = {
     "recommended": Preset(
         "recommended",
-        "The most accurate setting that keeps at least 10 frames/s on one core: per-bone diffusion "
-        "(inflation 2), 100 particles, partitioned sampling, eight sweeps of moves; 25.2 mm at "
-        "12.4 frames/s (131_01, multiview, seeds 0 and 1).",
-        prior="local", inflation=2.0, n_particles=100, proposal="partitioned", moves=8),
+        "The most accurate setting that keeps at least 10 frames/s on one core: the limb prior "
+        "(one geodesic mixture per limb; tail 0.1, inflation 2), 100 particles, partitioned "
+        "sampling, eight sweeps of moves; 24.8 mm at 12.0 frames/s (131_01, multiview, seeds 0-3).",
+        prior="limbs", tail=0.1, inflation=2.0, n_particles=100, proposal="partitioned", moves=8),
     "realtime": Preset(
         "realtime",
         "At least 30 frames/s on one core: per-bone diffusion (inflation 2), 70 particles, "
-        "partitioned sampling, three sweeps of moves; 40.1 mm at 31.6 frames/s (131_01, "
-        "multiview, seeds 0 and 1).",
+        "partitioned sampling, three sweeps of moves; 40.4 mm at 32.4 frames/s (131_01, "
+        "multiview, seeds 0-3).",
         prior="local", inflation=2.0, n_particles=70, proposal="partitioned", moves=3),
     "paper": Preset(
         "paper",

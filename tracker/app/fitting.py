@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Sequence
 from tracker import presets
 from tracker.app.console import info
 
-__all__ = ["load_recordings", "prepared", "named_prior", "fit_named_prior", "inflate", "check_tail",
+__all__ = ["takes_tail", "load_recordings", "prepared", "named_prior", "fit_named_prior", "inflate", "check_tail",
            "describe_provenance"]
 
 
@@ -141,14 +141,22 @@ def inflate(priors: Iterable, width: Any) -> None:
             p.inflation = f
     w = getattr(width, "tail", None)
     if w is not None:
-        applied = False
-        for p in priors:
-            for part in (p, getattr(p, "residual_", None), getattr(p, "first_", None)):
-                if hasattr(part, "tail_weight"):
-                    part.tail_weight = w
-                    applied = True
-        if not applied:
+        if not any(takes_tail(p) for p in priors):
             raise ValueError(f"--tail: {presets._TAIL_OWNERS}, and no prior here is one")
+        for p in priors:
+            for part in _tail_parts(p):
+                part.tail_weight = w
+
+
+def _tail_parts(prior) -> list:
+    """The prior and the parts of a second-order one that hold a heavy tail."""
+    return [part for part in (prior, getattr(prior, "residual_", None), getattr(prior, "first_", None))
+            if hasattr(part, "tail_weight")]
+
+
+def takes_tail(prior) -> bool:
+    """Whether ``prior`` (or a part of a second-order one) has a heavy tail to set."""
+    return bool(_tail_parts(prior))
 
 
 def check_tail(tail: float | None, kinds: Sequence[str]) -> None:

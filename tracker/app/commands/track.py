@@ -7,7 +7,8 @@ import argparse
 from pathlib import Path
 
 from tracker.app.console import check_writable, error, info, progress_bar
-from tracker.app.fitting import check_tail, describe_provenance, fit_named_prior, inflate, load_recordings, prepared
+from tracker.app.fitting import (check_tail, describe_provenance, fit_named_prior, inflate, load_recordings, prepared,
+                                 takes_tail)
 from tracker.app.options import (DetectionOptions, FilterOptions, FitOptions, OutputOptions, PriorOptions,
                                  RecordingOptions, SubjectOptions)
 
@@ -184,6 +185,9 @@ def run(args: argparse.Namespace) -> int:
             check_frame_rate(prior, fit.fps, f"--prior {preset.prior}", "--fps")
     else:
         prior = fit_named_prior(preset.prior, train, fit, reset=width.momentum_reset)
+    if width.tail is None and preset.tail is not None and not takes_tail(prior):
+        info(f"the preset's tail {preset.tail:g} is not used: {preset.prior} has no heavy tail")
+        preset = preset.replace(tail=None)    # the preset's tail, not asked for: a model file of another kind
     inflate([prior], preset)
     root_model = fit_root_model(train) if train else None
     bar = progress_bar("tracking " + (prep.name if prep is not None else Path(det.keypoints).name), "frame")
