@@ -288,6 +288,9 @@ def test_fit_saves_a_second_order_prior_that_track_reads(tmp_path, sequence, cap
     assert main(["track", str(sequence), "--prior", str(model), "--particles", "30", "--frames", "8",
                  "--proposal", "partitioned", "--moves", "1", "--json", str(rec)]) == 0
     assert np.isfinite(json.loads(rec.read_text())["mpjpe_mm"])
+    # the preset's tail, not asked for, is dropped for a model without one, and the settings say so
+    first = capsys.readouterr().err.splitlines()[0]
+    assert "tail 0.1" not in first and "the preset's tail is not used" in first, first
     # a saved model without a tail refuses --tail instead of ignoring it
     assert main(["track", str(sequence), "--prior", str(model), "--frames", "8", "--tail", "0.1"]) == 2
     assert "no prior here is one" in capsys.readouterr().err

@@ -19,6 +19,19 @@ __all__ = ["add_parser", "run", "lost_track_status", "write_track", "DEGENERATE_
 DEGENERATE_FAILURE = 0.5
 
 
+def _untailed_file(prior: str) -> bool:
+    """Whether ``prior`` names a model file whose prior has no heavy tail (a file that
+    cannot be read is left to the load that follows, with its message)."""
+    if not prior.endswith(".npz") or not Path(prior).is_file():
+        return False
+    from priors.persist import load_prior
+
+    try:
+        return not takes_tail(load_prior(prior))
+    except (ValueError, OSError):
+        return False
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``track`` on an ``argparse`` sub-parser set."""
     p = subparsers.add_parser("track", help="track a person from 2D detections (--keypoints, --rig), or from "
@@ -115,8 +128,12 @@ def run(args: argparse.Namespace) -> int:
     det, rec, outs = DetectionOptions.from_args(args), RecordingOptions.from_args(args), OutputOptions.from_args(args)
     train_subjects = SubjectOptions.from_args(args).train
     preset = flt.resolve(width)
+    dropped = width.tail is None and preset.tail is not None and _untailed_file(preset.prior)
+    if dropped:           # the preset's tail, not asked for, and a model file of a kind without one
+        preset = preset.replace(tail=None)
     n, oracle = preset.n_particles, flt.oracle_root
-    info(f"settings: preset {preset.summary()}")
+    info(f"settings: preset {preset.summary()}"
+         + (f" (the preset's tail is not used: {preset.prior} has no heavy tail)" if dropped else ""))
     check_tail(preset.tail, [preset.prior])
     real = bool(det.keypoints or det.rig)
     if real and args.sequence:
@@ -185,9 +202,6 @@ def run(args: argparse.Namespace) -> int:
             check_frame_rate(prior, fit.fps, f"--prior {preset.prior}", "--fps")
     else:
         prior = fit_named_prior(preset.prior, train, fit, reset=width.momentum_reset)
-    if width.tail is None and preset.tail is not None and not takes_tail(prior):
-        info(f"the preset's tail {preset.tail:g} is not used: {preset.prior} has no heavy tail")
-        preset = preset.replace(tail=None)    # the preset's tail, not asked for: a model file of another kind
     inflate([prior], preset)
     root_model = fit_root_model(train) if train else None
     bar = progress_bar("tracking " + (prep.name if prep is not None else Path(det.keypoints).name), "frame")
