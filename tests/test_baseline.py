@@ -12,12 +12,6 @@ from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_no
 
 
 @pytest.fixture(scope="module")
-def walk(walk_and_wave):
-    """The procedural walk (4 s at 30 Hz), centred in the capture volume."""
-    return centred(walk_and_wave[0])
-
-
-@pytest.fixture(scope="module")
 def rig():
     return capture_rig(4)
 

@@ -19,10 +19,8 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
-from priors.diffusion import LocalDiffusion
 from tracker import body
-from tracker.data.dataset import pose_pairs
-from tracker.data.simulation import capture_rig, centred
+from tracker.data.simulation import capture_rig
 from tracker.filter.laplace import TORSO_JOINTS, LaplaceRootProposal
 from tracker.filter.model import Frame, PoseModel
 from tracker.filter.particle import InitialState, ParticleFilter
@@ -34,30 +32,14 @@ K = 10
 VELOCITY, OMEGA = np.array([0.03, 0.0, -0.02]), np.array([0.0, 0.15, 0.0])
 
 
-class Flat:
-    """A likelihood that says nothing (zero everywhere)."""
-
-    def log_likelihood(self, joints, uv, visible, confidence=None, temperature=1.0):
-        return np.zeros(len(joints))
-
-    def per_keypoint(self, joints, uv, visible, confidence=None, select=None):
-        return np.zeros((len(joints), len(uv), 15 if select is None else len(select)))
-
-
 @pytest.fixture(scope="module")
 def rig():
     return capture_rig(4)
 
 
 @pytest.fixture(scope="module")
-def walk(walk_and_wave):
-    return centred(walk_and_wave[0])
-
-
-@pytest.fixture(scope="module")
-def prior(walk_and_wave):
-    pairs = pose_pairs(walk_and_wave)
-    return LocalDiffusion(body.fitted_pose_manifold).fit(pairs.poses, pairs.next_poses)
+def prior(local_prior):
+    return local_prior
 
 
 @pytest.fixture(scope="module")
@@ -85,10 +67,10 @@ def _weighted_moments(x, w):
 
 
 @pytest.mark.parametrize("tail_weight", [0.0, 0.2])
-def test_flat_likelihood_weights_give_the_root_models_distribution(walk, prior, likelihood, frame, tail_weight):
+def test_flat_likelihood_weights_give_the_root_models_distribution(flat_likelihood, walk, prior, likelihood, frame, tail_weight):
     n = 20000
     rm = ConstantVelocityRoot(0.01, 0.05, tail_weight=tail_weight)
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), rm)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), rm)
     prop = DetectionDrivenProposal(model, LaplaceRootProposal(likelihood, rm, weight=0.8))
     out = prop.propose(_particles(walk, n), np.full(n, -np.log(n)), frame, np.random.default_rng(1))
     assert out.observed and not out.degenerate

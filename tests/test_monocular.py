@@ -25,19 +25,13 @@ from tracker.body import compose, decompose
 from tracker.filter.monocular import (PnPRootProposal, candidate_library, initialise_monocular, mirror_poses, pnp_fit,
                                pnp_fit_many, pnp_root)
 from tracker.filter.root import ConstantVelocityRoot, RootState
-from tracker.data.simulation import capture_rig, centred
+from tracker.data.simulation import capture_rig
 
 
 @pytest.fixture(scope="module")
 def rig():
     """The monocular scenario's camera (8.5 m from the centre, 1150 px, barrel distortion)."""
     return capture_rig(1)
-
-
-@pytest.fixture(scope="module")
-def walk(walk_and_wave):
-    """The shared procedural walk (subject 4, 4 s), centred in the capture volume."""
-    return centred(walk_and_wave[0])
 
 
 def _cameras():
@@ -397,7 +391,6 @@ def _mono_track(walk, rig, seed, frames, root_proposal="auto"):
     from tracker.data.simulation import SCENARIOS, detector_noise
     from tracker.filter.initialise import skeleton_height
     from tracker.pipeline import track_detections
-    from tracker import presets
 
     noise = detector_noise(SCENARIOS["monocular"])
     kp = simulate(walk.positions[:frames], rig, noise, np.random.default_rng(seed))

@@ -21,8 +21,8 @@ from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
 from priors.diffusion import LocalDiffusion
 from priors.momentum import MomentumPrior
 from tracker import body
-from tracker.data.dataset import pose_pairs, pose_triples
-from tracker.data.simulation import capture_rig, centred
+from tracker.data.dataset import pose_triples
+from tracker.data.simulation import capture_rig
 from tracker.filter.model import DECLARED_DEFAULTS, Frame, PoseModel, declared
 from tracker.filter.moves import ResampleMove
 from tracker.filter.proposals import (AnnealedProposal, BootstrapProposal, DetectionDrivenProposal,
@@ -35,31 +35,14 @@ from tracker.filter.state import ParticleState
 K = 10                       # the frame the particles start from
 
 
-class Flat:
-    """A likelihood that says nothing: every log-likelihood and keypoint term is zero."""
-
-    def log_likelihood(self, joints, uv, visible, confidence=None, temperature=1.0):
-        return np.zeros(len(joints))
-
-    def per_keypoint(self, joints, uv, visible, confidence=None, select=None):
-        j = 15 if select is None else len(select)
-        return np.zeros((len(joints), len(uv), j))
-
-
 @pytest.fixture(scope="module")
 def rig():
     return capture_rig(4)
 
 
 @pytest.fixture(scope="module")
-def walk(walk_and_wave):
-    return centred(walk_and_wave[0])
-
-
-@pytest.fixture(scope="module")
-def prior(walk_and_wave):
-    pairs = pose_pairs(walk_and_wave)
-    return LocalDiffusion(body.fitted_pose_manifold).fit(pairs.poses, pairs.next_poses)
+def prior(local_prior):
+    return local_prior
 
 
 @pytest.fixture(scope="module")
@@ -168,12 +151,12 @@ def test_bones_are_copied_with_their_past_and_the_past_shifts():
 
 
 # -- the model --------------------------------------------------------------------------------
-def test_the_model_reads_what_a_prior_declares(prior, walk_and_wave):
+def test_the_model_reads_what_a_prior_declares(flat_likelihood, prior, walk_and_wave):
     tr = pose_triples(walk_and_wave)
     mom = MomentumPrior(LocalDiffusion(body.fitted_pose_manifold), reset=0.3).fit(tr.poses, tr.next_poses,
                                                                                  tr.previous_poses)
     for p, order in ((prior, 1), (mom, 2)):
-        model = PoseModel(p, Flat(), body.BodyModel(walk_and_wave[0].lengths))
+        model = PoseModel(p, flat_likelihood, body.BodyModel(walk_and_wave[0].lengths))
         assert model.order == order and model.manifold is p.manifold_ and callable(model.factor_bones)
         assert model.local and model.has_density and model.has_keypoint_terms
 
@@ -188,12 +171,12 @@ def test_the_model_reads_what_a_prior_declares(prior, walk_and_wave):
 
 
 # -- the proposals under a flat likelihood ------------------------------------------------------
-def test_bootstrap_draws_the_model_and_keeps_the_weights(walk, prior, frame):
+def test_bootstrap_draws_the_model_and_keeps_the_weights(flat_likelihood, walk, prior, frame):
     """Nothing seen: the weights stay as they were, the evidence increment is zero, and
     the draws are the prior's (bone velocities of the fitted sigma) and the root
     model's."""
     n = 20000
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), ROOT_MODEL)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), ROOT_MODEL)
     logw = np.log(np.random.default_rng(5).dirichlet(np.ones(n)))
     p0 = _particles(walk, n)
     out = BootstrapProposal(model).propose(p0, logw, frame, np.random.default_rng(1))
@@ -216,14 +199,14 @@ def test_bootstrap_draws_the_model_and_keeps_the_weights(walk, prior, frame):
 
 
 @pytest.mark.parametrize("tail_weight", [0.0, 0.2])
-def test_detection_driven_weights_give_the_root_models_distribution(walk, rig, prior, frame, tail_weight):
+def test_detection_driven_weights_give_the_root_models_distribution(flat_likelihood, walk, rig, prior, frame, tail_weight):
     """The root drawn half the time around the root the detections show (3.6 model sigmas
     from the model's mean translation, 3 from its omega): weighted by the log-weights
     the proposal returns, which hold ``p / q``, the draws have the root model's mean and
     covariance; unweighted they are pulled towards the observation."""
     n = 20000
     rm = ConstantVelocityRoot(0.01, 0.05, tail_weight=tail_weight)
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), rm)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), rm)
     prop = DetectionDrivenProposal(model, DetectionRootProposal(rig, rm, weight=0.5, sigma_translation=0.01,
                                                                 sigma_rotation=0.05))
     p0 = _particles(walk, n)
@@ -248,12 +231,12 @@ def test_detection_driven_weights_give_the_root_models_distribution(walk, rig, p
     assert abs(out.log_evidence) < 0.05
 
 
-def test_annealing_resamples_by_p_over_q_at_its_first_layer(walk, rig, prior, frame):
+def test_annealing_resamples_by_p_over_q_at_its_first_layer(flat_likelihood, walk, rig, prior, frame):
     """Under a flat likelihood every layer's beta is 1: the first layer resamples by the
     root's ``p / q`` alone, so the annealed particles, equally weighted, are the root
     model's (the model here has no root noise to re-diffuse with, and the bones none)."""
     n = 20000
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), None)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), None)
     base = DetectionDrivenProposal(model, DetectionRootProposal(rig, ROOT_MODEL, weight=0.5, sigma_translation=0.01,
                                                                 sigma_rotation=0.05))
     p0 = _particles(walk, n)
@@ -277,12 +260,12 @@ def test_anneal_beta_hits_the_ess_target():
     assert anneal_beta(np.zeros(10), 0.5) == 1.0
 
 
-def test_partitioned_under_a_flat_likelihood(walk, rig, prior, frame):
+def test_partitioned_under_a_flat_likelihood(flat_likelihood, walk, rig, prior, frame):
     """Nothing seen: the bootstrap's draws come back unresampled and the frame is
     degenerate; with the detection-driven root the torso stage resamples by ``p / q``,
     and the particles, equally weighted, are the root model's."""
     n = 20000
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), ROOT_MODEL)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), ROOT_MODEL)
     p0 = _particles(walk, n)
     out = PartitionedProposal(BootstrapProposal(model)).propose(p0, _uniform(n), frame, np.random.default_rng(1))
     drawn = BootstrapProposal(model).draw(p0, frame, np.random.default_rng(1))
@@ -291,7 +274,7 @@ def test_partitioned_under_a_flat_likelihood(walk, rig, prior, frame):
     assert out.degenerate and out.resampled and out.log_evidence == 0.0
     np.testing.assert_allclose(out.log_weights, _uniform(n))
 
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), ROOT_MODEL)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), ROOT_MODEL)
     prop = PartitionedProposal(DetectionDrivenProposal(model, DetectionRootProposal(
         rig, ROOT_MODEL, weight=0.5, sigma_translation=0.01, sigma_rotation=0.05)))
     out = prop.propose(p0, _uniform(n), frame, np.random.default_rng(1))
@@ -324,9 +307,9 @@ def test_partitioned_stages_copy_each_bone_with_its_past(walk, rig, prior, frame
 
 
 # -- the moves --------------------------------------------------------------------------------
-def test_moves_keep_every_particles_past(walk, prior, frame):
+def test_moves_keep_every_particles_past(flat_likelihood, walk, prior, frame):
     n = 500
-    model = PoseModel(prior, Flat(), body.BodyModel(walk.lengths), ROOT_MODEL)
+    model = PoseModel(prior, flat_likelihood, body.BodyModel(walk.lengths), ROOT_MODEL)
     p0 = _particles(walk, n, previous_root=True)
     p1 = BootstrapProposal(model).draw(p0, frame, np.random.default_rng(0)).particles
     mover = ResampleMove(model, sweeps=2)

@@ -67,12 +67,6 @@ def long_walk():
 
 
 @pytest.fixture(scope="module")
-def walk(walk_and_wave):
-    """The shared procedural walk (4 s), centred in the capture volume."""
-    return centred(walk_and_wave[0])
-
-
-@pytest.fixture(scope="module")
 def small_prior(walk_and_wave):
     pairs = pose_pairs(walk_and_wave)
     return LocalDiffusion(body.fitted_pose_manifold).fit(pairs.poses, pairs.next_poses)
