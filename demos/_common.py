@@ -37,6 +37,22 @@ def add_data_options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--seed", type=int, default=0, help="seed of the detections and the filter (default 0)")
 
 
+def add_preset_options(ap: argparse.ArgumentParser, default: str) -> None:
+    """``--preset`` (default ``default``) and the single settings given over it:
+    ``--prior``, ``--particles``, ``--moves``."""
+    ap.add_argument("--preset", default=default, help=f"tracking preset (default {default})")
+    ap.add_argument("--prior", default=None, help="a prior name in place of the preset's")
+    ap.add_argument("--particles", type=int, default=None, help="particles (default: the preset's)")
+    ap.add_argument("--moves", type=int, default=None, help="sweeps of moves per frame (default: the preset's)")
+
+
+def preset_of(args):
+    """The :class:`tracker.presets.Preset` of :func:`add_preset_options`' options."""
+    from tracker import presets
+
+    return presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
+
+
 def recordings(args) -> tuple[list, list]:
     """``(train, test)``: recordings prepared at ``args.fps``, the test subject's apart."""
     from tracker.data.dataset import prepare

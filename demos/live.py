@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from _common import add_data_options, first_walk, recordings
+from _common import add_data_options, add_preset_options, first_walk, preset_of, recordings
 
 
 def camera_stream(keypoints, pace: float | None):
@@ -36,10 +36,7 @@ def camera_stream(keypoints, pace: float | None):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_data_options(ap)
-    ap.add_argument("--preset", default="realtime", help="tracking preset (default realtime)")
-    ap.add_argument("--prior", default=None, help="a prior name in place of the preset's")
-    ap.add_argument("--particles", type=int, default=None, help="particles (default: the preset's)")
-    ap.add_argument("--moves", type=int, default=None, help="sweeps of moves per frame (default: the preset's)")
+    add_preset_options(ap, "realtime")
     ap.add_argument("--frames", type=int, default=120, help="frames streamed (default 120)")
     ap.add_argument("--pace", type=float, default=None, help="frames per second the stream delivers (default: "
                                                             "as fast as the tracker takes them)")
@@ -48,11 +45,11 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from tracker import Tracker, presets
+    from tracker import Tracker
     from tracker.metrics import mpjpe
     from tracker.data.simulation import SCENARIOS, simulated_detections
 
-    preset = presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
+    preset = preset_of(args)
     train, test = recordings(args)
     rec = first_walk(test)
     prep, keypoints, rig, _ = simulated_detections(rec, SCENARIOS["multiview"], args.seed, args.frames)

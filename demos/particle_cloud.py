@@ -18,27 +18,24 @@ import argparse
 import time
 from pathlib import Path
 
-from _common import add_data_options, first_walk, recordings
+from _common import add_data_options, add_preset_options, first_walk, preset_of, recordings
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_data_options(ap)
-    ap.add_argument("--preset", default="recommended", help="tracking preset (default recommended)")
-    ap.add_argument("--prior", default=None, help="a prior name in place of the preset's")
-    ap.add_argument("--particles", type=int, default=None, help="particles (default: the preset's)")
-    ap.add_argument("--moves", type=int, default=None, help="sweeps of moves per frame (default: the preset's)")
+    add_preset_options(ap, "recommended")
     ap.add_argument("--frames", type=int, default=90, help="frames tracked (default 90)")
     ap.add_argument("--log-particles", type=int, default=100, help="particles drawn per frame (default 100)")
     ap.add_argument("--scenario", default="multiview", help="multiview (default), occluded or twoview")
     ap.add_argument("--out", default="particle-cloud", help="output folder (default particle-cloud/)")
     args = ap.parse_args(argv)
 
-    from tracker import Tracker, presets
+    from tracker import Tracker
     from tracker.data.simulation import SCENARIOS, simulated_detections
 
     t0 = time.perf_counter()
-    preset = presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
+    preset = preset_of(args)
     train, test = recordings(args)
     rec = first_walk(test)
     prep, keypoints, rig, noise = simulated_detections(rec, SCENARIOS[args.scenario], args.seed, args.frames)

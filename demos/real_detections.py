@@ -20,16 +20,13 @@ import argparse
 import time
 from pathlib import Path
 
-from _common import add_data_options, first_walk, recordings
+from _common import add_data_options, add_preset_options, first_walk, preset_of, recordings
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_data_options(ap)
-    ap.add_argument("--preset", default="recommended", help="tracking preset (default recommended)")
-    ap.add_argument("--prior", default=None, help="a prior name in place of the preset's")
-    ap.add_argument("--particles", type=int, default=None, help="particles (default: the preset's)")
-    ap.add_argument("--moves", type=int, default=None, help="sweeps of moves per frame (default: the preset's)")
+    add_preset_options(ap, "recommended")
     ap.add_argument("--frames", type=int, default=90, help="frames simulated and tracked (default 90)")
     ap.add_argument("--scenario", default="occluded", help="multiview, occluded (default) or twoview")
     ap.add_argument("--out", default="real-detections", help="output folder (default real-detections/)")
@@ -38,7 +35,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from observations import CameraRig, Keypoints2D
-    from tracker import Tracker, load_sequence, presets
+    from tracker import Tracker, load_sequence
     from tracker.metrics import mpjpe
     from tracker.data.simulation import write_simulation
     from tracker.data.simulation import SCENARIOS
@@ -46,7 +43,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     if args.scenario not in SCENARIOS or SCENARIOS[args.scenario].cameras < 2:
         raise SystemExit(f"--scenario {args.scenario}: choose from multiview, occluded, twoview")
-    preset = presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
+    preset = preset_of(args)
     train, test = recordings(args)
     out = Path(args.out)
     detections = out / "detections"
