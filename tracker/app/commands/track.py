@@ -19,17 +19,20 @@ __all__ = ["add_parser", "run", "lost_track_status", "write_track", "DEGENERATE_
 DEGENERATE_FAILURE = 0.5
 
 
-def _untailed_file(prior: str) -> bool:
-    """Whether ``prior`` names a model file whose prior has no heavy tail (a file that
-    cannot be read is left to the load that follows, with its message)."""
+def _read_model_file(prior: str):
+    """The prior in the model file ``prior`` names, read once before the settings are
+    printed (so that they can say whether its kind takes the preset's tail); ``None`` for
+    a prior name, or a file that cannot be read, which the load that follows refuses with
+    its own message."""
     if not prior.endswith(".npz") or not Path(prior).is_file():
-        return False
+        return None
     from priors.persist import load_prior
+    from tracker import body
 
     try:
-        return not takes_tail(load_prior(prior))
+        return load_prior(prior, bones=body.BONES)
     except (ValueError, OSError):
-        return False
+        return None
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -128,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
     det, rec, outs = DetectionOptions.from_args(args), RecordingOptions.from_args(args), OutputOptions.from_args(args)
     train_subjects = SubjectOptions.from_args(args).train
     preset = flt.resolve(width)
-    dropped = width.tail is None and preset.tail is not None and _untailed_file(preset.prior)
+    loaded = _read_model_file(preset.prior)
+    dropped = width.tail is None and preset.tail is not None and loaded is not None and not takes_tail(loaded)
     if dropped:           # the preset's tail, not asked for, and a model file of a kind without one
         preset = preset.replace(tail=None)
     n, oracle = preset.n_particles, flt.oracle_root
@@ -198,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
                  "--prior or --data chooses another")
             check_frame_rate(prior, fit.fps, f"the shipped prior {shipped.SHIPPED[preset.prior].name}", "--fps")
         else:
-            prior = load_prior(preset.prior, bones=body.BONES)
+            prior = loaded if loaded is not None else load_prior(preset.prior, bones=body.BONES)
             check_frame_rate(prior, fit.fps, f"--prior {preset.prior}", "--fps")
     else:
         prior = fit_named_prior(preset.prior, train, fit, reset=width.momentum_reset)
