@@ -10,7 +10,9 @@ without replacement; ``--synthetic`` draws them instead from a known block mixtu
 same manifold.  ``--peer`` fits instead the authors' kind of case, 4 tangent Gaussians
 on (S^2)^3 (full covariances, dimension 6), drawn here with a known seed
 (:func:`peer_points`; not the authors' own points), with the mixture's default settings
-but ``K0 = --k0``; it prints whether the 4 clusters were recovered.  Every N runs in a fresh subprocess, so the peak
+but ``K0 = --k0``; it prints whether the 4 clusters were recovered and the log-likelihood
+of the generating mixture on the same points (``truth``; :func:`peer_truth_loglik`), the
+yardstick of this draw since the authors' points and their fit's 6120 are not available.  Every N runs in a fresh subprocess, so the peak
 resident memory (``ru_maxrss``) is that of one fit.  Times are CPU seconds of the fit
 (``time.process_time``, all threads; the machine is shared) and wall seconds; the last
 line is the scaling exponent ``a`` of ``CPU ~ N^a``, fitted by least squares in log-log.
@@ -97,8 +99,9 @@ PEER_WEIGHTS = (0.25, 0.25, 0.25, 0.25)
 
 
 def peer_points(n: int, seed: int = 0):
-    """``n`` flat points (n, 9) from 4 tangent Gaussians on (S^2)^3, the manifold, and the
-    true means (4, 9).
+    """``n`` flat points (n, 9) from 4 tangent Gaussians on (S^2)^3, the manifold, the
+    true means (4, 9) and the true covariances (4, 6, 6) (in the coordinates of the
+    manifold's log map at each mean).
 
     Means: the frame references (the three coordinate axes) moved by ``N(0, 0.6^2)``
     tangent offsets per coordinate (1.1-2.3 rad between means); covariances ``A A^T +
@@ -121,13 +124,31 @@ def peer_points(n: int, seed: int = 0):
     for c in range(k):
         i = lab == c
         X[i] = flat.exp(v[i], mus[c][None])
-    return X, spheres, mus
+    return X, spheres, mus, chol @ np.swapaxes(chol, 1, 2)
+
+
+def peer_truth_loglik(X: np.ndarray, spheres, mus: np.ndarray, covs: np.ndarray) -> float:
+    """Log-likelihood of the generating mixture of :func:`peer_points` at ``X``: the
+    tangent-Gaussian density of the mixture itself (``log sum_k w_k N(log_{mu_k} x; 0,
+    Sigma_k)``), the convention of :meth:`priors.gfmm.GeodesicMixture.score_samples`, so a
+    fit that found the clusters scores at least this on its own training points (by about
+    half its parameter count, the maximum-likelihood gain)."""
+    from priors.manifold import ProductManifold
+
+    flat = ProductManifold([spheres])
+    comp = []
+    for w, mu, cov in zip(PEER_WEIGHTS, mus, covs):
+        v = flat.log(X, np.broadcast_to(mu, X.shape))
+        _, logdet = np.linalg.slogdet(cov)
+        maha = np.einsum("ni,ij,nj->n", v, np.linalg.inv(cov), v)
+        comp.append(np.log(w) - 0.5 * (maha + logdet + v.shape[1] * np.log(2.0 * np.pi)))
+    return float(np.logaddexp.reduce(np.stack(comp, 1), axis=1).sum())
 
 
 def one_peer(n: int, k0: int) -> dict:
     from priors.gfmm import GeodesicMixture
 
-    X, spheres, mus = peer_points(n)
+    X, spheres, mus, covs = peer_points(n)
     t, c = time.perf_counter(), time.process_time()
     g = GeodesicMixture(spheres, max_components=k0, random_state=0, verbose=1).fit(X)
     cpu, sec = time.process_time() - c, time.perf_counter() - t
@@ -137,7 +158,8 @@ def one_peer(n: int, k0: int) -> dict:
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return {"n": n, "k0": k0, "seconds": sec, "cpu_seconds": cpu, "peak_rss_mb": rss,
             "n_components": g.n_components_, "rounds": len(g.history_), "em_iterations": g.n_iter_,
-            "mean_loglik": g.log_likelihood_ / n, "loglik": g.log_likelihood_, "recovered": found}
+            "mean_loglik": g.log_likelihood_ / n, "loglik": g.log_likelihood_, "recovered": found,
+            "truth_loglik": peer_truth_loglik(X, spheres, mus, covs)}
 
 
 def one(n: int, k0: int, pairs: str | None) -> dict:
@@ -198,7 +220,7 @@ def main() -> None:
             ns = [n for n in ns if n <= total]
             extra = ["--pairs", str(path)]
         print(f"{'N':>7} {'K0':>4} {'K':>4} {'rounds':>6} {'EM it':>6} {'CPU s':>8} {'wall s':>8} "
-              f"{'peak MB':>8} {'loglik':>11} {'loglik/pt':>10}" + ("  recovered" if a.peer else ""))
+              f"{'peak MB':>8} {'loglik':>11} {'loglik/pt':>10}" + ("  recovered    truth" if a.peer else ""))
         rows = []
         for n in ns:
             out = subprocess.run([sys.executable, __file__, "--one", str(n), "--k0", str(a.k0), *extra],
@@ -211,7 +233,8 @@ def main() -> None:
             print(f"{r['n']:>7} {r['k0']:>4} {r['n_components']:>4} {r['rounds']:>6} "
                   f"{r['em_iterations']:>6} {r['cpu_seconds']:>8.1f} {r['seconds']:>8.1f} "
                   f"{r['peak_rss_mb']:>8.0f} {r['loglik']:>11.1f} {r['mean_loglik']:>10.3f}"
-                  + (f"  {'yes' if r['recovered'] else 'no'}" if a.peer else ""), flush=True)
+                  + (f"  {'yes' if r['recovered'] else 'no':>9} {r['truth_loglik']:>8.1f}" if a.peer else ""),
+                  flush=True)
         if len(rows) > 1:
             ln, lt = np.log([r["n"] for r in rows]), np.log([r["cpu_seconds"] for r in rows])
             print(f"scaling exponent (CPU ~ N^a over N = {', '.join(str(r['n']) for r in rows)}): "
