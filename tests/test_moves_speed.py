@@ -136,3 +136,74 @@ def test_kept_factors_track_as_the_full_rescoring(limbs, walk_and_wave, proposal
         limbs.tail_weight = 0.0
     for name in ("estimates", "ess", "log_evidence", "acceptance"):
         assert np.array_equal(getattr(fast, name), getattr(full, name), equal_nan=True), name
+
+
+def _waves_of(prior):
+    from tracker.filter.model import PoseModel
+    from tracker.filter.moves import move_blocks, move_waves
+
+    model = PoseModel(prior, None, body.BodyModel(np.full(14, 0.3)))
+    blocks = move_blocks(model)
+    return model, blocks, move_waves(model, blocks)
+
+
+def test_waves_hold_moves_that_share_no_keypoint_and_no_factor(limbs, local_prior, pairs):
+    for prior in (limbs, local_prior):
+        model, blocks, waves = _waves_of(prior)
+        assert sorted(i for w in waves for i in w) == list(range(len(blocks)))
+        assert len(waves) == 3                           # hips, head, clavicles; then upper limbs; then lower
+        for wave in waves:
+            for a in wave:
+                for b in wave:
+                    if a < b:
+                        assert not np.intersect1d(blocks[a][2], blocks[b][2]).size
+                        fa, fb = model.factor_groups, model.factor_bones
+                        if fa is not None:
+                            assert not set(fa(blocks[a][0])) & set(fa(blocks[b][0]))
+                        else:
+                            assert not np.intersect1d(fb(blocks[a][0]), blocks[b][0]).size
+    whole = GFMMPrior(body.fitted_pose_manifold, max_components=2, random_state=0).fit(pairs.poses, pairs.next_poses)
+    model, blocks, waves = _waves_of(whole)
+    assert waves == [[i] for i in range(len(blocks))]   # one density: one move at a time
+
+
+def test_a_wave_leaves_the_target_of_its_moves_one_by_one(local_prior, walk):
+    """The moves of a wave drawn together (one projection) and the same moves one after
+    the other in the same order leave the same posterior: after 15 sweeps from the prior's
+    draws, 3000 particles agree in every joint's mean to within 4.5 standard errors and in
+    spread to 6 %.  (Scoring a move by another's keypoints shifts the means by tens of
+    standard errors.)"""
+    from priors.manifold import assume_valid
+    from tracker.filter.model import Frame, PoseModel
+    from tracker.filter.moves import ResampleMove
+    from tracker.filter.root import RootState
+    from tracker.filter.state import ParticleState
+
+    rig = CameraRig.default(4)
+    kp = simulate(walk.positions[:12], rig, DetectorNoise(sigma_px=3.0), np.random.default_rng(1))
+    lik = KeypointLikelihood(rig, sigma_px=3.0, outlier_rate=0.01)
+    model = PoseModel(local_prior, lik, body.BodyModel(walk.lengths))
+    n, k = 3000, 10
+    x0 = np.repeat(walk.directions[k][None], n, axis=0)
+    frame = Frame(kp.uv[:, k + 1], kp.visible[:, k + 1], None)
+    out = []
+    for together in (True, False):
+        mover = ResampleMove(model, 15)
+        mover.prepare()
+        assert len(mover.waves) < len(mover.blocks)
+        if not together:
+            mover.waves = [[i] for w in mover.waves for i in w]
+            mover._wave_plans = [mover._plan(w) for w in mover.waves]
+        rng = np.random.default_rng(3)
+        state = ParticleState(RootState.repeat(walk.rotation[k + 1], walk.translation[k + 1], n),
+                              local_prior.sample(x0, rng), x0, x0)
+        steps = np.array([np.mean(local_prior.sigma_[cols]) for _, cols, *_ in mover.blocks])
+        with assume_valid():
+            _, joints, ll, rate = mover.move(state, frame, rng, steps, fixed_root=True)
+        out.append((joints, ll, rate))
+    (ja, la, ra), (jb, lb, rb) = out
+    se = np.sqrt(ja.var(axis=0) / n + jb.var(axis=0) / n)
+    assert np.max(np.abs(ja.mean(axis=0) - jb.mean(axis=0)) / se) < 4.5
+    spread = ja.std(axis=0).mean(axis=-1) / jb.std(axis=0).mean(axis=-1)
+    assert np.all(np.abs(spread[1:] - 1.0) < 0.06), spread        # the pelvis is the fixed root
+    assert np.all(np.abs(ra - rb) < 0.03), (ra, rb)

@@ -32,6 +32,15 @@ One sweep, outward from the torso:
   a geodesic mixture's pose part, which depends on the previous directions alone, is
   computed once per frame), with the values of the full evaluation to the digit.
 
+**Waves.**  Bone moves that displace no keypoint in common and change no prior factor in
+common (:func:`move_waves`: the bones of different limbs under a prior with one factor
+per limb or per bone) are drawn together: their candidates are placed, projected and
+scored in one call, then accepted or refused one move at a time, each by its own
+keypoints and factors.  As each move's ratio reads nothing another move of its wave
+changes, that is exactly the moves one after the other with their candidates drawn
+first; a sweep costs one projection per wave instead of one per bone.  A prior evaluated
+whole (one factor) keeps one move per wave.
+
 The steps (one per bone move, radians; and the root moves' in units of the root model's
 noise: translation, rotation, swivel) are adapted after the frame towards the acceptance
 rate asked for, multiplied by ``exp(rate - target)``: the kernel is fixed within a frame
@@ -53,7 +62,8 @@ from tracker.filter.model import Frame, PoseModel
 from tracker.filter.root import RootState, rotvec_between
 from tracker.filter.state import ParticleState
 
-__all__ = ["ResampleMove", "move_blocks", "own_factors", "shared_factors", "whole_order", "SWIVEL_JOINTS",
+__all__ = ["ResampleMove", "move_blocks", "move_waves", "own_factors", "shared_factors", "whole_order",
+           "SWIVEL_JOINTS",
            "SWIVEL_KEPT_BONES", "log_haar"]
 
 #: The joints a swivel of the body frame moves: the hips and the legs.
@@ -89,6 +99,44 @@ def own_factors(model: PoseModel, blocks: list[tuple]) -> bool:
         if others and np.intersect1d(np.asarray(span(bones), dtype=int), np.concatenate(others)).size:
             return False
     return True
+
+
+def move_waves(model: PoseModel, blocks: list[tuple]) -> list[list[int]]:
+    """The bone moves of a sweep grouped into waves of moves that can be drawn together
+    (module docstring): the indices of ``blocks``, first fit in their order.
+
+    Two moves share a wave only if they displace disjoint joints and, under a prior with
+    the local form, change disjoint factors: disjoint :attr:`PoseModel.factor_groups`
+    where the prior names them, else factors (:attr:`PoseModel.factor_bones`) that read
+    none of the other move's bones.  A prior without the local form (one factor, the
+    whole density) gives one move per wave.  The waves depend on the prior's structure
+    only, not on which factors a sweep keeps from move to move.
+    """
+    if not model.local:
+        return [[i] for i in range(len(blocks))]
+    groups, span = model.factor_groups, model.factor_bones
+    if groups is None and not callable(span):
+        return [[i] for i in range(len(blocks))]
+    keys = [set(groups(b)) if groups is not None else None for b, *_ in blocks]
+    reads = [None if groups is not None else set(np.asarray(span(b), dtype=int).tolist()) for b, *_ in blocks]
+
+    def apart(i: int, j: int) -> bool:
+        (bi, _, ji, _), (bj, _, jj, _) = blocks[i], blocks[j]
+        if np.intersect1d(ji, jj).size:
+            return False
+        if groups is not None:
+            return not keys[i] & keys[j]
+        return not (reads[i] & set(bj.tolist()) or reads[j] & set(bi.tolist()))
+
+    waves: list[list[int]] = []
+    for i in range(len(blocks)):
+        for wave in waves:
+            if all(apart(i, j) for j in wave):
+                wave.append(i)
+                break
+        else:
+            waves.append([i])
+    return waves
 
 
 def shared_factors(model: PoseModel, blocks: list[tuple]) -> list[int] | None:
@@ -163,6 +211,8 @@ class ResampleMove:
         With :attr:`shared`: the sets in the prior's order when every set is one factor
         and together they are the density (:func:`whole_order`), so the swivel's density
         is summed from its sets' factors, which are then kept.
+    waves : list of list of int or None
+        The moves drawn together (:func:`move_waves`), once :meth:`prepare` ran.
     """
 
     def __init__(self, model: PoseModel, sweeps: int, acceptance: float = 0.3) -> None:
@@ -173,6 +223,8 @@ class ResampleMove:
         self.own = False
         self.shared: list[int] | None = None
         self.whole: list[int] | None = None
+        self.waves: list[list[int]] | None = None
+        self._wave_plans: list[tuple] = []
 
     def prepare(self, blocks: list[tuple] | None = None, own: bool | None = None) -> None:
         """Fix the bone moves (default :func:`move_blocks`), whether their factors are
@@ -182,6 +234,26 @@ class ResampleMove:
         self.own = own_factors(self.model, self.blocks) if own is None else bool(own)
         self.shared = None if self.own else shared_factors(self.model, self.blocks)
         self.whole = None if self.shared is None else whole_order(self.model, self.blocks, self.shared)
+        self.waves = move_waves(self.model, self.blocks)
+        self._wave_plans = [self._plan(wave) for wave in self.waves]
+
+    def _plan(self, wave: list[int]) -> tuple:
+        """What a wave's draw needs: its bones (sorted) and their sub-product, the move of
+        every coordinate of the draw (whose step scales it), the joints it displaces, and
+        every move's columns among those joints."""
+        m = self.model.manifold
+        if len(wave) == 1:
+            bones, cols, js, sub = self.blocks[wave[0]]
+            return bones, sub, np.zeros(cols.size, dtype=int), js, [np.arange(js.size)]
+        bones = np.sort(np.concatenate([self.blocks[i][0] for i in wave]))
+        cols = m.coordinates_of(bones)
+        owner = np.empty(cols.size, dtype=int)
+        for k, i in enumerate(wave):
+            owner[np.searchsorted(cols, self.blocks[i][1])] = k
+        js = np.concatenate([self.blocks[i][2] for i in wave])
+        starts = np.cumsum([0] + [self.blocks[i][2].size for i in wave])
+        return (bones, m.sub_product(bones), owner, js,
+                [np.arange(a, b) for a, b in zip(starts[:-1], starts[1:])])
 
     def move(self, particles: ParticleState, frame: Frame, rng: np.random.Generator, steps: np.ndarray,
              root_step: np.ndarray | None = None, fixed_root: bool = False):
@@ -248,27 +320,33 @@ class ResampleMove:
                     else:
                         for k, value in zip(self.whole, turned):
                             held[k] = np.where(ok[:, None], value, held[k])
-            for i, (bones, cols, js, sub) in enumerate(self.blocks):
+            for wave, (wbones, wsub, owner, wjs, columns) in zip(self.waves, self._wave_plans):
                 cand = dirs.copy()
-                cand[:, bones] = sub.exp(steps[i] * rng.standard_normal((n, cols.size)), dirs[:, bones])
-                cj = model.body.moved_joints(root.rotation, joints, dirs, cand, bones)
-                ct = model.keypoint_terms(cj, frame, select=js)
-                if local:
-                    new = parts_of(cand, bones)
-                    old = own[i] if own else (held[slot[i]] if slot is not None else parts_of(dirs, bones))
-                    cparts = parts - old + new
-                else:
-                    cparts = parts_of(cand)
-                clp = model.combine(cparts)
-                log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
-                ok = np.log(rng.random(n)) < log_a
-                dirs[ok], joints[ok], lp[ok], parts[ok] = cand[ok], cj[ok], clp[ok], cparts[ok]
-                terms[np.ix_(ok, js)] = ct[ok]
-                if own:
-                    own[i][ok] = new[ok]
-                elif slot is not None:
-                    held[slot[i]][ok] = new[ok]
-                accepted[i] += np.mean(ok)
+                scale = steps[np.asarray(wave)][owner]
+                cand[:, wbones] = wsub.exp(scale * rng.standard_normal((n, owner.size)), dirs[:, wbones])
+                cj = model.body.moved_joints(root.rotation, joints, dirs, cand, wbones)
+                wct = model.keypoint_terms(cj, frame, select=wjs)
+                for i, cols_i in zip(wave, columns):   # each move by its own keypoints and factors
+                    bones, _, js, _ = self.blocks[i]
+                    ct = wct[:, cols_i]
+                    if local:
+                        new = parts_of(cand, bones)
+                        old = own[i] if own else (held[slot[i]] if slot is not None else parts_of(dirs, bones))
+                        cparts = parts - old + new
+                    else:
+                        cparts = parts_of(cand)
+                    clp = model.combine(cparts)
+                    log_a = np.nan_to_num(ct.sum(axis=1) - terms[:, js].sum(axis=1) + clp - lp, nan=-np.inf)
+                    ok = np.log(rng.random(n)) < log_a
+                    dirs[np.ix_(ok, bones)] = cand[np.ix_(ok, bones)]
+                    joints[np.ix_(ok, js)] = cj[np.ix_(ok, js)]
+                    lp[ok], parts[ok] = clp[ok], cparts[ok]
+                    terms[np.ix_(ok, js)] = ct[ok]
+                    if own:
+                        own[i][ok] = new[ok]
+                    elif slot is not None:
+                        held[slot[i]][ok] = new[ok]
+                    accepted[i] += np.mean(ok)
         rate = accepted / self.sweeps
         steps *= np.exp(rate - self.acceptance)
         np.clip(steps, 1e-4, 0.5, out=steps)
