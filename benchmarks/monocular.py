@@ -11,7 +11,7 @@ then tracks the first ``--frames`` frames of the first recording of each held-ou
 from the ``monocular`` scenario's detections (one camera, 5 px, 5 % dropout, 2 %
 outliers; :func:`tracker.pipeline.track_prepared`, the path of ``kinetrack track``), the
 root tracked from the detections, once per seed, prior and root proposal.  The filter is
-the ``recommended`` preset's (100 particles, partitioned, eight sweeps of moves); the
+the ``recommended`` preset's (:data:`tracker.presets.PRESETS`); the
 priors are the per-bone diffusion (``local``, inflation 2) and the limb prior (``limbs``,
 its own tail and width).  The skeleton is the default adult one scaled to the
 subject's height (:func:`tracker.filter.initialise.default_lengths` of

@@ -12,7 +12,7 @@ then tracks the first ``--frames`` frames of the first recording of each held-ou
 from detections simulated in each scenario (:func:`tracker.pipeline.track_prepared`, the
 root tracked from the detections), once per seed and configuration:
 
-- ``recommended``: the preset (100 particles, partitioned, 8 sweeps of moves);
+- ``recommended``: the preset (:data:`tracker.presets.PRESETS`);
 - ``laplace``: the same with ``root_proposal="laplace"``
   (:class:`tracker.filter.laplace.LaplaceRootProposal`, its defaults);
 - any ``--variant NAME:field=value,...`` (fields ``n_particles``, ``moves``,

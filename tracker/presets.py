@@ -10,9 +10,9 @@ benchmarks and the README read them from here.
 name          what it is
 ============  ===========================================================================
 recommended   the most accurate setting that keeps at least 10 frames/s on one core:
-              the limb prior (tail 0.1), 100 particles, partitioned sampling, 8 sweeps
+              the limb prior (tail 0.1), 100 particles, partitioned sampling, 10 sweeps
 realtime      at least 30 frames/s on one core: per-bone diffusion, 70 particles,
-              partitioned sampling, 3 sweeps of moves
+              partitioned sampling, 4 sweeps of moves
 paper         the whole-body GFMM of Simo-Serra et al. (MVA 2015) in a bootstrap filter,
               as published: 500 particles, no partitioning, no moves
 ============  ===========================================================================
@@ -251,31 +251,34 @@ class Preset:
 
 #: The named presets (module docstring).  Measured with ``python benchmarks/presets.py
 #: --seeds 4`` (131_01, 150 frames, four simulated cameras, priors fitted on seven other
-#: subjects, one core) and on the held-out fold of docs/results/speed.md (cmu_131 and
-#: hdm05_bk, 100 particles, eight sweeps, two seeds): the limb prior, its moves computed
-#: with the past fixed, keeps 12 frames/s and is the most accurate on average over the
-#: multiview, occluded and two-view scenarios (25.0 / 50.9 / 32.9 mm against the per-bone
-#: diffusion's 24.6 / 58.9 / 34.2); at 30 frames/s the diffusion stays ahead (40.4 against
-#: 45.0 mm), so ``realtime`` keeps it.
+#: subjects, one core) and on the held-out fold of docs/results/tracking.md (cmu_131 and
+#: hdm05_bk, 100 particles, two seeds): the limb prior, its moves computed with the past
+#: fixed and drawn in waves (:func:`tracker.filter.moves.move_waves`), keeps 10 frames/s
+#: at ten sweeps (23.2 mm against the per-bone diffusion's 23.8 at ten); at 30 frames/s
+#: (four sweeps) the diffusion is as accurate and faster (34.0 mm at 31.2 frames/s
+#: against 34.1 at 26.7), so ``realtime`` keeps it.  Drawn in waves the bone moves run
+#: breadth first (every limb's first bone, then the next); at three sweeps that tracked
+#: worse than the moves one limb after another (66.8 against 45.3 mm over 12 seeds), at
+#: four it tracks better (34.0 against 40.4 at three sweeps one by one).
 PRESETS: dict[str, Preset] = {
     "recommended": Preset(
         "recommended",
         "The most accurate setting that keeps at least 10 frames/s on one core: the limb prior "
         "(one geodesic mixture per limb; tail 0.1, inflation 2), 100 particles, partitioned "
-        "sampling, eight sweeps of moves; 24.8 mm at 12.0 frames/s (131_01, multiview, seeds 0-3).",
-        prior="limbs", tail=0.1, inflation=2.0, n_particles=100, proposal="partitioned", moves=8),
+        "sampling, ten sweeps of moves; 23.2 mm at 11.8 frames/s (131_01, multiview, seeds 0-3).",
+        prior="limbs", tail=0.1, inflation=2.0, n_particles=100, proposal="partitioned", moves=10),
     "realtime": Preset(
         "realtime",
         "At least 30 frames/s on one core: per-bone diffusion (inflation 2), 70 particles, "
-        "partitioned sampling, three sweeps of moves; 40.4 mm at 32.4 frames/s (131_01, "
+        "partitioned sampling, four sweeps of moves; 34.0 mm at 31.2 frames/s (131_01, "
         "multiview, seeds 0-3).",
-        prior="local", inflation=2.0, n_particles=70, proposal="partitioned", moves=3),
+        prior="local", inflation=2.0, n_particles=70, proposal="partitioned", moves=4),
     "paper": Preset(
         "paper",
         "The whole-body GFMM prior of Simo-Serra, Torras and Moreno-Noguer (MVA 2015) in a "
         "bootstrap filter, as published: 500 particles, no partitioning, no moves.  Tracked from "
-        "the detections alone the root, moved by its model only, drifts off: 147.6 mm at "
-        "37.2 frames/s (131_01, multiview, seeds 0 and 1).",
+        "the detections alone the root, moved by its model only, drifts off: 150.2 mm at "
+        "224 frames/s (131_01, multiview, seeds 0-3).",
         prior="gfmm", n_particles=500, proposal="bootstrap", moves=0),
 }
 
