@@ -1,4 +1,6 @@
 """The particle filter: it tracks, survives missing detections, and is reproducible."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,11 @@ from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
 from priors.diffusion import LocalDiffusion
 from tracker import body
 from tracker.data.dataset import pose_pairs, prepare
+from priors.manifold import assume_valid
+from tracker.filter.model import Frame
+from tracker.filter.moves import ResampleMove
 from tracker.filter.particle import InitialState, ParticleFilter
+from tracker.filter.state import ParticleState
 from tracker.metrics import mpjpe, per_frame_error
 from tracker.filter.root import ConstantVelocityRoot
 from tracker.data.synthetic import generate, make_subject
@@ -251,17 +257,19 @@ def test_moves_leave_the_prior_invariant_when_the_likelihood_is_flat(setup):
     prior, test, kp, lik, root = setup
     n, m = 4000, prior.manifold_
     pf = ParticleFilter(prior, lik, body.BodyModel(test.lengths), n, moves=5)
-    pf._prepare_moves()
-    assert pf._own                     # local diffusion: one factor per bone
+    pf.mover.prepare()
+    assert pf.mover.own                # local diffusion: one factor per bone
     rng = np.random.default_rng(0)
     x0 = np.repeat(test.directions[10][None], n, axis=0)
     dirs = prior.sample(x0, rng)
     from tracker.filter.root import RootState
     state = RootState.repeat(test.rotation[10], test.translation[10], n)
     blind = _blind(kp)
-    steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf._blocks])
-    _, moved, _, ll, rate = pf._move(state, dirs, np.concatenate([x0, x0], axis=-1), blind.uv[:, 11],
-                                  blind.visible[:, 11], None, rng, steps)
+    steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf.mover.blocks])
+    with assume_valid():
+        after, _, ll, rate = pf.mover.move(ParticleState(state, dirs, x0, x0),
+                                           Frame(blind.uv[:, 11], blind.visible[:, 11], None), rng, steps)
+    moved = after.directions
     assert np.all(ll == 0.0)
     assert np.all((rate > 0.05) & (rate < 0.95))       # the chain moved
     v = m.log(moved, x0)
@@ -309,7 +317,7 @@ def test_moves_with_a_second_order_prior_are_reproducible(setup):
     np.testing.assert_array_equal(runs[0].estimates, runs[1].estimates)
     # each move's factors, kept from move to move, are those recomputed at every move
     recomputed = ParticleFilter(mom, lik, body.BodyModel(test.lengths), 40, moves=1, proposal="partitioned")
-    recomputed._own_factors = lambda blocks: False
+    recomputed.mover.prepare = functools.partial(ResampleMove.prepare, recomputed.mover, own=False)
     again = recomputed.run(kp, init, np.random.default_rng(1), root_truth=rt)
     np.testing.assert_allclose(again.estimates, runs[0].estimates, rtol=0, atol=1e-9)
     assert np.abs(runs[0].estimates - runs[2].estimates).max() > 1e-6

@@ -10,6 +10,7 @@ from priors.kinematic import GFMMPrior
 from priors.momentum import MomentumPrior
 from priors.tangent_gmm import TangentGMMPrior
 from tracker import body
+from tracker.filter.moves import move_blocks, own_factors
 
 
 @pytest.fixture(scope="module")
@@ -104,4 +105,4 @@ def test_factor_bones_name_what_the_factors_read(fitted, triples, name):
         np.testing.assert_array_equal(log_prob_parts(prior, x, y2, bones, previous=prev),
                                       log_prob_parts(prior, x, y, bones, previous=prev))
     pf = ParticleFilter(prior, None, None, 10)
-    assert pf._own_factors(pf._move_blocks()) == (name != "gfmm+momentum")
+    assert own_factors(pf.model, move_blocks(pf.model)) == (name != "gfmm+momentum")

@@ -27,11 +27,13 @@ from priors.manifold import assume_valid
 from tracker import body
 from tracker.body import BONE_INDEX, JOINT_INDEX, compose
 from tracker.data.dataset import pose_pairs, prepare
+from tracker.filter.model import Frame
 from tracker.filter.particle import ParticleFilter
 from tracker.filter.initialise import (DEFAULT_HEIGHT, DEFAULT_LENGTHS, default_lengths, first_pose,
                                 initialise_multiview, skeleton_height)
 from tracker.filter.root import ConstantVelocityRoot, RootState
 from tracker.filter.root_proposal import FIT_JOINTS, DetectionRootProposal, kabsch
+from tracker.filter.state import ParticleState
 from tracker.data.synthetic import generate, make_subject
 from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
 from tracker.pipeline import fit_root_model, track_prepared
@@ -198,20 +200,21 @@ def _moved_particles(walk, rig, prior, root_model, n=4000, seed=0, root_step=(1.
     k = 30
     pf = ParticleFilter(prior, KeypointLikelihood(rig, 5.0, 0.02), body.BodyModel(walk.lengths), n,
                         root_model=root_model, moves=5)
-    pf._prepare_moves()
-    pf._root_step = np.array(root_step, float)
+    pf.mover.prepare()
     if only_swivel:
-        pf._move_root = lambda root, joints, terms, *args: (root, joints, terms, np.zeros(len(joints), bool))
+        pf.mover.move_root = lambda root, joints, terms, *args: (root, joints, terms, np.zeros(len(joints), bool))
     rng = np.random.default_rng(seed)
     prev = RootState.repeat(walk.rotation[k], walk.translation[k], n, omega=np.array([0.01, 0.02, -0.01]),
                             velocity=np.array([0.02, 0.0, -0.03]))
     root = root_model.sample(prev, rng)
     x0 = np.repeat(walk.directions[k][None], n, axis=0)
     dirs = prior.sample(x0, rng)
-    steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf._blocks])
+    steps = np.array([1.5 * np.mean(prior.sigma_[b[1]]) for b in pf.mover.blocks])
     uv, vis = _blind_frame()
-    moved, mdirs, joints, ll, rate = pf._move(root, dirs, np.concatenate([x0, x0], axis=-1), uv, vis, None,
-                                              rng, steps, fixed_root=False)
+    with assume_valid():
+        after, joints, ll, rate = pf.mover.move(ParticleState(root, dirs, x0, x0), Frame(uv, vis, None), rng, steps,
+                                                np.array(root_step, float))
+    moved, mdirs = after.root, after.directions
     return pf, prev, root, dirs, x0, moved, mdirs, joints, ll
 
 
@@ -286,8 +289,7 @@ def test_a_swivel_moves_only_the_hips_and_legs(walk, rig, small_prior):
     lik = KeypointLikelihood(rig, 5.0, 0.02)
     rm = ConstantVelocityRoot(np.array([0.003, 0.005, 0.004]), 0.01)
     pf = ParticleFilter(small_prior, lik, body.BodyModel(walk.lengths), n, root_model=rm, moves=1)
-    pf._prepare_moves()
-    pf._root_step = np.array([1.0, 1.0, 5.0])
+    pf.mover.prepare()
     rng = np.random.default_rng(3)
     kp = simulate(walk.positions[k + 1:k + 2], rig, DetectorNoise(5.0, 0.0, 0.0, 0.0), rng)
     uv, vis = kp.uv[:, 0], kp.visible[:, 0]
@@ -295,15 +297,15 @@ def test_a_swivel_moves_only_the_hips_and_legs(walk, rig, small_prior):
                             velocity=walk.translation[k + 1] - walk.translation[k])
     root = rm.sample(prev, rng)
     x0 = np.repeat(walk.directions[k][None], n, axis=0)
-    last = np.concatenate([x0, x0], axis=-1)
     dirs = small_prior.sample(x0, rng)
     joints = pf.body.joints(root.rotation, root.translation, dirs)
     terms = lik.per_keypoint(joints, uv, vis).sum(axis=1)
-    parts = pf._prior_parts(dirs, last)
+    parts = pf.model.transition_parts(dirs, x0, x0)
     lp = combine_parts(small_prior, parts)
     with assume_valid():
-        new, ndirs, nj, nterms, nlp, nparts, ok = pf._move_swivel(root, dirs, last, joints, terms, lp, parts,
-                                                                  uv, vis, None, rng)
+        after, nj, nterms, nlp, nparts, ok = pf.mover.swivel(ParticleState(root, dirs, x0, x0), joints, terms, lp,
+                                                             parts, Frame(uv, vis, None), rng, np.array([1.0, 1.0, 5.0]))
+    new, ndirs = after.root, after.directions
     assert 0.05 < ok.mean() < 0.95, ok.mean()
     # accepted: turned about the body's up axis, the other joints in place, the hips and legs moved
     rel = np.einsum("nji,njk->nik", root.rotation[ok], new.rotation[ok])      # R^T R'
@@ -316,7 +318,7 @@ def test_a_swivel_moves_only_the_hips_and_legs(walk, rig, small_prior):
     # what is returned is what the new state gives
     np.testing.assert_allclose(nj, pf.body.joints(new.rotation, new.translation, ndirs), atol=1e-12)
     np.testing.assert_allclose(nterms, lik.per_keypoint(nj, uv, vis).sum(axis=1), rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(nparts, pf._prior_parts(ndirs, last), atol=1e-9)
+    np.testing.assert_allclose(nparts, pf.model.transition_parts(ndirs, x0, x0), atol=1e-9)
     np.testing.assert_allclose(nlp, combine_parts(small_prior, nparts), atol=1e-9)
     np.testing.assert_allclose(new.rotation, Rotation.from_rotvec(new.omega).as_matrix() @ prev.rotation,
                                atol=1e-12)

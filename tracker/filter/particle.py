@@ -54,7 +54,7 @@ from priors.manifold import assume_valid
 from tracker.body import BodyModel
 from tracker.filter import resampling
 from tracker.filter.model import Frame, Likelihood, PoseModel
-from tracker.filter.moves import ResampleMove, move_blocks, own_factors
+from tracker.filter.moves import ResampleMove
 from tracker.filter.proposals import (PROPOSALS, AnnealedProposal, BootstrapProposal, DetectionDrivenProposal,
                                       PartitionedProposal, Proposal)
 from tracker.filter.records import FilterState, FrameRecord, InitialState, ParticleHistory, TrackResult
@@ -199,9 +199,6 @@ class ParticleFilter:
         self.reseeder = reseeder
         self.proposer: Proposal = self._make_proposal()
         self.mover = ResampleMove(model, self.moves, self.move_acceptance) if self.moves else None
-        #: The root moves' steps the kernel-level methods below move with (a track's own
-        #: are in its :class:`FilterState`).
-        self._root_step: np.ndarray | None = None
 
     def _make_proposal(self) -> Proposal:
         """The proposal object of the settings: bootstrap or detection-driven draws,
@@ -271,8 +268,8 @@ class ParticleFilter:
             particles = ParticleState.at_rest(spread.root, spread.directions)
         steps = root_step = None
         if self.moves:
-            self._prepare_moves()
-            steps = np.full(len(self._blocks), self.anneal_sigma)
+            self.mover.prepare()
+            steps = np.full(len(self.mover.blocks), self.anneal_sigma)
             root_step = np.array([1.0, 1.0, 5.0])
         history = ParticleHistory.empty(int(n_frames), n, dirs.shape[1]) if keep_history else None
         return FilterState(rng=rng, particles=particles, logw=np.full(n, -np.log(n)), steps=steps,
@@ -375,7 +372,7 @@ class ParticleFilter:
             estimates=np.empty((n_frames, 15, 3)), best=np.empty((n_frames, 15, 3)),
             ess=np.empty(n_frames), log_evidence=np.zeros(n_frames),
             degenerate=np.zeros(n_frames, dtype=bool), seconds=np.empty(n_frames),
-            acceptance=np.full((n_frames, len(self._blocks) if self.moves else 0), np.nan),
+            acceptance=np.full((n_frames, len(self.mover.blocks) if self.moves else 0), np.nan),
             root_observed=np.zeros(n_frames, dtype=bool), spread=np.empty((n_frames, 15)),
             reseeded=np.zeros(n_frames, dtype=bool), reprojection_px=np.full(n_frames, np.nan),
         )
@@ -456,66 +453,6 @@ class ParticleFilter:
             if progress is not None:
                 progress(k + 1, n_frames)
         return self.result(state, records)
-
-    # -- the moves, kernel by kernel -----------------------------------------------------
-    # The arrays here are those of the filter before ParticleState: ``root`` a RootState,
-    # ``dirs (N, B, 3)`` and ``last (N, B, 6)``, the directions of the two frames before
-    # side by side.  They run one kernel of :attr:`mover` on them (with the root moves'
-    # steps of :attr:`_root_step`), for checks of each kernel's invariance.
-    @property
-    def _blocks(self) -> list[tuple] | None:
-        """The bone moves of a sweep (:func:`tracker.filter.moves.move_blocks`), once prepared."""
-        return self.mover.blocks
-
-    @property
-    def _own(self) -> bool:
-        """Whether each move's prior factors are kept from move to move."""
-        return self.mover.own
-
-    @property
-    def _move_root(self):
-        """The root move of :attr:`mover` (:meth:`tracker.filter.moves.ResampleMove.move_root`);
-        assigning a callable of the same signature replaces it."""
-        return self.mover.move_root
-
-    @_move_root.setter
-    def _move_root(self, kernel) -> None:
-        self.mover.move_root = kernel
-
-    def _move_blocks(self) -> list[tuple]:
-        """:func:`tracker.filter.moves.move_blocks` of the model."""
-        return move_blocks(self.model)
-
-    def _own_factors(self, blocks: list[tuple]) -> bool:
-        """:func:`tracker.filter.moves.own_factors` of the model."""
-        return own_factors(self.model, blocks)
-
-    def _prepare_moves(self) -> None:
-        """Fix the moves' blocks (:meth:`_move_blocks`) and whether their factors are their
-        own (:meth:`_own_factors`)."""
-        blocks = self._move_blocks()
-        self.mover.prepare(blocks, self._own_factors(blocks))
-
-    def _prior_parts(self, dirs, last, bones=None) -> np.ndarray:
-        """The prior's factors of ``dirs`` that involve ``bones`` (:meth:`PoseModel.transition_parts`)."""
-        return self.model.transition_parts(dirs, last[..., :3], last[..., 3:], bones)
-
-    def _move(self, root: RootState, dirs, last, uv, vis, conf, rng, steps, fixed_root=False):
-        """:meth:`tracker.filter.moves.ResampleMove.move`; returns the moved root and
-        directions, their joints, log-likelihoods and every bone move's acceptance rate."""
-        particles = ParticleState(root, dirs, last[..., :3], last[..., 3:])
-        with assume_valid():
-            moved, joints, ll, rate = self.mover.move(particles, Frame(uv, vis, conf), rng, steps, self._root_step,
-                                                      fixed_root=fixed_root)
-        return moved.root, moved.directions, joints, ll, rate
-
-    def _move_swivel(self, root: RootState, dirs, last, joints, terms, lp, parts, uv, vis, conf, rng):
-        """:meth:`tracker.filter.moves.ResampleMove.swivel`; returns the root, directions,
-        joints, keypoint terms, prior log-density and factors after it, and the accepted mask."""
-        particles = ParticleState(root, dirs, last[..., :3], last[..., 3:])
-        moved, joints, terms, lp, parts, ok = self.mover.swivel(particles, joints, terms, lp, parts,
-                                                                Frame(uv, vis, conf), rng, self._root_step)
-        return moved.root, moved.directions, joints, terms, lp, parts, ok
 
 
 def _named_root_proposal(name: str, likelihood, root_model: ConstantVelocityRoot | None):
