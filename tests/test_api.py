@@ -171,7 +171,7 @@ def test_the_result_files_and_summary(sim, tmp_path):
 
 def test_the_api_refuses_with_the_command_lines_messages(sim):
     _, rig, prior, _ = sim
-    with pytest.raises(ValueError, match="unknown preset 'fastest'; choose from recommended, realtime, paper"):
+    with pytest.raises(ValueError, match="unknown preset 'fastest'; choose from recommended, realtime, accurate, paper"):
         Tracker.from_preset("fastest", rig=rig)
     with pytest.raises(ValueError, match="argument --moves: must be at least 0, got -1"):
         Tracker.from_preset("recommended", rig=rig, moves=-1)

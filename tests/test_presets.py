@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_named_presets():
-    assert list(PRESETS) == ["recommended", "realtime", "paper"] == list(presets.names())
+    assert list(PRESETS) == ["recommended", "realtime", "accurate", "paper"] == list(presets.names())
     for name, p in PRESETS.items():
         assert isinstance(p, Preset) and p.name == name and p.description
         assert presets.get(name) is p
@@ -32,7 +32,7 @@ def test_the_named_presets():
 
 
 def test_an_unknown_preset_lists_the_valid_ones():
-    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from recommended, realtime, paper"):
+    with pytest.raises(ValueError, match="unknown preset 'fast'; choose from recommended, realtime, accurate, paper"):
         presets.get("fast")
     with pytest.raises(ValueError, match="unknown preset"):
         presets.resolve("fast", moves=2)

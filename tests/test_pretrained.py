@@ -55,7 +55,7 @@ def test_track_without_a_prior_uses_the_shipped_one(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "settings: preset paper: prior gfmm, 20 particles, bootstrap" in err and "no --data" in err
     assert main(["track", str(seq), "--preset", "fastest"]) == 2
-    assert "unknown preset 'fastest'; choose from recommended, realtime, paper" in capsys.readouterr().err
+    assert "unknown preset 'fastest'; choose from recommended, realtime, accurate, paper" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("extra, message", [

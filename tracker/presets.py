@@ -13,6 +13,8 @@ recommended   the most accurate setting that keeps at least 10 frames/s on one c
               the limb prior (tail 0.1), 100 particles, partitioned sampling, 10 sweeps
 realtime      at least 30 frames/s on one core: per-bone diffusion, 70 particles,
               partitioned sampling, 4 sweeps of moves
+accurate      the limb prior, 400 particles, partitioned sampling, 20 sweeps: about 3
+              frames/s, for recordings tracked offline
 paper         the whole-body GFMM of Simo-Serra et al. (MVA 2015) in a bootstrap filter,
               as published: 500 particles, no partitioning, no moves
 ============  ===========================================================================
@@ -273,6 +275,13 @@ PRESETS: dict[str, Preset] = {
         "partitioned sampling, four sweeps of moves; 34.0 mm at 31.2 frames/s (131_01, "
         "multiview, seeds 0-3).",
         prior="local", inflation=2.0, n_particles=70, proposal="partitioned", moves=4),
+    "accurate": Preset(
+        "accurate",
+        "For recordings tracked offline, where time matters less: the limb prior (tail 0.1, "
+        "inflation 2), 400 particles, partitioned sampling, twenty sweeps of moves; 20.5 / 39.9 / "
+        "27.1 mm in multiview / occluded / two views at 2.9 frames/s (cmu_131 and hdm05_bk held "
+        "out, seeds 0 and 1; 0.88x / 0.64x / 0.82x RANSAC + Kalman).",
+        prior="limbs", tail=0.1, inflation=2.0, n_particles=400, proposal="partitioned", moves=20),
     "paper": Preset(
         "paper",
         "The whole-body GFMM prior of Simo-Serra, Torras and Moreno-Noguer (MVA 2015) in a "
