@@ -17,8 +17,8 @@ One sweep, outward from the torso:
   a random walk on the root's translation, then one on its per-frame rotation vector
   (:meth:`ResampleMove.move_root`), and a swivel of the body frame about the spine with
   the bones turned back (:meth:`ResampleMove.swivel`);
-- every bone with coordinates in turn (:func:`move_blocks`; a bone with the bones tied to
-  it): a random walk ``exp_x(s_b e)``, ``e`` standard normal on the bone's reduced
+- every bone with coordinates (:func:`move_blocks`; a bone with the bones tied to it), in
+  waves (below): a random walk ``exp_x(s_b e)``, ``e`` standard normal on the bone's reduced
   coordinates (symmetric: the sphere's exp map of an isotropic tangent Gaussian), accepted
   with probability ``min(1, ratio)`` of likelihood times prior.  Only the keypoints below
   the bone change, so only those are rescored, and a prior with the local form of
@@ -39,7 +39,10 @@ scored in one call, then accepted or refused one move at a time, each by its own
 keypoints and factors.  As each move's ratio reads nothing another move of its wave
 changes, that is exactly the moves one after the other with their candidates drawn
 first; a sweep costs one projection per wave instead of one per bone.  A prior evaluated
-whole (one factor) keeps one move per wave.
+whole (one factor) keeps one move per wave.  The waves run breadth first (every limb's
+first bone, then the next), where the moves one by one ran limb by limb; both leave the
+target invariant, but at three sweeps the breadth-first order tracked worse
+(docs/results/speed.md), so the presets run four or more.
 
 The steps (one per bone move, radians; and the root moves' in units of the root model's
 noise: translation, rotation, swivel) are adapted after the frame towards the acceptance
