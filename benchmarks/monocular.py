@@ -2,7 +2,7 @@
 
     nice -n 5 python benchmarks/monocular.py [--frames 150] [--seeds 0,1]
         [--subjects cmu_131,hdm05_bk] [--priors recommended,limbs]
-        [--root-proposals none,laplace,laplace-all,pnp]
+        [--root-proposals none,laplace,laplace-all,pnp] [--preset recommended]
 
 Fits the priors (through :func:`benchmarks.presets._fitted`, its cache) and the root model
 (:func:`tracker.pipeline.fit_root_model`) on the training subjects of
@@ -11,7 +11,7 @@ then tracks the first ``--frames`` frames of the first recording of each held-ou
 from the ``monocular`` scenario's detections (one camera, 5 px, 5 % dropout, 2 %
 outliers; :func:`tracker.pipeline.track_prepared`, the path of ``kinetrack track``), the
 root tracked from the detections, once per seed, prior and root proposal.  The filter is
-the ``recommended`` preset's (:data:`tracker.presets.PRESETS`); the
+the ``--preset``'s (``recommended`` by default; :data:`tracker.presets.PRESETS`); the
 priors are the per-bone diffusion (``local``, inflation 2) and the limb prior (``limbs``,
 its own tail and width).  The skeleton is the default adult one scaled to the
 subject's height (:func:`tracker.filter.initialise.default_lengths` of
@@ -71,6 +71,7 @@ def main() -> None:
     ap.add_argument("--priors", default="local,limbs", help="prior names (default local,limbs)")
     ap.add_argument("--root-proposals", default="none,laplace,laplace-all,pnp")
     ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--preset", default="recommended", help="the filter's preset (default recommended)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
 
@@ -83,7 +84,7 @@ def main() -> None:
     from tracker.pipeline import fit_root_model, track_prepared
 
     _, train, tests = held_out_fold(args.subjects, TRAIN, args.fps)
-    rec = presets.get("recommended")
+    rec = presets.get(args.preset)
     priors = {}
     for name in args.priors.split(","):
         kind, tail, inflation = WIDTHS.get(name, (name, None, None))
