@@ -7,7 +7,8 @@ log-likelihood per frame of ``p(x_{t+1} | x_t)``, :func:`tracker.loglik.score_pr
 the whole-body GFMM with ``max_components=40``, the per-bone and per-limb products with
 the settings of ``kinetrack compare`` (``tracker.presets.FACTORED_PARAMS``,
 ``LIMB_PARAMS``).  One JSON line per fit (fold, kind, seed, K, train and test nats per
-frame, CPU and wall seconds), then the mean over seeds per fold and kind.
+frame, the whole-body GFMM's final message length, CPU and wall seconds), then the mean
+over seeds per fold and kind.
 
     python benchmarks/loglik_seeds.py                                  # cmu_131, hdm05_bd; seeds 0 1 2
     python benchmarks/loglik_seeds.py --folds cmu_131 --kinds limbs --seeds 0
@@ -58,9 +59,11 @@ def main() -> None:
                 cpu, wall = time.process_time() - c, time.perf_counter() - t
                 test = float(np.mean(score_prior(pr, te)))
                 tests[held, kind].append(test)
+                mixture = getattr(pr, "mixture_", None)      # the whole-body GFMM's: its MML objective
+                extra = {} if mixture is None else {"message_length": round(float(mixture.message_length_), 1)}
                 print(json.dumps({"fold": held, "kind": kind, "seed": seed, "K": pr.n_components_,
                                   "train": round(float(np.mean(score_prior(pr, tr))), 3), "test": round(test, 3),
-                                  "cpu": round(cpu, 1), "wall": round(wall, 1)}), flush=True)
+                                  **extra, "cpu": round(cpu, 1), "wall": round(wall, 1)}), flush=True)
     print(f"{'fold':<10} {'kind':<6} {'seeds':>5} {'test mean':>10} {'spread':>7}")
     for (held, kind), v in tests.items():
         print(f"{held:<10} {kind:<6} {len(v):>5} {np.mean(v):>10.2f} {np.ptp(v):>7.2f}")
