@@ -1,5 +1,6 @@
 """The Python API: the README's example as written, a live stream stepped frame by frame
 giving the numbers of a whole track, cameras matched by name, the output files, the checks."""
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -277,3 +278,44 @@ def test_the_shipped_prior_serves_the_presets_of_its_kind(sim, tmp_path, monkeyp
     assert shipped_prior(presets.get("recommended").replace(prior="local", tail=None)) is None
     tracker = Tracker(sim[1], preset=limbs, verbose=0)
     assert tracker.track(sim[0]).n_frames == N_FRAMES and type(tracker.prior_).__name__ == "FactoredGFMM"
+
+
+def test_forward_backward_smoothing_tracks_the_frames_again_in_reverse(sim):
+    """``smooth="forward-backward"``: the command line's path and the API's each run the
+    filter again on the frames last first and combine the two; the result is the same for
+    the same seed, better than the causal track on the walk, and lined up with it (the
+    backward track turned back to forward time: a misaligned mean would be worse than
+    either); a stream, which keeps no detections, refuses it."""
+    from tracker.pipeline import forward_backward, reversed_in_time, track_detections
+    from observations.keypoints import KeypointLikelihood
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig.names)
+    truth = np.load(root / "truth.npz")["joints"][:N_FRAMES]
+    lik = KeypointLikelihood(rig, 5.0, 0.02)
+
+    def run(seed):
+        return track_detections(kp, rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20, moves=2, seed=seed,
+                                smooth="forward-backward").result
+
+    a, b, c = run(0), run(0), run(1)
+    assert np.array_equal(a.smoothed, b.smoothed) and not np.array_equal(a.smoothed, c.smoothed)
+    err = lambda x: np.linalg.norm(x - truth, axis=-1).mean()   # noqa: E731
+    assert err(a.smoothed) < err(a.estimates), (err(a.smoothed), err(a.estimates))
+    # the combination lines the backward track up frame by frame
+    back = track_detections(reversed_in_time(kp), rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20,
+                            moves=2, seed=3).result
+    mixed, spread = forward_backward(a, back, 30.0)
+    assert mixed.shape == a.estimates.shape and spread.shape == a.spread.shape
+    assert err(mixed) < max(err(a.estimates), err(back.estimates[::-1]))
+    unturned = dataclasses.replace(back, estimates=back.estimates[::-1], spread=back.spread[::-1])
+    assert err(forward_backward(a, unturned, 30.0)[0]) > 1.5 * err(mixed)   # lined up the wrong way
+    # the API, whole sequence and stream
+    api = _tracker(sim, smooth="forward-backward").track(root, truth=root / "truth.npz")
+    assert api.result.smoothed is not None and np.array_equal(api.joints, api.result.smoothed)
+    assert "smoothed (forward-backward)" in api.summary()
+    live = _tracker(sim, smooth="forward-backward")
+    for k in range(kp.n_frames):
+        live.step(kp.frame(k))
+    with pytest.raises(ValueError, match="forward-backward.*reverse time.*Tracker.track"):
+        live.result()

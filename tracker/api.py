@@ -216,10 +216,12 @@ class Track:
 class _Run:
     """One track in progress: the start buffer, then the filter and its state."""
 
-    def __init__(self, tracker: "Tracker", n_frames: int | None = None, keep_history: bool = False) -> None:
+    def __init__(self, tracker: "Tracker", n_frames: int | None = None, keep_history: bool = False,
+                 seed: np.random.SeedSequence | None = None) -> None:
         self.tracker = tracker
         self.n_frames = n_frames
         self.keep_history = keep_history
+        self.seed = np.random.SeedSequence(tracker.seed) if seed is None else seed
         self.buffer: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
         self.records: list = []
         self.filter = self.state = self.init = None
@@ -268,7 +270,7 @@ class _Run:
                                      anneal_layers=p.anneal, root_model=root_model, proposal=p.proposal,
                                      moves=p.moves, reseeder=reseeder)
         self.init = start.state
-        rng = np.random.default_rng(np.random.SeedSequence(t.seed))
+        rng = np.random.default_rng(self.seed)
         self.state = self.filter.start(start.state, rng, keep_history=self.keep_history, n_frames=self.n_frames)
         buffered, self.buffer = self.buffer, []
         return [self._step(*frame) for frame in buffered]
@@ -280,9 +282,10 @@ class _Run:
         self.records.append(r)
         return r
 
-    def finish(self, truth=None, source=None) -> Track:
+    def finish(self, truth=None, source=None, backward=None) -> Track:
         """The :class:`Track` of the frames so far, smoothed as the preset says (as
-        :func:`tracker.pipeline.track_detections` smooths)."""
+        :func:`tracker.pipeline.track_detections` smooths; ``"forward-backward"`` needs
+        ``backward``, the :class:`TrackResult` of the same frames tracked in reverse)."""
         if not self.started:
             raise ValueError(f"the track has not started: {len(self.buffer)} frame(s) buffered, a start needs "
                              f"{START_FRAMES} with every bone triangulated")
@@ -293,7 +296,14 @@ class _Run:
         if p.smooth == "particles" and res.history is None:
             raise ValueError("smooth='particles' smooths the particles of every frame, which a stream does not "
                              "keep: track the whole sequence (Tracker.track), or smooth='rts'")
-        if p.smooth == "particles":
+        if p.smooth == "forward-backward" and backward is None:
+            raise ValueError("smooth='forward-backward' tracks the detections again in reverse time, which a "
+                             "stream does not keep: track the whole sequence (Tracker.track), or smooth='rts'")
+        if p.smooth == "forward-backward":
+            from tracker.pipeline import forward_backward
+
+            res.smoothed, res.smoothed_spread = forward_backward(res, backward, t.fps)
+        elif p.smooth == "particles":
             from tracker.filter.smoother import smooth_marginal
 
             res.smoothed, res.smoothed_spread, _ = smooth_marginal(self.filter.prior, self.filter.root_model,
@@ -558,8 +568,20 @@ class Tracker:
                     r.particles = r.weights = None
                 if progress is not None:
                     progress(k + 1, n)
+        backward = None
+        if self.preset.smooth == "forward-backward":      # the same filter on the frames last first
+            from tracker.pipeline import reversed_in_time
+
+            seq = np.random.SeedSequence(self.seed)
+            back = _Run(self, n_frames=n, seed=np.random.SeedSequence(seq.entropy, spawn_key=(1 << 30,)))
+            rk = reversed_in_time(kp)
+            for k in range(n):
+                for r in back.advance(*self._frame(rk.frame(k))):
+                    r.particles = r.weights = None
+            backward = back.filter.result(back.state, back.records)
+            run.wall, run.cpu = run.wall + back.wall, run.cpu + back.cpu
         return run.finish(truth, source=keypoints if isinstance(keypoints, (str, Path))
-                          else kp.settings.get("path"))
+                          else kp.settings.get("path"), backward=backward)
 
     def step(self, frame) -> FrameEstimate | None:
         """Track one more frame of a live stream; its estimate, or ``None`` while the start

@@ -38,10 +38,10 @@ from tracker.filter.initialise import DEFAULT_HEIGHT
 from tracker.filter.root import ConstantVelocityRoot
 
 __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS",
-           "SMOOTHERS", "ROOT_PROPOSALS", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
+           "SMOOTHERS", "ROOT_PROPOSALS", "forward_backward", "reversed_in_time", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
-SMOOTHERS = (None, "rts", "particles")
+SMOOTHERS = (None, "rts", "forward-backward", "particles")
 
 #: Root model noise at 30 frames/s when no training recordings are given: the
 #: maximum-likelihood constant-velocity residuals (metres per frame per axis, radians per
@@ -220,13 +220,17 @@ def track_detections(
     recover : bool
         Re-seed part of the particles from the frame's triangulated pose when the track
         is lost (:class:`tracker.filter.recovery.DetectionReseeder`; two cameras or more).
-    smooth : {None, "rts", "particles"}
+    smooth : {None, "rts", "forward-backward", "particles"}
         Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
         the filter's estimates, constant velocity, the measurement noise the median of
-        the cloud's spread (:func:`tracker.baseline.smoothing.rts`); ``"particles"``, the
-        marginal particle smoother with the prior's transition density
-        (:func:`tracker.filter.smoother.smooth_marginal`).
+        the cloud's spread (:func:`tracker.baseline.smoothing.rts`);
+        ``"forward-backward"``, the same filter run again on the detections in reverse
+        time (its own start from the last frames, the same skeleton, its own random
+        stream), the two causal estimates averaged frame by frame and that RTS-smoothed
+        with the measurement noise divided by sqrt(2) (:func:`forward_backward`; twice the
+        filter's time); ``"particles"``, the marginal particle smoother with the prior's
+        transition density (:func:`tracker.filter.smoother.smooth_marginal`).
     """
     from tracker.filter.initialise import detection_threshold_px, initialise_multiview
     from tracker.filter.root_proposal import DetectionRootProposal
@@ -281,9 +285,11 @@ def track_detections(
                         root_model=root_model, proposal=proposal, moves=moves, root_proposal=proposer,
                         reseeder=reseeder)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    both = smooth == "forward-backward"
+    forward_progress = progress if progress is None or not both else (lambda k, n: progress(k, 2 * n))
     with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
-        res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth, progress=progress,
-                     keep_history=smooth == "particles")
+        res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth,
+                     progress=forward_progress, keep_history=smooth == "particles")
         log_outcome(logger, res)
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
@@ -297,7 +303,52 @@ def track_detections(
         noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(res.spread), 1e-3)))
         res.smoothed = rts(res.estimates, fps, noise)
         res.smoothed_spread = res.spread
+    elif both:
+        # the backward run's own stream: a child of the seed that nothing else draws from,
+        # made without spawning so that the same seed always gives the same track
+        back_seq = np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, 1 << 30))
+        back = track_detections(
+            reversed_in_time(keypoints), rig, prior, likelihood=likelihood, sigma_px=sigma_px, root_model=root_model,
+            n_particles=n_particles, seed=back_seq, proposal=proposal, moves=moves, anneal_layers=anneal_layers,
+            lengths=lengths, root_weight=root_weight, root_proposal=root_proposal, fps=fps, recover=recover,
+            height=height, progress=None if progress is None else (lambda k, n: progress(n + k, 2 * n)))
+        res.smoothed, res.smoothed_spread = forward_backward(res, back.result, fps)
     return TrackOutput(res, init)
+
+
+def reversed_in_time(keypoints):
+    """``keypoints`` with their frames in reverse order (the same type and cameras)."""
+    conf = getattr(keypoints, "confidence", None)
+    return type(keypoints)(keypoints.uv[:, ::-1], keypoints.visible[:, ::-1], None if conf is None else conf[:, ::-1])
+
+
+def forward_backward(forward: TrackResult, backward: TrackResult, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The offline estimate from a causal track and the track of the same detections in
+    reverse time (``backward``, its frames last first): their mean frame by frame, which
+    cancels most of each filter's lag (the forward one trails the motion, the backward
+    one leads it), then a constant-velocity RTS smoother over each joint with the
+    measurement noise of a mean of two (the median spread of the clouds over sqrt(2)).
+    A heuristic two-filter smoother: the mean is not the product of the two filters'
+    densities (the backward filter's prior runs the motion backwards), but it uses the
+    frames after each frame as a particle smoother would, without its degeneracy.
+
+    Returns
+    -------
+    joints : ndarray, shape (T, 15, 3)
+    spread : ndarray, shape (T, 15)
+        ``sqrt(s_f^2 + s_b^2) / 2``, the spread of the mean of two independent estimates.
+    """
+    from tracker.baseline.smoothing import ConstantVelocityNoise, rts
+    from tracker.baseline.triangulation import mocap_sigma_acc
+
+    if backward.estimates.shape != forward.estimates.shape:
+        raise ValueError(f"forward and backward tracks differ in shape: {forward.estimates.shape} vs "
+                         f"{backward.estimates.shape}")
+    back, back_spread = backward.estimates[::-1], backward.spread[::-1]
+    mean = 0.5 * (forward.estimates + back)
+    spread = 0.5 * np.sqrt(forward.spread ** 2 + back_spread ** 2)
+    noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(forward.spread), 1e-3)) / np.sqrt(2.0))
+    return rts(mean, fps, noise), spread
 
 
 # -- one recording through simulated (or given) detections, scored against it ------------

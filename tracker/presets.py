@@ -86,7 +86,7 @@ TRACKING_REG_COVAR = 1e-6
 #: Proposals of the filter (:data:`tracker.filter.particle.PROPOSALS`).
 PROPOSALS = ("bootstrap", "partitioned")
 #: Offline smoothers (:data:`tracker.pipeline.SMOOTHERS`; ``None``: the causal track alone).
-SMOOTHERS = ("rts", "particles")
+SMOOTHERS = ("rts", "forward-backward", "particles")
 
 #: Command-line option (its ``argparse`` name) -> :class:`Preset` field.
 OPTIONS = {"prior": "prior", "tail": "tail", "inflation": "inflation", "particles": "n_particles",
@@ -151,7 +151,7 @@ class Preset:
         ``None``: the prior's own (1 for a prior fitted now).
     anneal : int
         Annealing layers per frame (``--anneal``; bootstrap only).
-    smooth : {None, "rts", "particles"}
+    smooth : {None, "rts", "forward-backward", "particles"}
         Offline smoothing of the finished track (``--smooth``).
 
     Raises

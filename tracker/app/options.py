@@ -354,9 +354,11 @@ class FilterOptions(OptionGroup):
     anneal: int | None = option("--anneal", type=integer(0), shown="the preset's",
                                 help="annealing layers per frame (bootstrap only)")
     smooth: str | None = option("--smooth", choices=list(presets.SMOOTHERS), shown="the preset's",
-                                help="also smooth offline: rts (Rauch-Tung-Striebel over the filter's estimates) "
-                                     "or particles (the marginal particle smoother with the prior's transition "
-                                     "density); track writes the smoothed track to --estimates, --bvh and --trc")
+                                help="also smooth offline: rts (Rauch-Tung-Striebel over the filter's estimates), "
+                                     "forward-backward (the filter run again in reverse time, the two tracks "
+                                     "averaged and RTS-smoothed; twice the time) or particles (the marginal "
+                                     "particle smoother with the prior's transition density); track writes the "
+                                     "smoothed track to --estimates, --bvh and --trc")
     oracle_root: bool = option("--oracle-root", action="store_true", default=False,
                                help="ABLATION: hand the true root, first pose and skeleton to the filter every "
                                     "frame (isolates the pose prior; not a tracking result)")
