@@ -15,6 +15,15 @@ def walk_and_wave():
 
 
 @pytest.fixture(scope="module")
+def rig():
+    """The simulation's four-camera rig (:func:`tracker.data.simulation.capture_rig`);
+    modules that track through another rig define their own."""
+    from tracker.data.simulation import capture_rig
+
+    return capture_rig(4)
+
+
+@pytest.fixture(scope="module")
 def walk(walk_and_wave):
     """The procedural walk of :func:`walk_and_wave`, centred in the capture volume."""
     from tracker.data.simulation import centred

@@ -11,11 +11,6 @@ from tracker.metrics import mpjpe
 from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
 
 
-@pytest.fixture(scope="module")
-def rig():
-    return capture_rig(4)
-
-
 def _noisy(truth, rig, sigma, dropout=0.0, outliers=0.0, seed=0):
     return simulate(truth, rig, DetectorNoise(np.full(15, sigma), dropout, outliers, 0.0),
                     np.random.default_rng(seed))

@@ -20,7 +20,6 @@ from scipy.stats import multivariate_normal
 
 from observations.keypoints import DetectorNoise, KeypointLikelihood, simulate
 from tracker import body
-from tracker.data.simulation import capture_rig
 from tracker.filter.laplace import TORSO_JOINTS, LaplaceRootProposal
 from tracker.filter.model import Frame, PoseModel
 from tracker.filter.particle import InitialState, ParticleFilter
@@ -30,11 +29,6 @@ from tracker.filter.state import ParticleState
 
 K = 10
 VELOCITY, OMEGA = np.array([0.03, 0.0, -0.02]), np.array([0.0, 0.15, 0.0])
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return capture_rig(4)
 
 
 @pytest.fixture(scope="module")

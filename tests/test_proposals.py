@@ -22,7 +22,6 @@ from priors.diffusion import LocalDiffusion
 from priors.momentum import MomentumPrior
 from tracker import body
 from tracker.data.dataset import pose_triples
-from tracker.data.simulation import capture_rig
 from tracker.filter.model import DECLARED_DEFAULTS, Frame, PoseModel, declared
 from tracker.filter.moves import ResampleMove
 from tracker.filter.proposals import (AnnealedProposal, BootstrapProposal, DetectionDrivenProposal,
@@ -33,11 +32,6 @@ from tracker.filter.root_proposal import DetectionRootProposal
 from tracker.filter.state import ParticleState
 
 K = 10                       # the frame the particles start from
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return capture_rig(4)
 
 
 @pytest.fixture(scope="module")

@@ -35,16 +35,11 @@ from tracker.filter.root import ConstantVelocityRoot, RootState
 from tracker.filter.root_proposal import FIT_JOINTS, DetectionRootProposal, kabsch
 from tracker.filter.state import ParticleState
 from tracker.data.synthetic import generate, make_subject
-from tracker.data.simulation import SCENARIOS, capture_rig, centred, detector_noise
+from tracker.data.simulation import SCENARIOS, centred, detector_noise
 from tracker.pipeline import fit_root_model, track_prepared
 
 SWIVEL_JOINTS = [JOINT_INDEX[j] for j in ("lhip", "lknee", "lankle", "rhip", "rknee", "rankle")]
 OTHER_JOINTS = [j for j in range(15) if j not in SWIVEL_JOINTS]
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return capture_rig(4)
 
 
 @pytest.fixture(scope="module")
