@@ -299,23 +299,9 @@ class _Run:
         if p.smooth == "forward-backward" and backward is None:
             raise ValueError("smooth='forward-backward' tracks the detections again in reverse time, which a "
                              "stream does not keep: track the whole sequence (Tracker.track), or smooth='rts'")
-        if p.smooth == "forward-backward":
-            from tracker.pipeline import forward_backward
+        from tracker.pipeline import smooth_track
 
-            res.smoothed, res.smoothed_spread = forward_backward(res, backward, t.fps)
-        elif p.smooth == "particles":
-            from tracker.filter.smoother import smooth_marginal
-
-            res.smoothed, res.smoothed_spread, _ = smooth_marginal(self.filter.prior, self.filter.root_model,
-                                                                   res.history)
-            res.history = None
-        elif p.smooth == "rts":
-            from tracker.baseline.triangulation import mocap_sigma_acc
-            from tracker.baseline.smoothing import ConstantVelocityNoise, rts
-
-            noise = ConstantVelocityNoise(mocap_sigma_acc(t.fps), float(max(np.median(res.spread), 1e-3)))
-            res.smoothed = rts(res.estimates, t.fps, noise)
-            res.smoothed_spread = res.spread
+        smooth_track(res, p.smooth, t.fps, self.filter.prior, self.filter.root_model, backward)
         label = t._prior_label()
         meta = {"preset": p.name, "prior": label or p.prior, "particles": p.n_particles, "seed": t.seed,
                 "settings": p.settings()}
@@ -570,10 +556,9 @@ class Tracker:
                     progress(k + 1, n)
         backward = None
         if self.preset.smooth == "forward-backward":      # the same filter on the frames last first
-            from tracker.pipeline import reversed_in_time
+            from tracker.pipeline import backward_seed, reversed_in_time
 
-            seq = np.random.SeedSequence(self.seed)
-            back = _Run(self, n_frames=n, seed=np.random.SeedSequence(seq.entropy, spawn_key=(1 << 30,)))
+            back = _Run(self, n_frames=n, seed=backward_seed(np.random.SeedSequence(self.seed)))
             rk = reversed_in_time(kp)
             for k in range(n):
                 for r in back.advance(*self._frame(rk.frame(k))):

@@ -38,7 +38,8 @@ from tracker.filter.initialise import DEFAULT_HEIGHT
 from tracker.filter.root import ConstantVelocityRoot
 
 __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS",
-           "SMOOTHERS", "ROOT_PROPOSALS", "forward_backward", "reversed_in_time", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
+           "SMOOTHERS", "ROOT_PROPOSALS", "forward_backward", "reversed_in_time",
+           "smooth_track", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
 SMOOTHERS = (None, "rts", "forward-backward", "particles")
@@ -291,29 +292,52 @@ def track_detections(
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth,
                      progress=forward_progress, keep_history=smooth == "particles")
         log_outcome(logger, res)
+    back = None
+    if both:
+        back = track_detections(
+            reversed_in_time(keypoints), rig, prior, likelihood=likelihood, sigma_px=sigma_px, root_model=root_model,
+            n_particles=n_particles, seed=backward_seed(seq), proposal=proposal, moves=moves,
+            anneal_layers=anneal_layers, lengths=lengths, root_weight=root_weight, root_proposal=root_proposal,
+            fps=fps, recover=recover, height=height,
+            progress=None if progress is None else (lambda k, n: progress(n + k, 2 * n))).result
+    smooth_track(res, smooth, fps, prior, root_model, back)
+    return TrackOutput(res, init)
+
+
+def backward_seed(seq: np.random.SeedSequence) -> np.random.SeedSequence:
+    """The random stream of a forward-backward smoother's backward run: a child of
+    ``seq`` that nothing else draws from, made without spawning so that the same seed
+    always gives the same track."""
+    return np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, 1 << 30))
+
+
+def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_model,
+                 backward: TrackResult | None = None) -> None:
+    """Fill ``res.smoothed`` and ``res.smoothed_spread`` by the offline smoother
+    ``smooth`` (:data:`SMOOTHERS`, the ``smooth`` of :func:`track_detections`; None:
+    nothing): ``"particles"`` needs ``res.history`` (and drops it after), and
+    ``"forward-backward"`` the ``backward`` track of the same frames in reverse time."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
         res.smoothed, res.smoothed_spread, _ = smooth_marginal(prior, root_model, res.history)
         res.history = None                 # the particles of every frame: large, and used
     elif smooth == "rts":
-        from tracker.baseline.triangulation import mocap_sigma_acc
-        from tracker.baseline.smoothing import ConstantVelocityNoise, rts
+        res.smoothed, res.smoothed_spread = rts_over(res.estimates, res.spread, fps), res.spread
+    elif smooth == "forward-backward":
+        res.smoothed, res.smoothed_spread = forward_backward(res, backward, fps)
 
-        noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(res.spread), 1e-3)))
-        res.smoothed = rts(res.estimates, fps, noise)
-        res.smoothed_spread = res.spread
-    elif both:
-        # the backward run's own stream: a child of the seed that nothing else draws from,
-        # made without spawning so that the same seed always gives the same track
-        back_seq = np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, 1 << 30))
-        back = track_detections(
-            reversed_in_time(keypoints), rig, prior, likelihood=likelihood, sigma_px=sigma_px, root_model=root_model,
-            n_particles=n_particles, seed=back_seq, proposal=proposal, moves=moves, anneal_layers=anneal_layers,
-            lengths=lengths, root_weight=root_weight, root_proposal=root_proposal, fps=fps, recover=recover,
-            height=height, progress=None if progress is None else (lambda k, n: progress(n + k, 2 * n)))
-        res.smoothed, res.smoothed_spread = forward_backward(res, back.result, fps)
-    return TrackOutput(res, init)
+
+def rts_over(estimates: np.ndarray, spread: np.ndarray, fps: float, n_tracks: int = 1) -> np.ndarray:
+    """A constant-velocity RTS smoother over each joint of ``estimates (T, 15, 3)``, the
+    mean of ``n_tracks`` tracks: the acceleration noise of motion capture at ``fps``
+    (:func:`tracker.baseline.triangulation.mocap_sigma_acc`), the measurement noise the
+    median of one track's cloud ``spread`` (at least 1 mm) over ``sqrt(n_tracks)``."""
+    from tracker.baseline.smoothing import ConstantVelocityNoise, rts
+    from tracker.baseline.triangulation import mocap_sigma_acc
+
+    noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(spread), 1e-3)) / np.sqrt(n_tracks))
+    return rts(estimates, fps, noise)
 
 
 def reversed_in_time(keypoints):
@@ -338,17 +362,13 @@ def forward_backward(forward: TrackResult, backward: TrackResult, fps: float) ->
     spread : ndarray, shape (T, 15)
         ``sqrt(s_f^2 + s_b^2) / 2``, the spread of the mean of two independent estimates.
     """
-    from tracker.baseline.smoothing import ConstantVelocityNoise, rts
-    from tracker.baseline.triangulation import mocap_sigma_acc
-
     if backward.estimates.shape != forward.estimates.shape:
         raise ValueError(f"forward and backward tracks differ in shape: {forward.estimates.shape} vs "
                          f"{backward.estimates.shape}")
     back, back_spread = backward.estimates[::-1], backward.spread[::-1]
     mean = 0.5 * (forward.estimates + back)
     spread = 0.5 * np.sqrt(forward.spread ** 2 + back_spread ** 2)
-    noise = ConstantVelocityNoise(mocap_sigma_acc(fps), float(max(np.median(forward.spread), 1e-3)) / np.sqrt(2.0))
-    return rts(mean, fps, noise), spread
+    return rts_over(mean, forward.spread, fps, n_tracks=2), spread
 
 
 # -- one recording through simulated (or given) detections, scored against it ------------
