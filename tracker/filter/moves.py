@@ -245,9 +245,6 @@ class ResampleMove:
         every coordinate of the draw (whose step scales it), the joints it displaces, and
         every move's columns among those joints."""
         m = self.model.manifold
-        if len(wave) == 1:
-            bones, cols, js, sub = self.blocks[wave[0]]
-            return bones, sub, np.zeros(cols.size, dtype=int), js, [np.arange(js.size)]
         bones = np.sort(np.concatenate([self.blocks[i][0] for i in wave]))
         cols = m.coordinates_of(bones)
         owner = np.empty(cols.size, dtype=int)
