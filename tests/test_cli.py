@@ -360,6 +360,9 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     assert "MPJPE" in out and "smoothed (rts)" in out
     est = TrackEstimates.load(tmp_path / "s.npz")
     assert est.meta["smoothed"] == "rts" and est.joints.shape == (30, 15, 3)
+    # the simulated rig's floor is y = 0: the same detections tracked with it
+    assert main(base + ["--truth", str(sim / "truth.npz"), "--floor", "y=0", "--json", str(tmp_path / "f.json")]) == 0
+    assert json.loads((tmp_path / "f.json").read_text())["mpjpe_mm"] < 100.0
 
 
 @pytest.mark.parametrize("args, message", [
@@ -368,6 +371,8 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--truth", "T"], "--truth scores real detections"),
     ([], "nothing to track"),
     (["SEQ", "--height", "1.7"], "--height sets the skeleton of a one-camera track"),
+    (["SEQ", "--floor", "w=1"], "argument --floor: expected AXIS=HEIGHT"),
+    (["SEQ", "--floor", "y=0", "--oracle-root"], "--floor shapes the tracked root"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]

@@ -355,6 +355,10 @@ class Tracker:
         (:mod:`tracker.filter.recovery`).
     log_particles : int
         Particles drawn per frame into a Rerun recording (``rrd``).
+    floor : str, Floor or FloorModel, optional
+        The floor of the rig's world frame (``"y=0"``, as ``kinetrack track --floor``):
+        the likelihood is multiplied by the ankles' height above it and the trunk's tilt
+        from its vertical (:mod:`observations.floor`).
     verbose : int
         0: silent; 1: one line on stderr before a long step (fitting a prior).
 
@@ -366,7 +370,7 @@ class Tracker:
 
     def __init__(self, rig, prior=None, *, preset: str | _presets.Preset = "recommended", root_model=None,
                  noise_px: float = 5.0, outlier_rate: float = 0.05, fps: float = 30.0, seed: int = 0,
-                 recover: bool = True, log_particles: int = 100, verbose: int = 1) -> None:
+                 recover: bool = True, log_particles: int = 100, floor=None, verbose: int = 1) -> None:
         if not hasattr(rig, "names") or len(rig) < 2:
             raise ValueError("rig: tracking needs a CameraRig of two cameras or more (one camera's detections "
                              "cannot be tracked alone yet)")
@@ -401,6 +405,11 @@ class Tracker:
         base = coco_sigma_px()
         self._sigma_px = base * (self.noise_px / base.mean())
         self._likelihood = KeypointLikelihood(rig, self._sigma_px, max(self.outlier_rate, 0.01))
+        from observations.floor import FloorModel
+
+        self.floor = FloorModel.of(floor)
+        if self.floor is not None:
+            self._likelihood = self.floor.wrap(self._likelihood)
 
     @classmethod
     def from_preset(cls, name: str | _presets.Preset = "recommended", *, rig, prior=None, **params) -> "Tracker":

@@ -7,7 +7,7 @@ import argparse
 import math
 from typing import Callable
 
-__all__ = ["integer", "real", "integers", "reals"]
+__all__ = ["integer", "real", "integers", "reals", "floor"]
 
 
 def _range_text(lo, hi, lo_open, hi_open) -> str:
@@ -68,3 +68,14 @@ def reals(lo: float | None = None, hi: float | None = None, lo_open: bool = Fals
           hi_open: bool = False) -> Callable[[str], list[float]]:
     """A comma-separated list of :func:`real` values."""
     return _listed(real(lo, hi, lo_open, hi_open))
+
+
+def floor(text: str) -> str:
+    """A ground plane ``AXIS=HEIGHT`` (:meth:`observations.floor.Floor.parse`), kept as
+    its canonical text (``"y=0"``)."""
+    from observations.floor import Floor
+
+    try:
+        return str(Floor.parse(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--floor: ")) from None

@@ -170,6 +170,7 @@ def track_detections(
     smooth: str | None = None,
     recover: bool = True,
     height: float | None = None,
+    floor=None,
 ) -> TrackOutput:
     """Track the person of ``keypoints`` seen by ``rig`` (module docstring).
 
@@ -199,6 +200,12 @@ def track_detections(
         Standing height (metres) of a one-camera track's skeleton; default
         :data:`tracker.filter.initialise.DEFAULT_HEIGHT`.  Refused with two cameras or
         more when the skeleton is to be triangulated.
+    floor : str, Floor or FloorModel, optional
+        The ground plane of the rig's world frame (its text such as ``"y=0"``, an
+        :class:`observations.floor.Floor`, or a :class:`observations.floor.FloorModel`
+        with its own densities): the likelihood is multiplied by the ankles' height
+        density above it and the trunk's tilt density from its vertical
+        (:class:`observations.floor.FloorLikelihood`).  None: no floor.
     root_weight : float
         Share of root hypotheses drawn around the triangulated torso (``alpha`` of
         :class:`tracker.filter.root_proposal.DetectionRootProposal`); default 0, the root model
@@ -243,6 +250,10 @@ def track_detections(
     from priors.base import check_frame_rate
 
     check_frame_rate(prior, fps)
+    if floor is not None:
+        from observations.floor import FloorModel
+
+        likelihood = FloorModel.of(floor).wrap(likelihood)
     root_model = default_root_model() if root_model is None else root_model
     monocular = len(rig) < 2
     if height is not None and not monocular and lengths is None:
@@ -403,6 +414,7 @@ def track_prepared(
     root_proposal="auto",
     height: float | None = None,
     lengths: np.ndarray | None = None,
+    floor=None,
 ) -> tuple[TrackResult, dict]:
     """Track one prepared recording against simulated (or given) keypoints.
 
@@ -449,7 +461,7 @@ def track_prepared(
                                moves=moves, anneal_layers=anneal_layers, root_weight=root_weight,
                                root_proposal=root_proposal, rrd=rrd,
                                log_particles=log_particles, fps=prep.fps, truth=truth, progress=progress,
-                               smooth=smooth, height=height, lengths=lengths)
+                               smooth=smooth, height=height, lengths=lengths, floor=floor)
         res = out.result
     return res, run_summary(res, truth, oracle_root, moves)
 

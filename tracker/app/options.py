@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Sequence, TypeVar
 
 from tracker import presets
-from tracker.argtypes import integer, integers, real, reals
+from tracker.argtypes import floor, integer, integers, real, reals
 
 __all__ = ["REQUIRED", "Option", "option", "OptionGroup", "FitOptions", "PriorOptions", "SubjectOptions",
            "FilterOptions", "DetectionOptions", "RecordingOptions", "OutputOptions", "GridOptions",
@@ -414,6 +414,12 @@ class DetectionOptions(OptionGroup):
                                   help="standing height in metres of the person seen by one camera: the default "
                                        "adult skeleton is scaled to it (one camera only; with two or more the "
                                        "skeleton is triangulated)")
+    floor: str | None = option("--floor", type=floor, shown="none",
+                               help="the floor of the rig's world frame, AXIS=HEIGHT: the axis that points up "
+                                    "(-y where y points down) and the floor's coordinate on it in metres (y=0 "
+                                    "for the simulated rigs and the mocap recordings); the track then keeps the "
+                                    "ankles' heights and the trunk's tilt to what people do "
+                                    "(observations.floor)")
     scenario: str = option("--scenario", default="multiview",
                            help="the simulated rig and detector (tracker.data.simulation.SCENARIOS): multiview, "
                                 "occluded, twoview or monocular")

@@ -40,12 +40,13 @@ def _job(args) -> list[dict]:
     """One run of the grid: its row, and with a smoother the smoothed track's row too
     (the prior's name with the smoother's, its MPJPE in ``mpjpe_mm``)."""
     (prep, kind, prior, scenario, n, seed, oracle, root_model, max_frames, anneal, proposal, inflation, moves,
-     smooth) = args
+     smooth, floor) = args
     if inflation is not None:       # a shallow copy: the fitted state is shared, not copied
         prior = copy.copy(prior)
         prior.inflation = inflation
     _, s = track_prepared(prep, prior, scenario, n, seed, oracle, root_model, anneal, max_frames,
-                          proposal=proposal, moves=moves, smooth=None if oracle else smooth)
+                          proposal=proposal, moves=moves, smooth=None if oracle else smooth,
+                          floor=None if oracle else floor)
     row = {"prior": kind + (ORACLE_LABEL if oracle else ""), "sequence": prep.name, "subject": prep.subject,
            "scenario": scenario.name, "particles": n, "seed": seed,
            "inflation": float(getattr(prior, "inflation", 1.0)), **s}
@@ -87,6 +88,7 @@ def run_grid(
     purpose: str = "test",
     client=None,
     failed: list | None = None,
+    floor: str | None = None,
 ) -> list[dict]:
     """Track every test recording with every prior, particle count, scenario and seed
     (seeds ``first_seed`` to ``first_seed + seeds - 1``: more seeds later without
@@ -95,7 +97,7 @@ def run_grid(
     ``inflation`` maps ``(prior name, scenario)`` to the inflation that prior runs with
     in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
     its own.  ``smooth`` (a smoother of :func:`tracker.pipeline.track_detections`) adds
-    each tracked run's smoothed row.  ``on_result(row, done, total)`` is called for every
+    each tracked run's smoothed row; ``floor`` (its ``floor``) is every tracked run's.  ``on_result(row, done, total)`` is called for every
     row as its run finishes (``done`` and ``total`` count runs; to save progress).
 
     ``store`` (a :class:`tracker.app.runstore.RunStore`) makes the grid resumable: a run
@@ -130,7 +132,7 @@ def run_grid(
                 for seed in range(first_seed, first_seed + seeds):
                     for p in tests:
                         work.append((p, kind, prior, SCENARIOS[sc], int(n), seed, oracle_root, root_model,
-                                     max_frames, anneal_layers, proposal, f, moves, smooth))
+                                     max_frames, anneal_layers, proposal, f, moves, smooth, floor))
                         keys.append(run_key(purpose, kind, p, sc, n, seed, f))
     results: list[list[dict] | None] = [None] * len(work)
     total = len(work)

@@ -51,6 +51,8 @@ class Plan:
         Runs at once.
     preset : Preset
         The filter: proposal, moves, annealing, offline smoothing.
+    floor : str or None
+        ``--floor`` of every tracked run.
     """
 
     scenarios: Sequence[str]
@@ -61,6 +63,7 @@ class Plan:
     oracle_root: bool
     jobs: int
     preset: Preset
+    floor: str | None = None
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -70,7 +73,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     PriorOptions.add_to(p, "priors", "tail", "inflation", "momentum_reset")
     SubjectOptions.add_to(p, "train", "test", train=REQUIRED, test=REQUIRED)
     FilterOptions.add_to(p, "preset", "proposal", "moves", "anneal", "smooth", "oracle_root")
-    DetectionOptions.add_to(p, "scenarios")
+    DetectionOptions.add_to(p, "scenarios", "floor")
     GridOptions.add_to(p)
     RecordingOptions.add_to(p, "frames", frames=150)
     SchedulerOptions.add_to(p)
@@ -106,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     fit, width, flt = FitOptions.from_args(args), PriorOptions.from_args(args), FilterOptions.from_args(args)
     subjects, grid = SubjectOptions.from_args(args), GridOptions.from_args(args)
     sched = SchedulerOptions.from_args(args)
-    scenarios, frames = DetectionOptions.from_args(args).scenarios, RecordingOptions.from_args(args).frames
+    det, frames = DetectionOptions.from_args(args), RecordingOptions.from_args(args).frames
+    scenarios = det.scenarios
     for k in width.priors:
         check_prior_name(k, "--priors")
     check_tail(width.tail, width.priors)
@@ -147,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
     store = _open_store(args, preset, width, out_dir)
     if len(store):
         info(f"resuming in {out_dir}: {len(store)} finished runs there are kept, not run again")
-    plan = Plan(scenarios, grid.particles, grid.seeds, grid.first_seed, frames, flt.oracle_root, sched.jobs, preset)
+    plan = Plan(scenarios, grid.particles, grid.seeds, grid.first_seed, frames, flt.oracle_root, sched.jobs, preset,
+                det.floor)
     with open_scheduler(sched.scheduler, sched.jobs) as client:
         if client is not None:
             info(f"runs on Dask: {sched.scheduler} ({len(client.scheduler_info()['workers'])} workers)")
@@ -294,7 +299,7 @@ def run_comparison(priors: dict, tests: Sequence, plan: Plan, out_dir: Path, con
                  root_model=config.get("_root_model"), max_frames=plan.frames, anneal_layers=preset.anneal,
                  proposal=preset.proposal, jobs=plan.jobs, on_result=on_result, inflation=inflation,
                  moves=preset.moves, first_seed=plan.first_seed, smooth=preset.smooth, store=store,
-                 client=client, failed=failed)
+                 client=client, failed=failed, floor=plan.floor)
     except KeyboardInterrupt:
         config.pop("_root_model", None)
         write_outputs(rows, out_dir, config, expected, partial=True, failed=failed)

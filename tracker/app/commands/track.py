@@ -47,7 +47,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     SubjectOptions.add_to(p, "train")
     FilterOptions.add_to(p)
     DetectionOptions.add_to(p, "keypoints", "rig", "rig_scale", "truth", "cameras", "noise_px", "dropout",
-                            "outlier_rate", "swap_rate", "height")
+                            "outlier_rate", "swap_rate", "height", "floor")
     RecordingOptions.add_to(p)
     OutputOptions.add_to(p, "estimates", "bvh", "trc", "rrd", "log_particles", "json")
     p.set_defaults(func=run)
@@ -164,6 +164,8 @@ def run(args: argparse.Namespace) -> int:
     if det.height is not None and (cameras >= 2 or oracle):
         raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more (or "
                          "--oracle-root) the skeleton is measured, not given")
+    if det.floor is not None and oracle:
+        raise ValueError("--floor shapes the tracked root; --oracle-root hands the true one in")
     if not oracle and cameras < 2:
         from tracker.filter.initialise import DEFAULT_HEIGHT
         from tracker.pipeline import MONOCULAR_ROOT_PROPOSAL
@@ -229,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
             res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
                                    root_model=root_model, seed=fit.seed, fps=fit.fps, truth=truth,
                                    rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
-                                   height=det.height, **preset.filter_options()).result
+                                   height=det.height, floor=det.floor, **preset.filter_options()).result
             summary = run_summary(res, truth, False, preset.moves)
         name = Path(det.keypoints).name
     else:
@@ -240,7 +242,7 @@ def run(args: argparse.Namespace) -> int:
                                       root_model=root_model, anneal_layers=preset.anneal, max_frames=n_frames,
                                       rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
                                       proposal=preset.proposal, moves=preset.moves, smooth=preset.smooth,
-                                      height=det.height)
+                                      height=det.height, floor=det.floor)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if oracle else "root tracked from the detections"
     label = f"{preset.prior} (shipped)" if pretrained else preset.prior
