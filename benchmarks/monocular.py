@@ -72,6 +72,9 @@ def main() -> None:
     ap.add_argument("--root-proposals", default="none,laplace,laplace-all,pnp")
     ap.add_argument("--fps", type=float, default=30.0)
     ap.add_argument("--preset", default="recommended", help="the filter's preset (default recommended)")
+    ap.add_argument("--floors", default="none",
+                    help="floors to compare: none, AXIS=HEIGHT (both densities), AXIS=HEIGHT:ankles or "
+                         "AXIS=HEIGHT:tilt (one of them); e.g. none,y=0 (default none)")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
 
@@ -92,6 +95,19 @@ def main() -> None:
         presets.set_width(prior, tail, inflation)
         priors[name] = prior
     proposals = [None if p in ("none", "") else p for p in args.root_proposals.split(",")]
+    specs = [None if f in ("none", "") else f for f in args.floors.split(",")]
+    floors = [None] * len(specs)
+    if any(specs):
+        from observations.floor import Floor, FloorModel
+
+        fitted = FloorModel.fit([p.positions for p in train], groups=[p.subject for p in train])
+        print(f"the floor's densities (training subjects, weighted equally): {fitted.ankle_height!r}, "
+              f"{fitted.trunk_tilt!r}")
+        for k, spec in enumerate(specs):
+            if spec is not None:
+                plane, _, part = spec.partition(":")
+                floors[k] = FloorModel(Floor.parse(plane), part in ("", "ankles") and fitted.ankle_height,
+                                       part in ("", "tilt") and fitted.trunk_tilt)
     root_model = fit_root_model(train)
     seeds = [int(s) for s in args.seeds.split(",")]
     sc = SCENARIOS["monocular"]
@@ -114,15 +130,16 @@ def main() -> None:
             p, kp, rig, _ = simulated_detections(prep, sc, seed, args.frames)
             truth = p.positions[:kp.n_frames]
             for pname, prior0 in priors.items():
-                for proposal in proposals:
+                for proposal, (spec, floor) in [(q, f) for q in proposals for f in zip(specs, floors)]:
                     prior = copy.deepcopy(prior0)
                     c0 = time.process_time()
                     res, s = track_prepared(prep, prior, sc, rec.n_particles, seed=seed, root_model=root_model,
                                             max_frames=args.frames, proposal=rec.proposal, moves=rec.moves,
-                                            root_proposal=proposal, height=height)
+                                            root_proposal=proposal, height=height, floor=floor)
                     cpu = time.process_time() - c0
                     along, across = depth_errors(res.estimates, truth, rig[0].position)
-                    row = (p.name, seed, pname, proposal or "none", mpjpe(res.estimates, truth),
+                    label = (proposal or "none") + ("" if floor is None else f", floor {spec}")
+                    row = (p.name, seed, pname, label, mpjpe(res.estimates, truth),
                            mpjpe(res.estimates, truth, root_aligned=True), 1e3 * np.mean(np.abs(along)),
                            1e3 * along[-1], 1e3 * np.mean(across), s["frames"] / cpu)
                     rows.append(row)
@@ -133,9 +150,9 @@ def main() -> None:
           "| lateral (mm) | frames/CPU s |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for pname in priors:
-        for proposal in proposals:
-            sel = np.array([r[4:] for r in rows if r[2] == pname and r[3] == (proposal or "none")])
-            print(f"| {pname} | {proposal or 'none'} | {sel[:, 0].mean():.1f} | {sel[:, 1].mean():.1f} | "
+        for label in dict.fromkeys(r[3] for r in rows):
+            sel = np.array([r[4:] for r in rows if r[2] == pname and r[3] == label])
+            print(f"| {pname} | {label} | {sel[:, 0].mean():.1f} | {sel[:, 1].mean():.1f} | "
                   f"{sel[:, 1].max():.1f} | {sel[:, 2].mean():.0f} | {sel[:, 4].mean():.0f} | {sel[:, 5].mean():.1f} |")
 
 
