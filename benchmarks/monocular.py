@@ -3,6 +3,7 @@
     nice -n 5 python benchmarks/monocular.py [--frames 150] [--seeds 0,1]
         [--subjects cmu_131,hdm05_bk] [--priors recommended,limbs]
         [--root-proposals none,laplace,laplace-all,pnp] [--preset recommended]
+        [--floors none,y=0,y=0:ankles,y=0:tilt]
 
 Fits the priors (through :func:`benchmarks.presets._fitted`, its cache) and the root model
 (:func:`tracker.pipeline.fit_root_model`) on the training subjects of
@@ -23,7 +24,11 @@ Root proposals (``--root-proposals``; :data:`tracker.pipeline.ROOT_PROPOSALS`): 
 (the root model alone), ``laplace`` (the Laplace proposal on the torso keypoints),
 ``laplace-all`` (on every keypoint), ``pnp`` (the PnP proposal).
 
-Prints one row per recording, seed, prior and proposal: MPJPE, root-aligned MPJPE
+Floors (``--floors``): ``none``, or the recordings' floor ``y=0`` with both densities of
+:class:`observations.floor.FloorModel` (``y=0``) or one (``y=0:ankles``, ``y=0:tilt``),
+fitted on the training subjects (:meth:`observations.floor.FloorModel.fit`).
+
+Prints one row per recording, seed, prior, proposal and floor: MPJPE, root-aligned MPJPE
 (:func:`tracker.metrics.mpjpe`), the pelvis's error along the camera ray (mean of its
 absolute value over the frames, and at the last frame, signed: positive is further
 away) and across it (mean norm), and frames per CPU second (``time.process_time`` over
