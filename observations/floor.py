@@ -1,28 +1,35 @@
-"""The floor: a known ground plane and the height of the ankles above it.
+"""The floor: a known ground plane and what people do on it.
 
-One camera measures where a person is across its rays to a centimetre or two, but along
-them only through the body's apparent size, about 20 cm a frame at 8 m.  A body placed too
-near can shrink its image back by foreshortening its limbs, so a monocular track drifts
-along the ray by decimetres and bends its pose to match.  The floor breaks that: people
-stand on it, and the ray through a detected ankle meets the plane a known height below
-the ankle at one depth only.
+A rig calibrated on the floor knows where the ground is (``y=0`` for the simulated rigs and
+the mocap recordings, ``z=0`` for a z-up world).  People stand on it and stand nearly
+upright, so the tracker's target can be multiplied by two densities of the body against it:
 
-:class:`Floor` is the plane, given as part of the calibration (the world frame of a rig
-calibrated on the floor: ``y=0`` for the simulated rigs and the mocap recordings,
-``z=0`` for a z-up one).  :class:`AnkleHeight` is the density of an ankle joint's height
-above it, a one-dimensional Gaussian mixture fitted on recordings (:meth:`AnkleHeight.fit`):
-a narrow component where the foot is on the floor and wider ones for steps, kicks and
-hops.  Each ankle's height is scored on its own (the marginal density, not the lower of
-the two), so the term belongs to that ankle's keypoint and a move of one leg rescores only
-its own: :class:`FloorLikelihood` adds it to a keypoint likelihood's terms of the ankle
-joints, and the filter's target becomes ``p(z | x) p_floor(x)``.
+- :class:`AnkleHeight`: an ankle joint's height above the floor, a one-dimensional
+  Gaussian mixture (a narrow component where the foot is on the floor, wider ones for
+  steps, kicks and hops);
+- :class:`TrunkTilt`: the trunk's direction (pelvis to neck) around the vertical, a
+  mixture of von Mises-Fisher densities centred on up (upright, leaning, bent over).
 
-**Choices.**  The mixture has three components, fitted by EM on both ankles of every
-frame of the training recordings.  The recordings disagree about where the ankle joint
-sits above the sole (6 to 8 cm for the CMU subjects, 10 to 12 cm for HDM05's), so the
-contact component is as wide as that spread (about 2 cm), not as one subject's.  A floor
+:class:`Floor` is the plane; :class:`FloorModel` fits both densities on recordings and
+wraps a keypoint likelihood in :class:`FloorLikelihood`, which adds each ankle's term to
+that ankle's keypoint term and the trunk's to the neck's.  Each ankle is scored on its
+own (the marginal density, not the lower of the two), so a term belongs to one joint and
+a move of one leg rescores only its own; the filter's target becomes ``p(z | x)
+p_floor(x)`` for every proposal, partitioned stage and move.
+
+**Choices.**  Three components each, fitted by EM on both ankles and the trunk of every
+frame of the training recordings, every subject weighted equally.  The recordings
+disagree about where the ankle joint sits above the sole (6 to 9 cm for the CMU subjects,
+10 to 12 cm for HDM05's), so an ankle component is never narrower than 2 cm.  A floor
 given wrong by more than that biases the track: the density holds the ankles where it
 says the floor is.
+
+**Measured** (``docs/results/tracking.md``, "The floor").  With four or two cameras it
+helps a little on average (0.3 to 2.2 mm), most where the legs are occluded or seen
+twice, and hurts on a recording that bends down to the floor.  With one camera it does
+not hold the depth it was meant to hold: at 8.5 m with the camera 1.5 m up the ankles'
+rays are 9 degrees below the horizon, so 2 cm of ankle height is 15 cm along the ray,
+weaker than the body's size in the image; the monocular track got worse with it.
 """
 from __future__ import annotations
 

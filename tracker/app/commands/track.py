@@ -177,6 +177,9 @@ def run(args: argparse.Namespace) -> int:
              + (MONOCULAR_ROOT_PROPOSAL or "the root model alone")
              + "; one view does not hold the depth: measured, the track drifts by decimetres to metres "
              "along the camera ray over 150 frames (docs/results/tracking.md)")
+        if det.floor is not None:
+            info("--floor with one camera: measured, the floor made one camera's track worse, not better "
+                 "(163.7 against 137.7 mm root-aligned; docs/results/tracking.md, 'The floor')")
     truth_path = det.truth or args.sequence
     prep = prepare(load_sequence(truth_path, fps=rec.seq_fps), fit.fps) if truth_path else None
     from priors import pretrained as shipped
