@@ -249,7 +249,8 @@ def _tune(priors: dict, validation: list, values: list[float], plan: Plan, grid:
     chosen, errors = tune_inflation(priors, validation, plan.scenarios, values, n, seeds=seeds,
                                     oracle_root=plan.oracle_root, root_model=config.get("_root_model"),
                                     max_frames=plan.frames, anneal_layers=preset.anneal, proposal=preset.proposal,
-                                    moves=preset.moves, jobs=plan.jobs, on_result=tick, store=store, client=client)
+                                    moves=preset.moves, jobs=plan.jobs, on_result=tick, store=store, client=client,
+                                    floor=plan.floor)
     config["inflation"] = {k: {sc: chosen[(k, sc)] for sc in plan.scenarios} for k in priors}
     config["validation"] = {
         "recordings": [v.name for v in validation], "particles": n, "seeds": seeds, "grid": values,
