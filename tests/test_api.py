@@ -319,3 +319,20 @@ def test_forward_backward_smoothing_tracks_the_frames_again_in_reverse(sim):
         live.step(kp.frame(k))
     with pytest.raises(ValueError, match="forward-backward.*reverse time.*Tracker.track"):
         live.result()
+
+
+def test_a_floor_multiplies_the_likelihood_and_bad_text_is_refused(sim):
+    """``floor="y=0"`` (the simulated rig's floor) wraps the likelihood and changes the
+    track; the same seed gives the same floored track again."""
+    from observations.floor import FloorLikelihood
+
+    root, rig, _, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig)
+    plain, floored = _tracker(sim), _tracker(sim, floor="y=0")
+    assert isinstance(floored._likelihood, FloorLikelihood) and not isinstance(plain._likelihood, FloorLikelihood)
+    a, b = floored.track(kp).result, _tracker(sim, floor="y=0").track(kp).result
+    c = plain.track(kp).result
+    np.testing.assert_array_equal(a.estimates, b.estimates)
+    assert a.estimates.shape == c.estimates.shape and not np.array_equal(a.estimates, c.estimates)
+    with pytest.raises(ValueError, match="AXIS=HEIGHT"):
+        _tracker(sim, floor="up=0")
