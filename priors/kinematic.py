@@ -315,7 +315,11 @@ class GFMMPrior(BasePrior):
         each M-step takes one Karcher step from the previous mean
         (``mean_max_iter=1``): a generalised EM that reaches the same held-out likelihood
         as iterating the mean to convergence, at less than half the fit time (measured
-        on 3,000 real pairs: 43.5 vs 43.4 nats per frame, 12 s vs 29 s).
+        on 3,000 real pairs: 43.5 vs 43.4 nats per frame, 12 s vs 29 s).  A seed can
+        reach another optimum of the MML search than with more steps (cmu_131 held out,
+        seed 14: 47.01 nats per frame with one step, 47.79 with three or thirty), but over
+        twenty seeds the mean is within 0.1 of a fit that iterates each mean to
+        convergence (docs/results/speed.md).
 
     Attributes
     ----------
