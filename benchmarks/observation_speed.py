@@ -2,7 +2,7 @@
 
 Run::
 
-    python benchmarks/observations.py [--particles 1000] [--repeats 200]
+    python benchmarks/observation_speed.py [--particles 1000] [--repeats 200]
 
 Prints, for 4 cameras x 15 joints:
 
@@ -21,11 +21,6 @@ alone.
 from __future__ import annotations
 
 import os
-import sys
-
-# This file shares its name with the package it measures: keep its folder off the path.
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 # OpenBLAS reads it when numpy loads it, so it must go before the first numpy import.
 _REMOVED_CORETYPE = os.environ.pop("OPENBLAS_CORETYPE", None)
