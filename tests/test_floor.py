@@ -193,3 +193,20 @@ def test_the_floor_holds_hidden_ankles_to_the_ground_in_a_track(rig, small_walk_
     without = [height_error_mm(None, s) for s in (0, 1, 2)]
     assert max(with_floor) < 70.0, with_floor
     assert np.mean(without) > np.mean(with_floor) + 20.0, (with_floor, without)
+
+
+def test_a_floored_likelihood_copies_and_pickles_with_its_densities(rig):
+    """Worker processes receive it pickled, the benchmarks deep-copy it: both keep the
+    floor, the densities and the wrapped likelihood's settings, and score alike."""
+    import copy
+    import pickle
+
+    from observations.keypoints import KeypointLikelihood
+
+    lik = FloorModel.of("z=0.1").wrap(KeypointLikelihood(rig, 5.0, 0.03))
+    joints = np.random.default_rng(4).normal([0.0, 1.0, 0.0], 0.3, (5, 15, 3))
+    uv = rig.project(joints[0])
+    visible = np.isfinite(uv).all(axis=-1)
+    for other in (copy.deepcopy(lik), pickle.loads(pickle.dumps(lik))):
+        assert other.floor == lik.floor and other.outlier_rate == 0.03
+        np.testing.assert_array_equal(other.log_likelihood(joints, uv, visible), lik.log_likelihood(joints, uv, visible))
