@@ -226,8 +226,10 @@ def track_detections(
     truth : (T, 15, 3), optional
         Logged beside the estimate in the Rerun recording; never used by the filter.
     recover : bool
-        Re-seed part of the particles from the frame's triangulated pose when the track
-        is lost (:class:`tracker.filter.recovery.DetectionReseeder`; two cameras or more).
+        Re-seed part of the particles from the frame's detections when the track is lost:
+        its triangulated pose (:class:`tracker.filter.recovery.DetectionReseeder`), with
+        one camera the pose-library search and PnP of the frame
+        (:class:`tracker.filter.recovery.MonocularReseeder`).
     smooth : {None, "rts", "forward-backward", "particles"}
         Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
@@ -288,11 +290,12 @@ def track_detections(
         proposer = (DetectionRootProposal(rig, root_model, weight=root_weight, threshold_px=threshold)
                     if root_weight > 0 else None)
     reseeder = None
-    if recover and len(rig) >= 2:
-        from tracker.filter.recovery import DetectionReseeder
+    if recover:
+        from tracker.filter.recovery import DetectionReseeder, MonocularReseeder
 
-        reseeder = DetectionReseeder(rig, lengths, threshold_px=max(25.0, 5.0 * float(np.mean(sigma_px))),
-                                     inlier_px=threshold)
+        lost_px = max(25.0, 5.0 * float(np.mean(sigma_px)))
+        reseeder = (MonocularReseeder(rig, lengths, threshold_px=lost_px) if monocular
+                    else DetectionReseeder(rig, lengths, threshold_px=lost_px, inlier_px=threshold))
     pf = ParticleFilter(prior, likelihood, BodyModel(lengths), n_particles, anneal_layers=anneal_layers,
                         root_model=root_model, proposal=proposal, moves=moves, root_proposal=proposer,
                         reseeder=reseeder)

@@ -24,6 +24,9 @@ starts again, and no re-seed follows within ``patience`` frames.
 
 One camera gives no triangulation: :meth:`DetectionReseeder.pose` returns ``None`` and
 the track goes on unchanged (the lost frames stay marked ``lost``).
+:class:`MonocularReseeder` re-seeds a one-camera track instead from the pose-library
+search and PnP of the frame's detections (:func:`tracker.filter.monocular.initialise_monocular`
+on that frame alone, the track's estimate among the candidates), placed at the PnP root.
 """
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ from tracker.body import BONE_CHILDREN, BONE_PARENTS, decompose, recentre_pelvis
 from tracker.filter.root import RootState
 from tracker.filter.state import ParticleState
 
-__all__ = ["DetectionReseeder", "reseed"]
+__all__ = ["DetectionReseeder", "MonocularReseeder", "reseed"]
 
 
 def reseed(particles: ParticleState, pose, fraction: float, rng: np.random.Generator) -> ParticleState:
@@ -155,3 +158,43 @@ class DetectionReseeder:
         except ValueError:
             return None
         return rot[0], trans[0], dirs[0]
+
+
+class MonocularReseeder(DetectionReseeder):
+    """:class:`DetectionReseeder` for one camera: the same test for a lost track, and a
+    re-seeding pose from the frame's detections by search and PnP.
+
+    The candidates are the pose library (:func:`tracker.filter.monocular.candidate_library`)
+    and the estimate's own body-frame pose; each is fitted to the frame's detections by
+    robust PnP and the best-scoring one is placed at its PnP root
+    (:func:`tracker.filter.monocular.initialise_monocular` with ``frames=1``).  One frame
+    puts the root 20-30 cm off along the camera ray, which is what a lost track needs:
+    the lost tracks it is for are metres off.  Parameters as :class:`DetectionReseeder`'s
+    (``inlier_px`` unused), and ``camera``, the rig's camera to fit.
+    """
+
+    def __init__(self, rig, lengths, threshold_px: float = 25.0, patience: int = 3, fraction: float = 0.5,
+                 min_seen: int = 6, camera: int = 0) -> None:
+        super().__init__(rig, lengths, threshold_px, patience, fraction, min_seen=min_seen)
+        self.camera = int(camera)
+
+    def pose(self, estimate: np.ndarray, uv, visible, confidence=None):
+        """``(rotation, translation, directions)`` of the best candidate fitted to the
+        frame's detections; ``None`` where nothing can be fitted."""
+        from observations.keypoints import Keypoints2D
+        from tracker.filter.monocular import candidate_library, initialise_monocular
+
+        uv = np.asarray(uv, float)
+        conf = None if confidence is None else np.asarray(confidence, float)[:, None]
+        kp = Keypoints2D(uv[:, None], np.asarray(visible, bool)[:, None], conf)
+        try:
+            _, _, own, _ = decompose(recentre_pelvis(np.asarray(estimate, float)[None]), "the estimate")
+            cand = np.concatenate([candidate_library(), own])
+        except ValueError:
+            cand = candidate_library()
+        try:
+            st = initialise_monocular(kp, self.rig, self.lengths, cand, frames=1, camera=self.camera,
+                                      velocity="none").state
+        except ValueError:
+            return None
+        return st.rotation, st.translation, st.directions
