@@ -102,3 +102,25 @@ def test_reseed_replaces_the_share_asked_for(walk, rig):
     assert moved.sum() == 10
     np.testing.assert_array_equal(out.directions[moved], np.repeat(walk.directions[30][None], 10, axis=0))
     np.testing.assert_array_equal(out.directions[~moved], d[~moved])
+
+
+def test_one_camera_depth_check_finds_a_track_that_drifted_along_the_ray(walk, rig):
+    """The estimate moved 20 % further along every camera ray projects exactly where the
+    detections are, so the reprojection test cannot see it; the depth check (the frame's
+    own search and PnP every ``depth_every`` frames) does, after ``depth_checks`` checks
+    that agree, and re-seeds from that fit.  The true estimate is never lost."""
+    one = CameraRig([rig[0]])
+    k = 30
+    uv, vis, conf = _detections(walk, one, k, sigma=1.0)
+    truth = walk.positions[k]
+    cam = one[0].position
+    far = cam + 1.2 * (truth - cam)
+    plain = MonocularReseeder(one, walk.lengths, depth_every=None)
+    assert plain.error_px(far, uv, vis) < 3.0
+    assert not any(plain.lost(far, uv, vis) for _ in range(6))               # without the depth check
+    checked = MonocularReseeder(one, walk.lengths, depth_every=1, depth_checks=2)
+    assert [checked.lost(far, uv, vis) for _ in range(2)] == [False, True]
+    rot, trans, dirs = checked.pose(far, uv, vis, conf)
+    assert np.linalg.norm(trans - truth[0]) < 0.3
+    honest = MonocularReseeder(one, walk.lengths, depth_every=1, depth_checks=2)
+    assert not any(honest.lost(truth, uv, vis) for _ in range(4))

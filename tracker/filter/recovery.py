@@ -169,18 +169,75 @@ class MonocularReseeder(DetectionReseeder):
     robust PnP and the best-scoring one is placed at its PnP root
     (:func:`tracker.filter.monocular.initialise_monocular` with ``frames=1``).  One frame
     puts the root 20-30 cm off along the camera ray, which is what a lost track needs:
-    the lost tracks it is for are metres off.  Parameters as :class:`DetectionReseeder`'s
-    (``inlier_px`` unused), and ``camera``, the rig's camera to fit.
+    the lost tracks it is for are metres off.
+
+    A track that drifts along the camera ray can go on fitting its image (an upright body
+    too far looks like a bent one near), so the reprojection test rarely fires with one
+    camera.  Every ``depth_every`` frames the frame's own search and PnP is made and the
+    estimate's root compared with it along the ray; ``depth_checks`` checks in a row more
+    than ``depth_tolerance`` metres off on the same side say lost too (:meth:`lost`).
+    Measured (``benchmarks/monocular.py --priors local,limbs --root-proposals none``,
+    cmu_131 and hdm05_bk, 150 frames, seeds 0 and 1, means of the four runs; root-aligned
+    MPJPE, mean depth error, frames per CPU second): without the check 137.7 mm / 0.90 m /
+    9.0 (per-bone diffusion) and 147.7 / 0.94 / 9.2 (limb prior); every 10 frames, 3
+    checks, 0.75 m: 133.5 / 0.78 / 7.8 and 146.5 / 0.97 / 8.1; every 5 frames, 2 checks,
+    0.5 m (the defaults): 132.7 / 0.59 / 6.9 and 133.1 / 0.73 / 7.0.  A search costs about
+    0.2 s of CPU.
+
+    Parameters as :class:`DetectionReseeder`'s (``inlier_px`` unused), and ``camera``,
+    the rig's camera to fit; ``depth_every`` (None: no depth check), ``depth_checks``,
+    ``depth_tolerance`` (metres) as above.
     """
 
     def __init__(self, rig, lengths, threshold_px: float = 25.0, patience: int = 3, fraction: float = 0.5,
-                 min_seen: int = 6, camera: int = 0) -> None:
+                 min_seen: int = 6, camera: int = 0, depth_every: int | None = 5, depth_checks: int = 2,
+                 depth_tolerance: float = 0.5) -> None:
         super().__init__(rig, lengths, threshold_px, patience, fraction, min_seen=min_seen)
+        if depth_every is not None and int(depth_every) < 1:
+            raise ValueError(f"depth_every must be at least 1 frame (or None), got {depth_every}")
+        if int(depth_checks) < 1 or not (np.isfinite(depth_tolerance) and depth_tolerance > 0):
+            raise ValueError(f"depth_checks must be at least 1 and depth_tolerance positive, got {depth_checks}, "
+                             f"{depth_tolerance}")
         self.camera = int(camera)
+        self.depth_every = None if depth_every is None else int(depth_every)
+        self.depth_checks = int(depth_checks)
+        self.depth_tolerance = float(depth_tolerance)
+        self._frame = 0
+        self._offsets: list[float] = []
+        self._fit = None
+
+    def lost(self, estimate: np.ndarray, uv, visible) -> bool:
+        """As :meth:`DetectionReseeder.lost`; with ``depth_every``, also lost when the
+        estimate's root is more than ``depth_tolerance`` metres off along the camera ray
+        from the frame's own search and PnP in each of the last ``depth_checks`` checks,
+        made every ``depth_every`` frames (a track that drifts along the ray while its
+        image still fits)."""
+        if super().lost(estimate, uv, visible):
+            self._offsets.clear()
+            return True
+        self._frame += 1
+        if self.depth_every is None or self._frame % self.depth_every:
+            return False
+        fit = self.pose(estimate, uv, visible)
+        if fit is None:
+            return False
+        cam = self.rig[self.camera].position
+        ray = fit[1] - cam
+        ray /= np.linalg.norm(ray)
+        self._offsets = (self._offsets + [float((np.asarray(estimate)[0] - fit[1]) @ ray)])[-self.depth_checks:]
+        if len(self._offsets) == self.depth_checks and min(abs(o) for o in self._offsets) > self.depth_tolerance \
+                and len({np.sign(o) for o in self._offsets}) == 1:
+            self._offsets.clear()
+            self._fit = fit
+            return True
+        return False
 
     def pose(self, estimate: np.ndarray, uv, visible, confidence=None):
         """``(rotation, translation, directions)`` of the best candidate fitted to the
         frame's detections; ``None`` where nothing can be fitted."""
+        if self._fit is not None:
+            fit, self._fit = self._fit, None
+            return fit
         from observations.keypoints import Keypoints2D
         from tracker.filter.monocular import candidate_library, initialise_monocular
 
