@@ -26,19 +26,14 @@ def main() -> None:
     warnings.simplefilter("ignore")
     from presets import TRAIN
 
-    from observations.floor import ANKLES, AnkleHeight, Floor, TrunkTilt
+    from observations.floor import ANKLES, Floor, FloorModel
 
     _, train, tests = held_out_fold(args.subjects, TRAIN, args.fps)
     floor = Floor.parse("y=0")
-    h = np.concatenate([floor.heights(p.positions[:, ANKLES]).ravel() for p in train])
-    frames = {}
-    for p in train:
-        frames[p.subject] = frames.get(p.subject, 0) + p.positions[:, ANKLES].size // 3
-    w = np.concatenate([np.full(p.positions[:, ANKLES].size // 3, 1.0 / frames[p.subject]) for p in train])
-    model = AnkleHeight(n_components=args.components).fit(h, sample_weight=w)
-    print(f"{len(train)} training recordings, {h.size} ankle heights: {model!r}")
-    c = np.concatenate([floor.cos_tilt(p.positions) for p in train])
-    tilt = TrunkTilt(n_components=args.components).fit(c, sample_weight=w[::2] * 2)
+    fitted = FloorModel.fit([p.positions for p in train], floor, groups=[p.subject for p in train],
+                            n_components=args.components)
+    model, tilt = fitted.ankle_height, fitted.trunk_tilt
+    print(f"{len(train)} training recordings, {2 * sum(len(p.positions) for p in train)} ankle heights: {model!r}")
     print(f"trunk tilt: {tilt!r}")
     print("DEFAULT_TRUNK_TILT =", {k: [round(x, 4) for x in v] for k, v in tilt.to_dict().items()})
     print("DEFAULT_ANKLE_HEIGHT =", {k: [round(x, 4) for x in v] for k, v in model.to_dict().items()})
