@@ -1,11 +1,12 @@
-"""The ankle-height density above the floor, fitted on the training recordings.
+"""The floor's densities, fitted on the training recordings.
 
     python benchmarks/floor.py [--fps 30] [--components 3]
 
-Fits :class:`observations.floor.AnkleHeight` on both ankles of every frame of the
-training subjects of ``benchmarks/presets.py``, each subject weighted equally (the recordings' floor is ``y = 0``) and
-prints the mixture (the value of :data:`observations.floor.DEFAULT_ANKLE_HEIGHT`), the
-quantiles of the heights per subject, and the held-out subjects' mean log-density.
+Fits :meth:`observations.floor.FloorModel.fit` (the ankle-height and trunk-tilt mixtures)
+on every frame of the training subjects of ``benchmarks/presets.py``, each subject
+weighted equally (the recordings' floor is ``y = 0``), and prints both mixtures (the
+values of :data:`observations.floor.DEFAULT_ANKLE_HEIGHT` and ``DEFAULT_TRUNK_TILT``),
+the quantiles of the ankle heights per subject, and each subject's mean log-density.
 """
 from __future__ import annotations
 
