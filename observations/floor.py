@@ -37,6 +37,7 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import logsumexp
 
 from .coco import JOINT_NAMES
 
@@ -119,6 +120,27 @@ class Floor:
         return self.sign * trunk[..., self.axis] / np.where(norm > 0, norm, 1.0)
 
 
+def _weighted(values, sample_weight, what: str, noun: str, n_components: int) -> tuple[np.ndarray, np.ndarray]:
+    """The finite ``values`` (flattened) of positive weight and their weights summed to 1,
+    for an EM fit of ``n_components``; refuses weights that are not finite and
+    non-negative, or fewer than ten values a component."""
+    x = np.asarray(values, float).ravel()
+    sw = np.ones_like(x) if sample_weight is None else np.asarray(sample_weight, float).ravel()
+    if sw.shape != x.shape or np.any(~np.isfinite(sw)) or np.any(sw < 0):
+        raise ValueError(f"sample_weight: expected {x.size} finite non-negative weights, got shape {sw.shape}")
+    keep = np.isfinite(x) & (sw > 0)
+    x, sw = x[keep], sw[keep] / sw[keep].sum()
+    if x.size < 10 * n_components:
+        raise ValueError(f"{what}: {x.size} finite {noun}, at least {10 * n_components} needed")
+    return x, sw
+
+
+def _mixture_weights(weights, who: str) -> None:
+    """Refuses mixture weights that are not positive or do not sum to 1."""
+    if not (np.all(np.isfinite(weights)) and np.all(weights > 0) and abs(weights.sum() - 1.0) < 1e-6):
+        raise ValueError(f"{who}: weights must be positive and sum to 1, got {weights}")
+
+
 def _log_normal(h: np.ndarray, means: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
     z = (h[..., None] - means) / sigmas
     return -0.5 * z * z - np.log(sigmas) - 0.5 * np.log(2.0 * np.pi)
@@ -152,8 +174,7 @@ class AnkleHeight:
         if not (w.shape == m.shape == s.shape and w.ndim == 1 and w.size >= 1):
             raise ValueError(f"AnkleHeight: weights, means and sigmas must be 1-D of one length, got "
                              f"{w.shape}, {m.shape}, {s.shape}")
-        if not (np.all(np.isfinite(w)) and np.all(w > 0) and abs(w.sum() - 1.0) < 1e-6):
-            raise ValueError(f"AnkleHeight: weights must be positive and sum to 1, got {w}")
+        _mixture_weights(w, "AnkleHeight")
         if not (np.all(np.isfinite(m)) and np.all(np.isfinite(s)) and np.all(s > 0)):
             raise ValueError(f"AnkleHeight: means must be finite and sigmas positive, got {m}, {s}")
         self.weights_, self.means_, self.sigmas_ = w / w.sum(), m, s
@@ -162,15 +183,8 @@ class AnkleHeight:
             tol: float = 1e-8) -> "AnkleHeight":
         """EM on heights ``(n,)`` (metres; NaN dropped), each weighted by ``sample_weight``
         (``(n,)``, non-negative; default equal), started at quantiles."""
-        h = np.asarray(heights, float).ravel()
-        sw = np.ones_like(h) if sample_weight is None else np.asarray(sample_weight, float).ravel()
-        if sw.shape != h.shape or np.any(~np.isfinite(sw)) or np.any(sw < 0):
-            raise ValueError(f"sample_weight: expected {h.size} finite non-negative weights, got shape {sw.shape}")
-        keep = np.isfinite(h) & (sw > 0)
-        h, sw = h[keep], sw[keep] / sw[keep].sum()
         K = self.n_components
-        if h.size < 10 * K:
-            raise ValueError(f"AnkleHeight.fit: {h.size} finite heights, at least {10 * K} needed")
+        h, sw = _weighted(heights, sample_weight, "AnkleHeight.fit", "heights", K)
         rng = np.random.default_rng(rng)
         order = np.argsort(h)
         cdf = np.cumsum(sw[order])
@@ -181,8 +195,7 @@ class AnkleHeight:
         last = -np.inf
         for _ in range(max_iter):
             logp = _log_normal(h, means, sigmas) + np.log(weights)
-            top = logp.max(axis=1, keepdims=True)
-            norm = top[:, 0] + np.log(np.exp(logp - top).sum(axis=1))
+            norm = logsumexp(logp, axis=1)
             resp = np.exp(logp - norm[:, None]) * sw[:, None]
             nk = resp.sum(axis=0) + 1e-12
             weights = nk / nk.sum()
@@ -201,9 +214,7 @@ class AnkleHeight:
         if not hasattr(self, "weights_"):
             raise RuntimeError("AnkleHeight: not fitted; call fit() or give weights, means and sigmas")
         h = np.asarray(heights, float)
-        logp = _log_normal(h, self.means_, self.sigmas_) + np.log(self.weights_)
-        top = logp.max(axis=-1)
-        return top + np.log(np.exp(logp - top[..., None]).sum(axis=-1))
+        return logsumexp(_log_normal(h, self.means_, self.sigmas_) + np.log(self.weights_), axis=-1)
 
     def to_dict(self) -> dict:
         return {"weights": self.weights_.tolist(), "means": self.means_.tolist(), "sigmas": self.sigmas_.tolist()}
@@ -254,8 +265,7 @@ class TrunkTilt:
         w, k = (np.atleast_1d(np.asarray(a, float)) for a in (weights, kappas))
         if not (w.shape == k.shape and w.ndim == 1 and w.size >= 1):
             raise ValueError(f"TrunkTilt: weights and kappas must be 1-D of one length, got {w.shape}, {k.shape}")
-        if not (np.all(np.isfinite(w)) and np.all(w > 0) and abs(w.sum() - 1.0) < 1e-6):
-            raise ValueError(f"TrunkTilt: weights must be positive and sum to 1, got {w}")
+        _mixture_weights(w, "TrunkTilt")
         if not (np.all(np.isfinite(k)) and np.all(k >= 0)):
             raise ValueError(f"TrunkTilt: kappas must be finite and non-negative, got {k}")
         self.weights_, self.kappas_ = w / w.sum(), k
@@ -265,22 +275,15 @@ class TrunkTilt:
         ``sample_weight`` (default equal).  The M-step's ``kappa`` solves ``coth kappa -
         1 / kappa = rbar`` (the component's mean ``cos tau``) by the approximation
         ``rbar (3 - rbar^2) / (1 - rbar^2)`` refined by Newton steps."""
-        c = np.asarray(cos_tilt, float).ravel()
-        sw = np.ones_like(c) if sample_weight is None else np.asarray(sample_weight, float).ravel()
-        if sw.shape != c.shape or np.any(~np.isfinite(sw)) or np.any(sw < 0):
-            raise ValueError(f"sample_weight: expected {c.size} finite non-negative weights, got shape {sw.shape}")
-        keep = np.isfinite(c) & (sw > 0)
-        c, sw = np.clip(c[keep], -1.0, 1.0), sw[keep] / sw[keep].sum()
         K = self.n_components
-        if c.size < 10 * K:
-            raise ValueError(f"TrunkTilt.fit: {c.size} finite directions, at least {10 * K} needed")
+        c, sw = _weighted(cos_tilt, sample_weight, "TrunkTilt.fit", "directions", K)
+        c = np.clip(c, -1.0, 1.0)
         kappas = np.geomspace(100.0, 1.0, K)
         weights = np.full(K, 1.0 / K)
         last = -np.inf
         for _ in range(max_iter):
             logp = _log_vmf_norm(kappas) + kappas * c[:, None] + np.log(weights)
-            top = logp.max(axis=1, keepdims=True)
-            norm = top[:, 0] + np.log(np.exp(logp - top).sum(axis=1))
+            norm = logsumexp(logp, axis=1)
             resp = np.exp(logp - norm[:, None]) * sw[:, None]
             nk = resp.sum(axis=0) + 1e-300
             weights = nk / nk.sum()
@@ -304,9 +307,7 @@ class TrunkTilt:
         if not hasattr(self, "weights_"):
             raise RuntimeError("TrunkTilt: not fitted; call fit() or give weights and kappas")
         c = np.asarray(cos_tilt, float)[..., None]
-        logp = _log_vmf_norm(self.kappas_) + self.kappas_ * c + np.log(self.weights_)
-        top = logp.max(axis=-1)
-        return top + np.log(np.exp(logp - top[..., None]).sum(axis=-1))
+        return logsumexp(_log_vmf_norm(self.kappas_) + self.kappas_ * c + np.log(self.weights_), axis=-1)
 
     def to_dict(self) -> dict:
         return {"weights": self.weights_.tolist(), "kappas": self.kappas_.tolist()}
