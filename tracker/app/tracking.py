@@ -97,8 +97,9 @@ def run_grid(
     ``inflation`` maps ``(prior name, scenario)`` to the inflation that prior runs with
     in that scenario (e.g. from :func:`tune_inflation`); without an entry a prior keeps
     its own.  ``smooth`` (a smoother of :func:`tracker.pipeline.track_detections`) adds
-    each tracked run's smoothed row; ``floor`` (its ``floor``) is every tracked run's.  ``on_result(row, done, total)`` is called for every
-    row as its run finishes (``done`` and ``total`` count runs; to save progress).
+    each tracked run's smoothed row; ``floor`` (its ``floor``) is every tracked run's.
+    ``on_result(row, done, total)`` is called for every row as its run finishes (``done``
+    and ``total`` count runs; to save progress).
 
     ``store`` (a :class:`tracker.app.runstore.RunStore`) makes the grid resumable: a run
     whose key (:func:`run_key`, with ``purpose``) is in the store is not run again (its
