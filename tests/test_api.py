@@ -321,6 +321,45 @@ def test_forward_backward_smoothing_tracks_the_frames_again_in_reverse(sim):
         live.result()
 
 
+def test_bundle_smoothing_fits_the_skeleton_to_the_forward_backward_track(sim):
+    """``smooth="bundle"``: the forward-backward estimate refined by the skeleton fit,
+    on the command line's path and the API's alike (the same seed, the same result);
+    it is closer to the truth than the forward-backward estimate it starts from, and its
+    bones keep one length over the take; a stream, which keeps no detections, and one
+    camera are refused."""
+    from tracker.body import BONE_CHILDREN, BONE_PARENTS
+    from tracker.pipeline import track_detections
+    from observations.keypoints import KeypointLikelihood
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig.names)
+    truth = np.load(root / "truth.npz")["joints"][:N_FRAMES]
+    lik = KeypointLikelihood(rig, 5.0, 0.02)
+
+    def run(smooth):
+        return track_detections(kp, rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20, moves=2, seed=0,
+                                smooth=smooth).result
+
+    fb, bundled = run("forward-backward"), run("bundle")
+    assert np.array_equal(fb.estimates, bundled.estimates)          # the same filter, then the fit
+    err = lambda x: np.linalg.norm(x - truth, axis=-1).mean()   # noqa: E731
+    assert err(bundled.smoothed) < 0.9 * err(fb.smoothed), (err(bundled.smoothed), err(fb.smoothed))
+    lengths = np.linalg.norm(bundled.smoothed[:, BONE_CHILDREN] - bundled.smoothed[:, BONE_PARENTS], axis=-1)
+    assert np.delete(lengths.std(0), 6).max() < 0.005                  # every bone but the spine
+    api = _tracker(sim, smooth="bundle").track(root, truth=root / "truth.npz")
+    again = _tracker(sim, smooth="bundle").track(root)
+    assert np.array_equal(api.joints, again.joints) and "smoothed (bundle)" in api.summary()
+    live = _tracker(sim, smooth="bundle")
+    for k in range(kp.n_frames):
+        live.step(kp.frame(k))
+    with pytest.raises(ValueError, match="bundle.*reverse time.*Tracker.track"):
+        live.result()
+    one = CameraRig([rig[0]])
+    with pytest.raises(ValueError, match="--smooth bundle.*two cameras or more"):
+        track_detections(Keypoints2D(kp.uv[:1], kp.visible[:1]), one, prior, likelihood=KeypointLikelihood(one, 5.0),
+                         sigma_px=5.0, n_particles=20, smooth="bundle")
+
+
 def test_a_floor_multiplies_the_likelihood_and_bad_text_is_refused(sim):
     """``floor="y=0"`` (the simulated rig's floor) wraps the likelihood and changes the
     track; the same seed gives the same floored track again."""

@@ -282,10 +282,11 @@ class _Run:
         self.records.append(r)
         return r
 
-    def finish(self, truth=None, source=None, backward=None) -> Track:
+    def finish(self, truth=None, source=None, backward=None, keypoints=None) -> Track:
         """The :class:`Track` of the frames so far, smoothed as the preset says (as
         :func:`tracker.pipeline.track_detections` smooths; ``"forward-backward"`` needs
-        ``backward``, the :class:`TrackResult` of the same frames tracked in reverse)."""
+        ``backward``, the :class:`TrackResult` of the same frames tracked in reverse, and
+        ``"bundle"`` that and the ``keypoints`` tracked)."""
         if not self.started:
             raise ValueError(f"the track has not started: {len(self.buffer)} frame(s) buffered, a start needs "
                              f"{START_FRAMES} with every bone triangulated")
@@ -296,12 +297,13 @@ class _Run:
         if p.smooth == "particles" and res.history is None:
             raise ValueError("smooth='particles' smooths the particles of every frame, which a stream does not "
                              "keep: track the whole sequence (Tracker.track), or smooth='rts'")
-        if p.smooth == "forward-backward" and backward is None:
-            raise ValueError("smooth='forward-backward' tracks the detections again in reverse time, which a "
+        if p.smooth in _presets.BACKWARD_SMOOTHERS and backward is None:
+            raise ValueError(f"smooth={p.smooth!r} tracks the detections again in reverse time, which a "
                              "stream does not keep: track the whole sequence (Tracker.track), or smooth='rts'")
         from tracker.pipeline import smooth_track
 
-        smooth_track(res, p.smooth, t.fps, self.filter.prior, self.filter.root_model, backward)
+        smooth_track(res, p.smooth, t.fps, self.filter.prior, self.filter.root_model, backward,
+                     keypoints=keypoints, likelihood=self.filter.likelihood)
         label = t._prior_label()
         meta = {"preset": p.name, "prior": label or p.prior, "particles": p.n_particles, "seed": t.seed,
                 "settings": p.settings()}
@@ -564,7 +566,7 @@ class Tracker:
                 if progress is not None:
                     progress(k + 1, n)
         backward = None
-        if self.preset.smooth == "forward-backward":      # the same filter on the frames last first
+        if self.preset.smooth in _presets.BACKWARD_SMOOTHERS:     # the same filter on the frames last first
             from tracker.pipeline import backward_seed, reversed_in_time
 
             back = _Run(self, n_frames=n, seed=backward_seed(np.random.SeedSequence(self.seed)))
@@ -575,7 +577,7 @@ class Tracker:
             backward = back.filter.result(back.state, back.records)
             run.wall, run.cpu = run.wall + back.wall, run.cpu + back.cpu
         return run.finish(truth, source=keypoints if isinstance(keypoints, (str, Path))
-                          else kp.settings.get("path"), backward=backward)
+                          else kp.settings.get("path"), backward=backward, keypoints=kp)
 
     def step(self, frame) -> FrameEstimate | None:
         """Track one more frame of a live stream; its estimate, or ``None`` while the start

@@ -29,6 +29,7 @@ import numpy as np
 
 from observations.camera import CameraRig
 from observations.keypoints import KeypointLikelihood
+from tracker import presets
 from tracker.body import BodyModel
 from tracker.data.dataset import Prepared
 from tracker.data.simulation import Scenario, detector_noise, simulated_detections
@@ -42,7 +43,7 @@ __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model"
            "smooth_track", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
-SMOOTHERS = (None, "rts", "forward-backward", "particles")
+SMOOTHERS = (None, *presets.SMOOTHERS)
 
 #: Root model noise at 30 frames/s when no training recordings are given: the
 #: maximum-likelihood constant-velocity residuals (metres per frame per axis, radians per
@@ -230,7 +231,7 @@ def track_detections(
         its triangulated pose (:class:`tracker.filter.recovery.DetectionReseeder`), with
         one camera the pose-library search and PnP of the frame
         (:class:`tracker.filter.recovery.MonocularReseeder`).
-    smooth : {None, "rts", "forward-backward", "particles"}
+    smooth : {None, "rts", "forward-backward", "bundle", "particles"}
         Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
         the filter's estimates, constant velocity, the measurement noise the median of
@@ -239,8 +240,10 @@ def track_detections(
         time (its own start from the last frames, the same skeleton, its own random
         stream), the two causal estimates averaged frame by frame and that RTS-smoothed
         with the measurement noise divided by sqrt(2) (:func:`forward_backward`; twice the
-        filter's time); ``"particles"``, the marginal particle smoother with the prior's
-        transition density (:func:`tracker.filter.smoother.smooth_marginal`).
+        filter's time); ``"bundle"``, the forward-backward estimate refined by fitting the
+        skeleton to every frame's detections at once (:func:`tracker.bundle.bundle_adjust`;
+        two cameras or more); ``"particles"``, the marginal particle smoother with the
+        prior's transition density (:func:`tracker.filter.smoother.smooth_marginal`).
     """
     from tracker.filter.initialise import detection_threshold_px, initialise_multiview
     from tracker.filter.root_proposal import DetectionRootProposal
@@ -249,6 +252,9 @@ def track_detections(
         raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
     if smooth not in SMOOTHERS:
         raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
+    if smooth == "bundle" and len(rig) < 2:
+        raise ValueError("--smooth bundle fits the skeleton to the detections of two cameras or more; "
+                         "with one camera use --smooth forward-backward")
     from priors.base import check_frame_rate
 
     check_frame_rate(prior, fps)
@@ -300,7 +306,7 @@ def track_detections(
                         root_model=root_model, proposal=proposal, moves=moves, root_proposal=proposer,
                         reseeder=reseeder)
     seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    both = smooth == "forward-backward"
+    both = smooth in presets.BACKWARD_SMOOTHERS
     forward_progress = progress if progress is None or not both else (lambda k, n: progress(k, 2 * n))
     with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth,
@@ -314,7 +320,7 @@ def track_detections(
             anneal_layers=anneal_layers, lengths=lengths, root_weight=root_weight, root_proposal=root_proposal,
             fps=fps, recover=recover, height=height,
             progress=None if progress is None else (lambda k, n: progress(n + k, 2 * n))).result
-    smooth_track(res, smooth, fps, prior, root_model, back)
+    smooth_track(res, smooth, fps, prior, root_model, back, keypoints=keypoints, likelihood=likelihood)
     return TrackOutput(res, init)
 
 
@@ -326,11 +332,12 @@ def backward_seed(seq: np.random.SeedSequence) -> np.random.SeedSequence:
 
 
 def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_model,
-                 backward: TrackResult | None = None) -> None:
+                 backward: TrackResult | None = None, keypoints=None, likelihood=None) -> None:
     """Fill ``res.smoothed`` and ``res.smoothed_spread`` by the offline smoother
     ``smooth`` (:data:`SMOOTHERS`, the ``smooth`` of :func:`track_detections`; None:
-    nothing): ``"particles"`` needs ``res.history`` (and drops it after), and
-    ``"forward-backward"`` the ``backward`` track of the same frames in reverse time."""
+    nothing): ``"particles"`` needs ``res.history`` (and drops it after),
+    ``"forward-backward"`` the ``backward`` track of the same frames in reverse time, and
+    ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
@@ -338,8 +345,14 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
         res.history = None                 # the particles of every frame: large, and used
     elif smooth == "rts":
         res.smoothed, res.smoothed_spread = rts_over(res.estimates, res.spread, fps), res.spread
-    elif smooth == "forward-backward":
+    elif smooth in presets.BACKWARD_SMOOTHERS:
         res.smoothed, res.smoothed_spread = forward_backward(res, backward, fps)
+    if smooth == "bundle":
+        from tracker.bundle import bundle_adjust
+
+        if keypoints is None or likelihood is None:
+            raise ValueError("smooth='bundle' needs the keypoints tracked and their likelihood")
+        res.smoothed = bundle_adjust(res.smoothed, keypoints, likelihood, fps, lengths=res.lengths).joints
 
 
 def rts_over(estimates: np.ndarray, spread: np.ndarray, fps: float, n_tracks: int = 1) -> np.ndarray:

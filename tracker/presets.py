@@ -54,7 +54,7 @@ __all__ = [
     "Preset", "PRESETS", "get", "names", "resolve", "prior", "fit_prior", "set_width", "prepared_recordings",
     "check_prior_name", "OPTIONS",
     "PRIOR_CHOICES", "SAVABLE_PRIORS", "TAILED", "FACTORED_PARAMS", "LIMB_PARAMS", "TRACKING_REG_COVAR",
-    "PROPOSALS", "SMOOTHERS", "MOMENTUM",
+    "PROPOSALS", "SMOOTHERS", "BACKWARD_SMOOTHERS", "MOMENTUM",
 ]
 
 #: Appended to a prior's name: the second-order prior on it (:mod:`priors.momentum`).
@@ -85,8 +85,10 @@ LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shri
 TRACKING_REG_COVAR = 1e-6
 #: Proposals of the filter (:data:`tracker.filter.particle.PROPOSALS`).
 PROPOSALS = ("bootstrap", "partitioned")
-#: Offline smoothers (:data:`tracker.pipeline.SMOOTHERS`; ``None``: the causal track alone).
-SMOOTHERS = ("rts", "forward-backward", "particles")
+#: Offline smoothers (:func:`tracker.pipeline.track_detections`; ``None``: the causal track alone).
+SMOOTHERS = ("rts", "forward-backward", "bundle", "particles")
+#: The smoothers that track the detections again in reverse time (and so need the whole sequence).
+BACKWARD_SMOOTHERS = ("forward-backward", "bundle")
 
 #: Command-line option (its ``argparse`` name) -> :class:`Preset` field.
 OPTIONS = {"prior": "prior", "tail": "tail", "inflation": "inflation", "particles": "n_particles",
@@ -151,7 +153,7 @@ class Preset:
         ``None``: the prior's own (1 for a prior fitted now).
     anneal : int
         Annealing layers per frame (``--anneal``; bootstrap only).
-    smooth : {None, "rts", "forward-backward", "particles"}
+    smooth : {None, "rts", "forward-backward", "bundle", "particles"}
         Offline smoothing of the finished track (``--smooth``).
 
     Raises

@@ -356,7 +356,9 @@ class FilterOptions(OptionGroup):
     smooth: str | None = option("--smooth", choices=list(presets.SMOOTHERS), shown="the preset's",
                                 help="also smooth offline: rts (Rauch-Tung-Striebel over the filter's estimates), "
                                      "forward-backward (the filter run again in reverse time, the two tracks "
-                                     "averaged and RTS-smoothed; twice the time) or particles (the marginal "
+                                     "averaged and RTS-smoothed; twice the time), bundle (that, then the "
+                                     "skeleton fitted to every frame's detections at once; two cameras or more) "
+                                     "or particles (the marginal "
                                      "particle smoother with the prior's transition density); track writes the "
                                      "smoothed track to --estimates, --bvh and --trc")
     oracle_root: bool = option("--oracle-root", action="store_true", default=False,

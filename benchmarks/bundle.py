@@ -1,0 +1,102 @@
+"""The skeleton fit's motion density, and how many parts it needs, on recordings no fit saw.
+
+    python benchmarks/bundle.py --defaults
+    python benchmarks/bundle.py [--test cmu_135] [--recordings 6] [--frames 150] [--seeds 1]
+        [--scenarios multiview,occluded,twoview] [--components 1 2 3]
+
+``--defaults`` fits :class:`tracker.bundle.MotionPrior` on every recording of the
+training subjects (:data:`TRAIN`, at 30 Hz) and prints it as
+:data:`tracker.bundle.DEFAULT_MOTION` is written.
+
+Otherwise, for the first ``--recordings`` recordings of each ``--test`` subject and seeds
+``0 .. --seeds - 1``, the detections every command simulates are triangulated and
+RTS-smoothed (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+rts``) and
+that track is refined by :func:`tracker.bundle.bundle_adjust` with a motion density of
+each ``--components`` parts fitted on :data:`TRAIN`.  Prints MPJPE (mm) per recording,
+scenario and seed, then the means.  The default test subject, cmu_135, is neither a
+training subject nor one of the held-out subjects of ``docs/results/tracking.md``: it is
+where the number of parts is chosen.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from _common import corpus_root  # noqa: E402
+
+TRAIN = ("cmu_05", "cmu_07", "cmu_55", "cmu_64", "cmu_87", "hdm05_bd", "hdm05_dg")
+
+
+def _rows(a: np.ndarray) -> str:
+    return "".join("        [" + ", ".join(f"{v:.4g}" for v in row) + "],\n" for row in a)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--defaults", action="store_true", help="print the motion density fitted on the training subjects")
+    ap.add_argument("--test", nargs="+", default=["cmu_135"])
+    ap.add_argument("--recordings", type=int, default=6)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+    ap.add_argument("--components", type=int, nargs="+", default=[1, 2, 3])
+    a = ap.parse_args()
+    from observations.keypoints import KeypointLikelihood
+    from tracker.baseline.triangulation import run_baseline
+    from tracker.bundle import MotionPrior, bundle_adjust
+    from tracker.data.dataset import prepare, select_subjects
+    from tracker.data.io import load_corpus
+    from tracker.data.simulation import SCENARIOS, simulated_detections
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")              # truncated last frames are reported by the loader
+        seqs = load_corpus(corpus_root())
+    train = [prepare(s, 30.0) for s in select_subjects(seqs, TRAIN)]
+    if a.defaults:
+        m = MotionPrior.fit(train)
+        print("DEFAULT_MOTION = MotionPrior(\n    weights=np.array([\n" + _rows(m.weights) + "    ]),\n"
+              "    sigma_acc=np.array([\n" + _rows(m.sigma_acc) + "    ]),\n"
+              "    length_sd=np.array([" + ", ".join(f"{v:.4g}" for v in m.length_sd) + "]),\n)")
+        return
+    scenarios = a.scenarios.split(",")
+    for sc in scenarios:
+        if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
+            raise SystemExit(f"--scenarios: {sc!r} is not one of "
+                             f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
+    motions = {k: MotionPrior.fit(train, n_components=k) for k in a.components}
+    columns = ["ransac+rts"] + [f"bundle, {k} part{'s' * (k > 1)}" for k in a.components]
+    print(f"MPJPE (mm), {a.frames} frames; the bundle fit started from ransac+rts")
+    print("| scenario | recording | seed | " + " | ".join(columns) + " | seconds |")
+    print("|---|---|---:|" + "---:|" * (len(columns) + 1))
+    rows = []
+    for subject in a.test:
+        recs = [s for s in seqs if s.subject == subject][: a.recordings]
+        if not recs:
+            raise SystemExit(f"--test {subject}: no such subject in the corpus")
+        for sc in scenarios:
+            for rec in recs:
+                test = prepare(rec, 30.0)
+                for seed in range(a.seeds):
+                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames)
+                    truth = prep.positions[: kp.n_frames]
+                    lik = KeypointLikelihood.from_noise(rig, noise)
+                    start = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+rts").joints
+                    row, t0 = [start], time.process_time()
+                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m).joints for m in motions.values()]
+                    cpu = (time.process_time() - t0) / len(motions)
+                    err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
+                    rows.append(err)
+                    print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err)
+                          + f" | {cpu:.1f} |", flush=True)
+    print("| mean | | | " + " | ".join(f"{v:.2f}" for v in np.mean(rows, axis=0)) + " | |")
+
+
+if __name__ == "__main__":
+    main()
