@@ -33,6 +33,7 @@ def test_kalman_and_rts_beat_raw_ransac_on_5px_noise(walk, rig):
     assert err["ransac+kalman"] < err["ransac"]
     assert err["ransac+rts"] < err["ransac+kalman"]
     assert err["ransac+savgol"] < err["ransac"]
+    assert err["ransac+bundle"] < 0.9 * err["ransac+rts"], err   # the skeleton fit goes back to the pixels
 
 
 def test_every_frame_is_finite_through_dropout_and_empty_frames(walk, rig):
@@ -137,7 +138,7 @@ def files(tmp_path_factory, walk, rig):
     return d
 
 
-@pytest.mark.parametrize("smooth", ["none", "kalman", "rts", "savgol"])
+@pytest.mark.parametrize("smooth", ["none", "kalman", "rts", "savgol", "bundle"])
 def test_cli_writes_loadable_estimates_and_prints_mpjpe(files, smooth, capsys):
     from tracker.app.triangulate import run
     from tracker.estimates import TrackEstimates

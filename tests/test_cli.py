@@ -387,7 +387,7 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, ca
                  "--baselines", "triangulation", "--out", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())
     names = {r["prior"] for r in res["runs"]}
-    assert names == {"local", "ransac", "ransac+kalman", "ransac+rts", "ransac+savgol"}
+    assert names == {"local", "ransac", "ransac+kalman", "ransac+rts", "ransac+savgol", "ransac+bundle"}
     assert all(r["particles"] == 0 for r in res["runs"] if r.get("baseline"))
     md = (out / "results.md").read_text()
     assert "| ransac+rts | - |" in md and "| local | 20 |" in md

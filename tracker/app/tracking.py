@@ -184,6 +184,7 @@ def run_baselines(
     the Kalman model's acceleration noise (default: the mocap value at the rate)."""
     import time
 
+    from observations.keypoints import KeypointLikelihood
     from tracker.baseline.triangulation import BASELINE_METHODS, run_baseline
 
     for m in methods:
@@ -198,9 +199,10 @@ def run_baselines(
             for prep in tests:
                 p, kp, rig, noise = simulated_detections(prep, scenario, seed, max_frames)
                 truth = p.positions[:kp.n_frames]
+                eps = KeypointLikelihood.from_noise(rig, noise).outlier_rate      # the tracker's
                 for m in methods:
                     t0 = time.perf_counter()
-                    est = run_baseline(kp, rig, noise.sigma_px, p.fps, m, sigma_acc=sigma_acc).joints
+                    est = run_baseline(kp, rig, noise.sigma_px, p.fps, m, sigma_acc=sigma_acc, outlier_rate=eps).joints
                     secs = time.perf_counter() - t0
                     rows.append({"prior": m, "sequence": p.name, "subject": p.subject, "scenario": sc,
                                  "particles": 0, "seed": seed, "inflation": 1.0, "frames": int(kp.n_frames),

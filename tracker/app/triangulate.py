@@ -1,12 +1,15 @@
 """``kinetrack triangulate``: the classical baseline from the command line.
 
-    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|rts|savgol]
+    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|rts|savgol|bundle]
                           [--noise-px 5] [--fps 30] --estimates OUT.npz|.csv
                           [--truth SEQ] [--frames N]
 
 Triangulates the detections of every frame robustly and smooths each joint's track
 (:mod:`tracker.baseline.triangulation`; ``--smooth none`` is the method ``"ransac"``, ``kalman``
-``"ransac+kalman"`` and so on; default ``rts``, the most accurate for a recorded file).
+``"ransac+kalman"`` and so on; default ``rts``).  ``bundle`` refines the RTS track by
+fitting the skeleton to every frame's detections at once (:func:`tracker.bundle.bundle_adjust`,
+outlier weight 0.05): the most accurate for a recorded file, a second or two more per
+150 frames.
 
 * ``--keypoints``: read with :func:`observations.detections.load_detections` (a
   :class:`~observations.keypoints.Keypoints2D` ``.npz``, a COCO JSON file, a folder of
@@ -45,7 +48,8 @@ import numpy as np
 __all__ = ["SMOOTH_CHOICES", "DEFAULT_SMOOTH", "add_parser", "run"]
 
 #: ``--smooth`` values and the baseline method of each.
-SMOOTH_CHOICES = {"none": "ransac", "kalman": "ransac+kalman", "rts": "ransac+rts", "savgol": "ransac+savgol"}
+SMOOTH_CHOICES = {"none": "ransac", "kalman": "ransac+kalman", "rts": "ransac+rts", "savgol": "ransac+savgol",
+                  "bundle": "ransac+bundle"}
 DEFAULT_SMOOTH = "rts"
 
 
@@ -62,7 +66,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--rig", required=True, help="camera rig (.json, .toml, .yaml, .xml), at least two cameras")
     p.add_argument("--smooth", choices=list(SMOOTH_CHOICES), default=DEFAULT_SMOOTH,
                    help="none (per-frame RANSAC, gaps held), kalman (causal), rts (offline), savgol "
-                        f"(offline); default {DEFAULT_SMOOTH}")
+                        "(offline), bundle (rts, then the skeleton fitted to every frame's detections; "
+                        f"offline); default {DEFAULT_SMOOTH}")
     p.add_argument("--noise-px", type=float, default=5.0, help="mean detector noise, pixels (default 5)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the detections (default 30)")
     p.add_argument("--sigma-acc", type=float, default=None,

@@ -43,6 +43,11 @@ a ``(T, 15, 3)`` array finite in every frame:
      filter.
    * ``"ransac+savgol"``: :func:`tracker.baseline.smoothing.savgol` (window 9, order 2) after
      linear interpolation of the gaps; offline.
+   * ``"ransac+bundle"``: the ``"ransac+rts"`` track refined by fitting the skeleton to
+     every frame's detections at once (:func:`tracker.bundle.bundle_adjust`, with the
+     robust keypoint term of :class:`observations.keypoints.KeypointLikelihood` at
+     ``sigma_px`` and ``outlier_rate``); offline.  Not a per-joint smoother: it goes back
+     to the detections, holds every bone at one length and uses the cameras' geometry.
 
    Then the pelvis is set to the midpoint of the estimated hips.
 
@@ -81,9 +86,11 @@ __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "
            "triangulation_uncertainty", "run_baseline", "triangulation_baseline", "simulated_detections"]
 
 #: The baseline's methods, in the order the command line and the benchmark list them.
-BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+rts", "ransac+savgol")
-#: The :data:`tracker.baseline.smoothing.SMOOTHERS` name behind each method.
-SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+rts": "rts", "ransac+savgol": "savgol"}
+BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+rts", "ransac+savgol", "ransac+bundle")
+#: The :data:`tracker.baseline.smoothing.SMOOTHERS` name behind each method (``"ransac+bundle"``
+#: starts from the RTS smoother's track).
+SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+rts": "rts", "ransac+savgol": "savgol",
+               "ransac+bundle": "rts"}
 #: Relative bone-length tolerance of the gate (step 2 of the module notes).
 BONE_TOLERANCE = 0.4
 #: Measured lengths per bone whose median is the gate's reference length.
@@ -358,11 +365,12 @@ class BaselineResult:
 def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = "ransac+kalman",
                  noise: ConstantVelocityNoise | None = None, *, bone_tolerance: float | None = BONE_TOLERANCE,
                  bone_window: int = BONE_WINDOW, sigma_acc: float | None = None,
-                 sigma_meas: float | None = None) -> BaselineResult:
+                 sigma_meas: float | None = None, outlier_rate: float = 0.05) -> BaselineResult:
     """The baseline (module notes) with its by-products; :func:`triangulation_baseline`
-    returns just the joints.  Parameters as there, and ``sigma_acc`` (m/s^2) or
+    returns just the joints.  Parameters as there, ``sigma_acc`` (m/s^2) or
     ``sigma_meas`` (m), which replace that part of :func:`default_noise` (only without
-    ``noise``)."""
+    ``noise``), and ``outlier_rate``, the outlier weight of ``"ransac+bundle"``'s
+    keypoint term."""
     method = _check_method(method)
     rig = _check_rig(rig)
     s = _sigma15(sigma_px)
@@ -414,6 +422,11 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     else:
         joints = smooth(points, smoother, fps, noise)
     joints = _hip_midpoint(joints)
+    if method == "ransac+bundle":
+        from observations.keypoints import KeypointLikelihood
+        from tracker.bundle import bundle_adjust
+
+        joints = bundle_adjust(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps).joints
     if smoother == "kalman":
         tr = np.trace(cov, axis1=-2, axis2=-1)
         tr[:, pelvis] = 0.25 * (tr[:, lhip] + tr[:, rhip])
