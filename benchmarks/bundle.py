@@ -47,6 +47,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--scenarios", default="multiview,occluded,twoview")
     ap.add_argument("--components", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--absolute", action="store_true",
+                    help="also each density of the joints' own accelerations (not relative to their parents')")
     a = ap.parse_args()
     from observations.keypoints import KeypointLikelihood
     from tracker.baseline.triangulation import run_baseline
@@ -63,15 +65,18 @@ def main() -> None:
         m = MotionPrior.fit(train)
         print("DEFAULT_MOTION = MotionPrior(\n    weights=np.array([\n" + _rows(m.weights) + "    ]),\n"
               "    sigma_acc=np.array([\n" + _rows(m.sigma_acc) + "    ]),\n"
-              "    length_sd=np.array([" + ", ".join(f"{v:.4g}" for v in m.length_sd) + "]),\n)")
+              "    length_sd=np.array([" + ", ".join(f"{v:.4g}" for v in m.length_sd) + "]),\n"
+              f"    relative={m.relative},\n)")
         return
     scenarios = a.scenarios.split(",")
     for sc in scenarios:
         if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
             raise SystemExit(f"--scenarios: {sc!r} is not one of "
                              f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
-    motions = {k: MotionPrior.fit(train, n_components=k) for k in a.components}
-    columns = ["ransac+rts"] + [f"bundle, {k} part{'s' * (k > 1)}" for k in a.components]
+    motions = {f"bundle, {k} part{'s' * (k > 1)}{', absolute' * (not rel)}": MotionPrior.fit(train, n_components=k,
+                                                                                     relative=rel)
+               for rel in ([False, True] if a.absolute else [True]) for k in a.components}
+    columns = ["ransac+rts", *motions]
     print(f"MPJPE (mm), {a.frames} frames; the bundle fit started from ransac+rts")
     print("| scenario | recording | seed | " + " | ".join(columns) + " | seconds |")
     print("|---|---|---:|" + "---:|" * (len(columns) + 1))

@@ -34,7 +34,8 @@ def _error_mm(X, truth):
     return 1e3 * np.linalg.norm(X - truth, axis=-1).mean()
 
 
-def test_the_linearisation_is_the_gradient_of_the_energy(scene):
+@pytest.mark.parametrize("relative", [False, True])
+def test_the_linearisation_is_the_gradient_of_the_energy(scene, relative):
     """At any point the EM surrogate touches ``E`` with its gradient, so ``J^T r`` must be
     ``grad E``: checked against central differences of ``E`` in every block (a free
     joint, a hip (which moves the pelvis too), a bone length) of frames at the ends and
@@ -42,7 +43,8 @@ def test_the_linearisation_is_the_gradient_of_the_energy(scene):
     truth, kp, lik, start = scene
     X = start.copy()
     X[:, 0] = 0.5 * (X[:, JOINT_INDEX["lhip"]] + X[:, JOINT_INDEX["rhip"]])
-    problem = bundle._Problem(lik, kp.uv, kp.visible, None, 30.0, DEFAULT_MOTION)
+    motion = dataclasses.replace(DEFAULT_MOTION, relative=relative)
+    problem = bundle._Problem(lik, kp.uv, kp.visible, None, 30.0, motion)
     x = problem.pack(X, _lengths(X).mean(0) * 1.02)
     r, J = problem.linearise(x)
     grad = J.T @ r
@@ -118,18 +120,26 @@ def test_confidence_weights_the_detections(scene):
     assert np.allclose(as_zero.joints, as_missing.joints, atol=1e-7)
 
 
-def test_the_motion_prior_recovers_a_known_scale_mixture():
-    """EM on draws of a known two-part isotropic scale mixture per joint recovers its
-    weights and scales; the density integrates to 1 (Monte Carlo over a wide Gaussian)."""
+@pytest.mark.parametrize("relative", [False, True])
+def test_the_motion_prior_recovers_a_known_scale_mixture(relative):
+    """EM on draws of a known two-part isotropic scale mixture per joint (of each joint's
+    own acceleration, or of its acceleration relative to its parent's) recovers its
+    weights and scales; the density integrates to 1."""
     rng = np.random.default_rng(3)
     n, fps = 20_000, 30.0
     w_true, s_true = np.array([0.7, 0.3]), np.array([1.0, 6.0])      # m/s^2
     part = rng.random((n, 15)) < w_true[1]
     acc = rng.standard_normal((n, 15, 3)) * np.where(part, s_true[1], s_true[0])[..., None]
-    # positions whose second differences times fps^2 are the draws
-    pos = np.cumsum(np.cumsum(acc / fps ** 2, axis=0), axis=0)
+    # what moves, with these second differences times fps^2; then the joints it is of
+    Y = np.cumsum(np.cumsum(acc / fps ** 2, axis=0), axis=0)
+    pos = Y.copy()
+    if relative:
+        for j in range(1, 15):                       # parents come before their children
+            pos[:, j] += pos[:, bundle._PARENT[j]]
+    assert np.allclose(bundle.moving(pos, relative), Y)
     Rec = dataclasses.make_dataclass("Rec", ["positions", "fps"])
-    fit = MotionPrior.fit([Rec(pos, fps)])
+    fit = MotionPrior.fit([Rec(pos, fps)], relative=relative)
+    assert fit.relative == relative
     assert np.allclose(fit.weights, w_true, atol=0.02) and np.allclose(fit.sigma_acc, s_true, rtol=0.03)
     assert fit.length_sd.shape == (14,) and np.all(fit.length_sd >= bundle.MIN_LENGTH_SD)
     # the density is normalised: isotropic, so its radial integral 4 pi r^2 p(r) is 1

@@ -6,16 +6,18 @@ of every frame (the pelvis the midpoint of the hips, as in :mod:`tracker.body`, 
 free joints a frame) and the subject's bone lengths ``L (14,)``.  The fit minimises::
 
     E(X, L) = - sum_{c,t,j} w_ctj log((1 - eps) N(d_ctj; pi_c(X_tj), sigma_j^2 I) + eps / A_c)
-              - sum_{t,j} log p_j(X_{t+1,j} - 2 X_tj + X_{t-1,j})
+              - sum_{t,j} log p_j(Y_{t+1,j} - 2 Y_tj + Y_{t-1,j})
               + sum_{t,b} (|X_t,child(b) - X_t,parent(b)| - L_b)^2 / (2 s_b^2)
 
 - the first sum is the tracker's own robust keypoint term
   (:class:`observations.keypoints.KeypointLikelihood`: its ``sigma_px``, outlier rate and
   image areas, ``w`` the detection confidence);
-- ``p_j`` is joint ``j``'s density of second differences, an isotropic two-part Gaussian
-  scale mixture (:class:`MotionPrior`): accelerations in motion capture are heavy-tailed
-  (their RMS is 3 to 8 times their median absolute value), so one Gaussian would either
-  flatten a kick or let the detections' noise through;
+- ``Y`` is what moves (:func:`moving`): the pelvis, and every other joint relative to its
+  parent, so a whole-body acceleration is scored once, at the pelvis, and not again at
+  every joint; ``p_j`` is the density of ``Y_j``'s second differences, an isotropic
+  two-part Gaussian scale mixture (:class:`MotionPrior`): accelerations in motion capture
+  are heavy-tailed (their RMS is 3 to 8 times their median absolute value), so one
+  Gaussian would either flatten a kick or let the detections' noise through;
 - the last sum holds every bone at one length over the whole take, to ``s_b``
   (:attr:`MotionPrior.length_sd`; the spine, which spans several segments, bends by
   centimetres).
@@ -29,7 +31,11 @@ frames, the lengths every frame).  A step is kept only when ``E`` itself decreas
 ``max_iter`` steps.  The projection's 2 x 3 Jacobians are central differences (the
 cameras' distortion included); everything else is analytic.
 
-**Choices.**  The fit is a local one: it starts from a track (the forward-backward
+**Choices.**  Two parts, relative to the parents, were chosen on cmu_135, a subject no
+density was fitted on and not one of the held-out subjects of ``docs/results/tracking.md``
+(``python benchmarks/bundle.py --absolute --components 1 2``; six recordings, three
+scenarios, started from RANSAC + RTS at 24.0 mm): 14.1 mm against 15.6 with the joints'
+own accelerations, 16.3 with one part, 15.0 with three.  The fit is a local one: it starts from a track (the forward-backward
 smoother's, :func:`tracker.pipeline.forward_backward`) and refines it, so a left-right
 swap the track made stays made.  It needs two cameras or more (one camera leaves the
 depth to the lengths alone).  The spread reported with it is the starting track's (the
@@ -56,6 +62,17 @@ MIN_LENGTH_SD = 0.005
 _PELVIS, _LHIP, _RHIP = JOINT_INDEX["pelvis"], JOINT_INDEX["lhip"], JOINT_INDEX["rhip"]
 _FREE = np.array([j for j in range(N_JOINTS) if j != _PELVIS])       # the 14 free joints
 _FD_STEP_M = 1e-5
+_PARENT = np.array([0, *BONE_PARENTS])          # each joint's parent (the pelvis its own)
+
+
+def moving(X: np.ndarray, relative: bool) -> np.ndarray:
+    """What :class:`MotionPrior` scores the second differences of: the joints ``(..., 15,
+    3)``, or with ``relative`` each joint less its parent (the pelvis as it is)."""
+    if not relative:
+        return X
+    out = X - X[..., _PARENT, :]
+    out[..., 0, :] = X[..., 0, :]
+    return out
 
 
 @dataclass(frozen=True)
@@ -78,6 +95,7 @@ class MotionPrior:
     weights: np.ndarray
     sigma_acc: np.ndarray
     length_sd: np.ndarray
+    relative: bool = True
 
     def __post_init__(self):
         w = np.array(self.weights, float)
@@ -96,7 +114,7 @@ class MotionPrior:
 
     @classmethod
     def fit(cls, recordings: Sequence, n_components: int = 2, min_length_sd: float = MIN_LENGTH_SD,
-            n_iter: int = 200) -> "MotionPrior":
+            n_iter: int = 200, relative: bool = True) -> "MotionPrior":
         """Fit on recordings (``positions (T, 15, 3)`` and ``fps`` each, e.g.
         :class:`tracker.data.dataset.Prepared`), every recording weighted by its frames:
         each joint's mixture of ``n_components`` parts by EM on its second differences
@@ -109,7 +127,7 @@ class MotionPrior:
             if p.ndim != 3 or p.shape[1:] != (N_JOINTS, 3) or len(p) < 3:
                 raise ValueError(f"{getattr(r, 'name', 'recording')}: expected positions (T >= 3, 15, 3), "
                                  f"got {p.shape}")
-            acc.append(np.diff(p, 2, axis=0) * float(r.fps) ** 2)
+            acc.append(np.diff(moving(p, relative), 2, axis=0) * float(r.fps) ** 2)
             length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)
             dev.append(length - np.median(length, axis=0))
         if not acc:
@@ -120,7 +138,7 @@ class MotionPrior:
         lo, hi = np.sqrt(np.median(sq, 0) / 3.0), 2.0 * np.sqrt(sq.mean(0) / 3.0)
         if n_components == 1:
             return cls(np.ones((N_JOINTS, 1)), np.sqrt(sq.mean(0) / 3.0)[:, None],
-                       np.maximum(np.concatenate(dev).std(0), float(min_length_sd)))
+                       np.maximum(np.concatenate(dev).std(0), float(min_length_sd)), relative)
         s = lo[:, None] * (hi / lo)[:, None] ** np.linspace(0.0, 1.0, n_components)
         w = np.full((N_JOINTS, n_components), 1.0 / n_components)
         for _ in range(n_iter):
@@ -134,7 +152,7 @@ class MotionPrior:
             if done:
                 break
         sd = np.maximum(np.concatenate(dev).std(0), float(min_length_sd))
-        return cls(w, s, sd)
+        return cls(w, s, sd, relative)
 
     def log_density(self, second_difference: np.ndarray, fps: float) -> np.ndarray:
         """Log density of second differences ``(..., 15, 3)`` (metres per frame^2) at ``fps``, ``(..., 15)``."""
@@ -157,17 +175,18 @@ class MotionPrior:
 #: ``python benchmarks/bundle.py --defaults`` prints it).
 DEFAULT_MOTION = MotionPrior(
     weights=np.array([
-        [0.6877, 0.3123], [0.6615, 0.3385], [0.7118, 0.2882], [0.6162, 0.3838], [0.6931, 0.3069],
-        [0.756, 0.244], [0.5873, 0.4127], [0.7457, 0.2543], [0.751, 0.249], [0.7313, 0.2687],
-        [0.6756, 0.3244], [0.7295, 0.2705], [0.7359, 0.2641], [0.6859, 0.3141], [0.7148, 0.2852],
+        [0.6877, 0.3123], [0.6452, 0.3548], [0.7533, 0.2467], [0.6902, 0.3098], [0.6452, 0.3548],
+        [0.7855, 0.2145], [0.7109, 0.2891], [0.7993, 0.2007], [0.7722, 0.2278], [0.7649, 0.2351],
+        [0.6981, 0.3019], [0.6883, 0.3117], [0.7513, 0.2487], [0.6745, 0.3255], [0.6572, 0.3428],
     ]),
     sigma_acc=np.array([
-        [1.059, 5.438], [1.031, 5.4], [1.742, 16.45], [0.7235, 11.78], [1.134, 5.705],
-        [2.208, 19.01], [0.7631, 9.444], [1.239, 5.716], [1.397, 6.225], [1.423, 6.294],
-        [1.776, 9.117], [2.108, 13.12], [1.478, 6.397], [2.002, 9.393], [2.168, 12.65],
+        [1.059, 5.438], [0.1643, 1.406], [1.839, 18], [1.738, 20.49], [0.1643, 1.406],
+        [2.272, 20.35], [2.055, 19.22], [0.9961, 4.48], [0.566, 2.648], [0.5046, 3.191],
+        [1.164, 7.607], [0.896, 7.092], [0.4641, 2.964], [1.187, 7.316], [0.8394, 6.635],
     ]),
     length_sd=np.array([0.005, 0.005, 0.005, 0.005, 0.005, 0.005, 0.02516, 0.005, 0.005, 0.005, 0.005, 0.005,
                         0.005, 0.005]),
+    relative=True,
 )
 
 
@@ -261,7 +280,9 @@ class _Problem:
         return -float((self.w * np.logaddexp(log_in, log_out)).sum())
 
     def _motion_energy(self, X) -> float:
-        return -float(self.motion.log_density(np.diff(X, 2, axis=0), self.fps).sum()) if self.T > 2 else 0.0
+        if self.T < 3:
+            return 0.0
+        return -float(self.motion.log_density(np.diff(moving(X, self.motion.relative), 2, axis=0), self.fps).sum())
 
     def _length_energy(self, X, lengths) -> float:
         length = np.linalg.norm(X[:, BONE_CHILDREN] - X[:, BONE_PARENTS], axis=-1)
@@ -304,18 +325,21 @@ class _Problem:
         cell = np.repeat(t_i * N_JOINTS + j_i, 2)[:, None]
         add(r, cell, jac)
 
-        # motion: sqrt(lambda) (X_{t+1} - 2 X_t + X_{t-1}), three rows per (t, j)
+        # motion: sqrt(lambda) (Y_{t+1} - 2 Y_t + Y_{t-1}), Y = moving(X), three rows per (t, j)
         if self.T > 2:
-            d = np.diff(X, 2, axis=0)                                        # (T-2, J, 3)
+            d = np.diff(moving(X, self.motion.relative), 2, axis=0)          # (T-2, J, 3)
             lam = np.sqrt(self.motion.precision(d, self.fps))                # (T-2, J)
             r = (lam[..., None] * d).ravel()
             t = np.arange(1, self.T - 1)[:, None, None]
             j = np.arange(N_JOINTS)[None, :, None]
-            cells = np.concatenate([(t + s) * N_JOINTS + j for s in (-1, 0, 1)], -1)    # (T-2, J, 3 frames)
-            cells = np.repeat(cells.reshape(-1, 3), 3, axis=0)                # (rows, 3 frames)
+            parent = _PARENT[None, :, None] if self.motion.relative else j
+            sign = np.where(np.arange(N_JOINTS) > 0, -1.0, 0.0) if self.motion.relative else np.zeros(N_JOINTS)
+            cells = np.concatenate([(t + s) * N_JOINTS + who for s in (-1, 0, 1) for who in (j, parent)], -1)
+            cells = np.repeat(cells.reshape(-1, 6), 3, axis=0)               # (rows, 3 frames x 2 joints)
             axis = np.tile(np.eye(3), ((self.T - 2) * N_JOINTS, 1))          # (rows, 3)
             lam_r = np.repeat(lam.ravel(), 3)[:, None]
-            jac = np.stack([lam_r * axis * c for c in (1.0, -2.0, 1.0)], 1)  # (rows, 3 frames, 3)
+            sign_r = np.tile(np.repeat(sign, 3), self.T - 2)[:, None]
+            jac = np.stack([lam_r * axis * c * f for c in (1.0, -2.0, 1.0) for f in (1.0, sign_r)], 1)
             add(r, cells, jac)
 
         # lengths: (|X_c - X_p| - L_b) / s_b, one row per (t, b), and -1 / s_b on L_b
