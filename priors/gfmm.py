@@ -71,7 +71,7 @@ import numpy as np
 from priors.kernels import block_mahalanobis, block_moments
 from priors.manifold import BoneSpheres, ProductManifold
 
-__all__ = ["GeodesicMixture", "ConvergenceWarning", "NotFittedError"]
+__all__ = ["GeodesicMixture", "ConvergenceWarning", "NotFittedError", "one_blas_thread"]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 #: Bound on ``K * n * max(ambient_dim, dim)`` per chunk of points of the all-pairs log
@@ -336,7 +336,7 @@ def _precision_factors(cov: Sequence[np.ndarray]) -> tuple[list[np.ndarray], np.
     return prec, np.asarray(logdet)
 
 
-def _one_blas_thread():
+def one_blas_thread():
     """A context in which BLAS runs on one thread (through ``threadpoolctl``, when it is
     installed; it comes with scikit-learn).
 
@@ -465,7 +465,7 @@ class GeodesicMixture:
     sums the structured second moments; the E-step evaluates every density from those
     tangent vectors and the new precision factors.  Every E-step is exact, so the
     log-likelihoods reported, compared and stored are exact.  BLAS runs on one thread
-    during the fit (:func:`_one_blas_thread`).
+    during the fit (:func:`one_blas_thread`).
 
     The covariance is the weighted second moment of ``log_{mu_k}(x_n)`` without
     subtracting its weighted mean: it is the maximum-likelihood covariance of a
@@ -882,7 +882,7 @@ class GeodesicMixture:
                                  f"min_components <= K0 <= N, got shape {np.shape(self.init)}")
         rng = np.random.default_rng(self.random_state)
 
-        with _one_blas_thread():
+        with one_blas_thread():
             self._search(X, k0, rng)
         if not self.converged_:
             warnings.warn(

@@ -33,13 +33,19 @@ cameras' distortion included); everything else is analytic.
 
 **Choices.**  Two parts, relative to the parents, were chosen on cmu_135, a subject no
 density was fitted on and not one of the held-out subjects of ``docs/results/tracking.md``
-(``python benchmarks/bundle.py --absolute --components 1 2``; six recordings, three
+(``python benchmarks/bundle.py --absolute --components 1 2 3``; six recordings, three
 scenarios, started from RANSAC + RTS at 24.0 mm): 14.1 mm against 15.6 with the joints'
-own accelerations, 16.3 with one part, 15.0 with three.  The fit is a local one: it starts from a track (the forward-backward
-smoother's, :func:`tracker.pipeline.forward_backward`) and refines it, so a left-right
-swap the track made stays made.  It needs two cameras or more (one camera leaves the
-depth to the lengths alone).  The spread reported with it is the starting track's (the
-fit's own marginal variances would need the inverse of its normal matrix).
+own accelerations, 16.4 with one part, 15.0 with three.
+
+The fit is a local one: it refines the track it starts from, so a left-right swap that
+track made stays made.  :func:`tracker.pipeline.track_detections` starts it from the
+forward-backward smoother's track (:func:`tracker.pipeline.forward_backward`), the
+``"ransac+bundle"`` baseline (:mod:`tracker.baseline.triangulation`) from the RTS
+smoother's; on cmu_135 the first ends at a lower ``E`` every time and 0.4 mm further
+from the truth on average (14.5 against 14.1 mm).  It needs two cameras or more (one
+camera leaves the depth to the lengths alone).  The spread reported with it is the
+starting track's (the fit's own marginal variances would need the inverse of its normal
+matrix).  Memory grows linearly with the frames, about 0.1 MB a frame.
 """
 from __future__ import annotations
 
@@ -51,6 +57,7 @@ import scipy.sparse as sp
 from scipy.linalg import solveh_banded
 from scipy.special import logsumexp
 
+from priors.gfmm import one_blas_thread
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, N_BONES, N_JOINTS
 
 __all__ = ["MotionPrior", "BundleResult", "bundle_adjust", "DEFAULT_MOTION", "MIN_LENGTH_SD"]
@@ -409,7 +416,8 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
         At most ``max_iter`` Levenberg-Marquardt steps; stop when a kept step lowers ``E``
         by less than ``tol * |E|``.
     progress : callable(k, n), optional
-        Called after each step.
+        Called after each step with ``n = max_iter``, and at the end with ``k = n`` the
+        steps taken (as :func:`tracker.progress.progress_bar` draws it).
 
     Raises
     ------
@@ -435,8 +443,14 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
         lengths = np.median(np.linalg.norm(X0[:, BONE_CHILDREN] - X0[:, BONE_PARENTS], axis=-1), axis=0)
     problem = _Problem(likelihood, uv, visible, getattr(keypoints, "confidence", None), fps, motion)
     x = problem.pack(X0, np.asarray(lengths, float))
+    with one_blas_thread():                 # the banded Cholesky: threads stall when the cores are busy
+        return _minimise(problem, x, max_iter, tol, progress)
+
+
+def _minimise(problem: _Problem, x: np.ndarray, max_iter: int, tol: float, progress) -> BundleResult:
+    """The Levenberg-Marquardt loop of :func:`bundle_adjust` from the packed start ``x``."""
     E = problem.energy(x)
-    out = BundleResult(X0, x[problem.n_free:].copy(), [E])
+    out = BundleResult(problem.joints(x), x[problem.n_free:].copy(), [E])
     damping = 1e-3
     for k in range(max_iter):
         r, J = problem.linearise(x)
@@ -464,6 +478,8 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
         out.energy.append(E)
         if drop < tol * abs(E):
             break
+    if progress is not None:
+        progress(out.iterations, out.iterations)                     # done: the bar closes
     out.joints = problem.joints(x)
     out.lengths = x[problem.n_free:].copy()
     out.inlier = problem.inlier(out.joints)

@@ -320,7 +320,8 @@ def track_detections(
             anneal_layers=anneal_layers, lengths=lengths, root_weight=root_weight, root_proposal=root_proposal,
             fps=fps, recover=recover, height=height,
             progress=None if progress is None else (lambda k, n: progress(n + k, 2 * n))).result
-    smooth_track(res, smooth, fps, prior, root_model, back, keypoints=keypoints, likelihood=likelihood)
+    smooth_track(res, smooth, fps, prior, root_model, back, keypoints=keypoints, likelihood=likelihood,
+                 show_progress=progress is not None)
     return TrackOutput(res, init)
 
 
@@ -332,12 +333,14 @@ def backward_seed(seq: np.random.SeedSequence) -> np.random.SeedSequence:
 
 
 def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_model,
-                 backward: TrackResult | None = None, keypoints=None, likelihood=None) -> None:
+                 backward: TrackResult | None = None, keypoints=None, likelihood=None,
+                 show_progress: bool = False) -> None:
     """Fill ``res.smoothed`` and ``res.smoothed_spread`` by the offline smoother
     ``smooth`` (:data:`SMOOTHERS`, the ``smooth`` of :func:`track_detections`; None:
     nothing): ``"particles"`` needs ``res.history`` (and drops it after),
     ``"forward-backward"`` the ``backward`` track of the same frames in reverse time, and
-    ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too."""
+    ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too (with
+    ``show_progress`` its steps drawn on stderr)."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
@@ -352,7 +355,11 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
 
         if keypoints is None or likelihood is None:
             raise ValueError("smooth='bundle' needs the keypoints tracked and their likelihood")
-        res.smoothed = bundle_adjust(res.smoothed, keypoints, likelihood, fps, lengths=res.lengths).joints
+        from tracker.progress import progress_bar
+
+        bar = progress_bar("fitting the skeleton to every frame", "step") if show_progress else None
+        res.smoothed = bundle_adjust(res.smoothed, keypoints, likelihood, fps, lengths=res.lengths,
+                                     progress=bar).joints
 
 
 def rts_over(estimates: np.ndarray, spread: np.ndarray, fps: float, n_tracks: int = 1) -> np.ndarray:
