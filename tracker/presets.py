@@ -282,8 +282,8 @@ PRESETS: dict[str, Preset] = {
         "For recordings tracked offline, where time matters less: the limb prior (tail 0.1, "
         "inflation 2), 400 particles, partitioned sampling, twenty sweeps of moves; 20.5 / 39.9 / "
         "27.1 mm in multiview / occluded / two views at 2.9 frames/s (cmu_131 and hdm05_bk held "
-        "out, seeds 0 and 1; 0.88x / 0.64x / 0.82x RANSAC + Kalman); with --smooth forward-backward "
-        "14.7 / 26.5 / 18.9 mm.",
+        "out, seeds 0 and 1; 0.88x / 0.64x / 0.82x RANSAC + Kalman); with --smooth bundle "
+        "11.7 / 22.4 / 15.6 mm.",
         prior="limbs", tail=0.1, inflation=2.0, n_particles=400, proposal="partitioned", moves=20),
     "paper": Preset(
         "paper",
