@@ -124,3 +124,30 @@ def test_one_camera_depth_check_finds_a_track_that_drifted_along_the_ray(walk, r
     assert np.linalg.norm(trans - truth[0]) < 0.3
     honest = MonocularReseeder(one, walk.lengths, depth_every=1, depth_checks=2)
     assert not any(honest.lost(truth, uv, vis) for _ in range(4))
+
+
+def test_the_depth_check_weighs_the_detections_by_their_confidence(walk, rig):
+    """Keypoints given confidence 0 count as missing in the depth check's search and PnP,
+    as they do in the re-seed's: the offsets along the ray are those of the same frame
+    with those keypoints taken away, however far off they were detected."""
+    one = CameraRig([rig[0]])
+    k = 30
+    uv, vis, _ = _detections(walk, one, k, sigma=1.0)
+    truth = walk.positions[k]
+    legs = [1, 2, 3, 4, 5, 6]
+    moved = uv.copy()
+    moved[:, legs] += [120.0, -80.0]
+    conf = np.ones(vis.shape)
+    conf[:, legs] = 0.0
+    hidden = vis.copy()
+    hidden[:, legs] = False
+
+    def offsets(*frame):
+        r = MonocularReseeder(one, walk.lengths, depth_every=1, depth_checks=3)
+        for _ in range(2):
+            r.lost(truth, *frame)
+        return np.array(r._offsets)
+
+    weighed, missing = offsets(moved, vis, conf), offsets(uv, hidden, None)
+    assert weighed.shape == (2,) and np.allclose(weighed, missing, atol=1e-6), (weighed, missing)
+    assert not np.allclose(offsets(moved, vis, None), missing, atol=1e-3)   # counted, they move the fit

@@ -344,7 +344,7 @@ class ParticleFilter:
         spread = _spread(cloud, cloud_weights, estimate)
         reseeded, reprojection = False, float("nan")
         if self.reseeder is not None:
-            lost = self.reseeder.lost(estimate, uv, vis)
+            lost = self.reseeder.lost(estimate, uv, vis, confidence)
             reprojection = self.reseeder.last_error_px
             pose = self.reseeder.pose(estimate, uv, vis, confidence) if lost else None
             if pose is not None:

@@ -121,9 +121,10 @@ class DetectionReseeder:
         err = err[np.isfinite(err)]
         return float(np.median(err)) if err.size >= self.min_seen else float("nan")
 
-    def lost(self, estimate: np.ndarray, uv, visible) -> bool:
+    def lost(self, estimate: np.ndarray, uv, visible, confidence=None) -> bool:
         """Whether this frame ends ``patience`` lost frames in a row (then the count starts
-        again)."""
+        again).  ``confidence (C, 15)`` is not used by this test (the median reprojection
+        error counts every visible detection); a subclass may use it."""
         e = self.last_error_px = self.error_px(estimate, uv, visible)
         if np.isnan(e):
             return False
@@ -206,19 +207,20 @@ class MonocularReseeder(DetectionReseeder):
         self._offsets: list[float] = []
         self._fit = None
 
-    def lost(self, estimate: np.ndarray, uv, visible) -> bool:
+    def lost(self, estimate: np.ndarray, uv, visible, confidence=None) -> bool:
         """As :meth:`DetectionReseeder.lost`; with ``depth_every``, also lost when the
         estimate's root is more than ``depth_tolerance`` metres off along the camera ray
-        from the frame's own search and PnP in each of the last ``depth_checks`` checks,
-        made every ``depth_every`` frames (a track that drifts along the ray while its
-        image still fits)."""
-        if super().lost(estimate, uv, visible):
+        from the frame's own search and PnP (weighted by ``confidence``, as
+        :meth:`pose`) in each of the last ``depth_checks`` checks, made every
+        ``depth_every`` frames (a track that drifts along the ray while its image still
+        fits)."""
+        if super().lost(estimate, uv, visible, confidence):
             self._offsets.clear()
             return True
         self._frame += 1
         if self.depth_every is None or self._frame % self.depth_every:
             return False
-        fit = self.pose(estimate, uv, visible)
+        fit = self.pose(estimate, uv, visible, confidence)
         if fit is None:
             return False
         cam = self.rig[self.camera].position
