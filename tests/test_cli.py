@@ -373,6 +373,7 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--height", "1.7"], "--height sets the skeleton of a one-camera track"),
     (["SEQ", "--floor", "w=1"], "argument --floor: expected AXIS=HEIGHT"),
     (["SEQ", "--floor", "y=0", "--oracle-root"], "--floor shapes the tracked root"),
+    (["SEQ", "--cameras", "1", "--smooth", "bundle"], "--smooth bundle fits the skeleton to the detections of two"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]
@@ -394,6 +395,9 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, ca
     assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--baselines", "kalman",
                  "--out", str(tmp_path / "bad")]) == 2          # argparse names the option and the choices
     assert "argument --baselines: unknown baseline(s) ['kalman']" in capsys.readouterr().err
+    assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--scenarios", "multiview,monocular",
+                 "--smooth", "bundle", "--out", str(tmp_path / "bad")]) == 2
+    assert "--scenarios monocular has 1: use --smooth forward-backward" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("prior", ["sklearn", "sklearn-limbs+momentum"])

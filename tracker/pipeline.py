@@ -40,7 +40,8 @@ from tracker.filter.root import ConstantVelocityRoot
 
 __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model", "run_summary", "DEFAULT_ROOT_SIGMAS",
            "SMOOTHERS", "ROOT_PROPOSALS", "forward_backward", "reversed_in_time",
-           "smooth_track", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL", "named_root_proposal"]
+           "smooth_track", "check_smoother", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL",
+           "named_root_proposal"]
 
 #: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
 SMOOTHERS = (None, *presets.SMOOTHERS)
@@ -250,11 +251,7 @@ def track_detections(
 
     if keypoints.n_cameras != len(rig):
         raise ValueError(f"keypoints have {keypoints.n_cameras} cameras, the rig has {len(rig)}")
-    if smooth not in SMOOTHERS:
-        raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
-    if smooth == "bundle" and len(rig) < 2:
-        raise ValueError("--smooth bundle fits the skeleton to the detections of two cameras or more; "
-                         "with one camera use --smooth forward-backward")
+    check_smoother(smooth, len(rig))
     from priors.base import check_frame_rate
 
     check_frame_rate(prior, fps)
@@ -323,6 +320,16 @@ def track_detections(
     smooth_track(res, smooth, fps, prior, root_model, back, keypoints=keypoints, likelihood=likelihood,
                  show_progress=progress is not None)
     return TrackOutput(res, init)
+
+
+def check_smoother(smooth: str | None, n_cameras: int, where: str = "") -> None:
+    """Refuse an unknown ``smooth`` (:data:`SMOOTHERS`), and ``"bundle"`` with fewer than
+    two cameras (``where`` names what has them, for the message)."""
+    if smooth not in SMOOTHERS:
+        raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
+    if smooth == "bundle" and n_cameras < 2:
+        raise ValueError(f"--smooth bundle fits the skeleton to the detections of two cameras or more; "
+                         f"{where or 'the rig'} has {n_cameras}: use --smooth forward-backward")
 
 
 def backward_seed(seq: np.random.SeedSequence) -> np.random.SeedSequence:

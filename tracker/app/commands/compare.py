@@ -120,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
     for sc in scenarios:
         if sc not in SCENARIOS:
             raise ValueError(f"--scenarios: unknown scenario {sc!r}; choose from {sorted(SCENARIOS)}")
+    from tracker.pipeline import check_smoother
+
+    for sc in scenarios:
+        check_smoother(preset.smooth, SCENARIOS[sc].cameras, f"--scenarios {sc}")
     overlap = set(subjects.train) & set(subjects.test)
     if overlap:
         raise ValueError(f"subjects {sorted(overlap)} are in both --train and --test")

@@ -166,6 +166,9 @@ def run(args: argparse.Namespace) -> int:
                          "--oracle-root) the skeleton is measured, not given")
     if det.floor is not None and oracle:
         raise ValueError("--floor shapes the tracked root; --oracle-root hands the true one in")
+    from tracker.pipeline import check_smoother
+
+    check_smoother(preset.smooth, cameras, "the rig" if real else f"--cameras {cameras}")
     if not oracle and cameras < 2:
         from tracker.filter.initialise import DEFAULT_HEIGHT
         from tracker.pipeline import MONOCULAR_ROOT_PROPOSAL
