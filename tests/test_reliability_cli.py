@@ -110,6 +110,12 @@ def test_too_many_particles_are_refused_before_allocating():
     assert memory_needed(1000, 4) < memory_needed(2000, 4) < memory_needed(2000, 8)
     assert memory_needed(1000, 4, 150, keep_history=True) > memory_needed(1000, 4)
     assert memory_needed(500, 4) < 2**30
+    # the skeleton fit's need grows with the frames and is checked against what is free
+    from tracker.resources import BUNDLE_BYTES, check_memory
+
+    assert memory_needed(100, 4, 10**5, bundle=True) >= BUNDLE_BYTES * 10**5 > memory_needed(100, 4, 10**5)
+    with pytest.raises(ValueError, match=r"--smooth bundle: fitting the skeleton to 100000000 frames needs about"):
+        check_memory(100, 4, "--particles", n_frames=10**8, bundle=True)
 
 
 def test_compare_checks_the_memory_of_all_its_jobs(tmp_path, capsys):

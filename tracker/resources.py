@@ -10,7 +10,9 @@ between 2,000 and 60,000 particles (222 MB at 2,000, 446 MB at 20,000, 901 MB at
 60,000), of which the projections and residuals per camera are most; a bootstrap filter
 needs about half.  :data:`BYTES_PER_PARTICLE` and :data:`BYTES_PER_CAMERA` are that slope
 rounded up; a particle history (``keep_history``, the particle smoother) adds
-:data:`HISTORY_BYTES` per particle and frame.
+:data:`HISTORY_BYTES` per particle and frame, and the skeleton fit of ``--smooth bundle``
+(:mod:`tracker.bundle`) :data:`BUNDLE_BYTES` per frame (its peak traced allocation was
+150 kB a frame at 600 and at 1,800 frames, four cameras).
 """
 from __future__ import annotations
 
@@ -22,15 +24,18 @@ BASE_BYTES = 300 * 2**20          # the interpreter, numpy, numba's compiled loo
 BYTES_PER_PARTICLE = 1024         # state: root, bone directions, two frames before, weights
 BYTES_PER_CAMERA = 3 * 1024       # per particle and camera: projections, residuals, temporaries
 HISTORY_BYTES = 640               # per particle and frame kept: directions, root, weight
+BUNDLE_BYTES = 160 * 1024         # per frame of the skeleton fit: Jacobian, banded normal matrix
 
 
-def memory_needed(n_particles: int, n_cameras: int, n_frames: int = 0, keep_history: bool = False) -> int:
-    """Estimated peak bytes of tracking with ``n_particles`` against ``n_cameras``."""
+def memory_needed(n_particles: int, n_cameras: int, n_frames: int = 0, keep_history: bool = False,
+                  bundle: bool = False) -> int:
+    """Estimated peak bytes of tracking with ``n_particles`` against ``n_cameras`` (and
+    with ``bundle``, fitting the skeleton to ``n_frames`` after; the two do not overlap)."""
     n = int(n_particles)
     per = BYTES_PER_PARTICLE + BYTES_PER_CAMERA * max(int(n_cameras), 1)
     if keep_history:
         per += HISTORY_BYTES * max(int(n_frames), 1)
-    return BASE_BYTES + n * per
+    return BASE_BYTES + max(n * per, BUNDLE_BYTES * int(n_frames) if bundle else 0)
 
 
 def _read_int(path: str) -> int | None:
@@ -71,16 +76,20 @@ def _gib(n: float) -> str:
 
 
 def check_memory(n_particles: int, n_cameras: int, what: str = "n_particles", n_frames: int = 0,
-                 keep_history: bool = False, copies: int = 1) -> int:
+                 keep_history: bool = False, copies: int = 1, bundle: bool = False) -> int:
     """Raise ``ValueError`` naming ``what`` when the setting needs more memory than is free.
 
     ``copies`` runs at once (``compare --jobs``) each need their own.  Returns the
     estimate in bytes.  Nothing is refused when the free memory cannot be read.
     """
-    need = memory_needed(n_particles, n_cameras, n_frames, keep_history) * max(int(copies), 1)
+    need = memory_needed(n_particles, n_cameras, n_frames, keep_history, bundle) * max(int(copies), 1)
     free = memory_available()
     if free is not None and need > free:
         jobs = f" for {copies} jobs at once" if copies > 1 else ""
+        if bundle and BUNDLE_BYTES * int(n_frames) >= memory_needed(n_particles, n_cameras, n_frames, keep_history):
+            raise ValueError(f"--smooth bundle: fitting the skeleton to {n_frames} frames needs about "
+                             f"{_gib(need)}{jobs}, and {_gib(free)} of memory is free; use --smooth "
+                             "forward-backward or track fewer frames at once")
         raise ValueError(f"{what} {n_particles}: tracking needs about {_gib(need)}{jobs}, and {_gib(free)} "
                          "of memory is free; use fewer particles")
     return need

@@ -130,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     from tracker.resources import check_memory
 
     check_memory(max(grid.particles), max(SCENARIOS[sc].cameras for sc in scenarios), "--particles",
-                 n_frames=frames, keep_history=preset.smooth == "particles", copies=sched.jobs)
+                 n_frames=frames, keep_history=preset.smooth == "particles", copies=sched.jobs,
+                 bundle=preset.smooth == "bundle")
     validate = list(grid.validate or [])
     values = grid.tune_inflation
     if (values is None) != (not validate):

@@ -160,7 +160,7 @@ def run(args: argparse.Namespace) -> int:
 
     cameras = len(rig) if real else det.cameras
     check_memory(n, cameras, "--particles", n_frames=keypoints.n_frames if real else (rec.frames or 0),
-                 keep_history=preset.smooth == "particles")
+                 keep_history=preset.smooth == "particles", bundle=preset.smooth == "bundle")
     if det.height is not None and (cameras >= 2 or oracle):
         raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more (or "
                          "--oracle-root) the skeleton is measured, not given")
