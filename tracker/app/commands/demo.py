@@ -98,6 +98,7 @@ def _from_detections(test, prior, seed: int, particles, moves: int, frames: int 
     """The demo's honest part: the same detections tracked with nothing handed in (root,
     first pose and skeleton from the detections, partitioned with at least ten sweeps of
     moves), against the triangulation baseline a user would run instead; ``detections.md``."""
+    from observations.keypoints import KeypointLikelihood
     from tracker.baseline.triangulation import run_baseline
     from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.metrics import mpjpe
@@ -111,8 +112,9 @@ def _from_detections(test, prior, seed: int, particles, moves: int, frames: int 
     truth = p.positions[:kp.n_frames]
     rows = [(f"GFMM, {n} particles, partitioned, {moves} sweeps of moves", s["mpjpe_mm"]),
             ("  the same, smoothed offline (rts)", s["smoothed_mpjpe_mm"])]
-    rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m).joints, truth))
-             for m in ("ransac", "ransac+kalman", "ransac+rts")]
+    eps = KeypointLikelihood.from_noise(rig, noise).outlier_rate              # the tracker's
+    rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m, outlier_rate=eps).joints, truth))
+             for m in ("ransac", "ransac+kalman", "ransac+rts", "ransac+bundle")]
     table = "| tracked from the detections alone | MPJPE (mm) |\n|---|---:|\n" + "\n".join(
         f"| {name} | {err:.1f} |" for name, err in rows)
     print(f"Tracking {test.name} from the detections alone (no root, pose or skeleton handed in):\n{table}\n")
