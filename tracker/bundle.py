@@ -45,7 +45,8 @@ smoother's; on cmu_135 the first ends at a lower ``E`` every time and 0.4 mm fur
 from the truth on average (14.5 against 14.1 mm).  It needs two cameras or more (one
 camera leaves the depth to the lengths alone).  The spread reported with it is the
 starting track's (the fit's own marginal variances would need the inverse of its normal
-matrix).  Memory grows linearly with the frames, about 0.1 MB a frame.
+matrix).  Memory grows linearly with the frames, about 0.15 MB a frame
+(:data:`tracker.resources.BUNDLE_BYTES`, checked before a track starts).
 """
 from __future__ import annotations
 
@@ -84,19 +85,22 @@ def moving(X: np.ndarray, relative: bool) -> np.ndarray:
 
 @dataclass(frozen=True)
 class MotionPrior:
-    """Densities of the fit (module docstring): per joint, a two-part isotropic Gaussian
-    scale mixture of its acceleration, and per bone the spread of its length over a take.
+    """Densities of the fit (module docstring): per joint, an isotropic Gaussian scale
+    mixture of ``K`` parts of its acceleration (relative to its parent's, with
+    ``relative``: :func:`moving`), and per bone the spread of its length over a take.
 
     Attributes
     ----------
-    weights : (15, 2)
+    weights : (15, K)
         Each joint's mixture weights (rows sum to 1).
-    sigma_acc : (15, 2)
+    sigma_acc : (15, K)
         Each part's per-axis standard deviation of the acceleration, m/s^2; at ``fps``
         the second difference's is ``sigma_acc / fps^2`` (the densities are taken as the
         same at every rate).
     length_sd : (14,)
         Each bone length's standard deviation within a take, metres.
+    relative : bool
+        Whether the accelerations are relative to the parents' (the pelvis's its own).
     """
 
     weights: np.ndarray
@@ -128,6 +132,9 @@ class MotionPrior:
         times ``fps^2`` (at most ``n_iter`` iterations, until no weight moves by 1e-6 and
         no scale by a relative 1e-6), each bone's spread the standard deviation of its
         length about its median in each take (at least ``min_length_sd``)."""
+        if int(n_components) < 1 or int(n_iter) < 1:
+            raise ValueError(f"MotionPrior.fit: n_components and n_iter must be at least 1, got {n_components}, "
+                             f"{n_iter}")
         acc, dev = [], []
         for r in recordings:
             p = np.asarray(r.positions, float)
@@ -161,19 +168,22 @@ class MotionPrior:
         sd = np.maximum(np.concatenate(dev).std(0), float(min_length_sd))
         return cls(w, s, sd, relative)
 
-    def log_density(self, second_difference: np.ndarray, fps: float) -> np.ndarray:
-        """Log density of second differences ``(..., 15, 3)`` (metres per frame^2) at ``fps``, ``(..., 15)``."""
+    def _log_parts(self, second_difference: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each part's log weight times density at ``second_difference (..., 15, 3)``,
+        ``(..., 15, K)``, and the parts' scales in metres per frame^2, ``(15, K)``."""
         s = self.sigma_acc / float(fps) ** 2
         sq = (np.asarray(second_difference, float) ** 2).sum(-1)[..., None]
-        return logsumexp(np.log(self.weights) - 3.0 * np.log(s) - 1.5 * np.log(2 * np.pi) - 0.5 * sq / s ** 2, axis=-1)
+        return np.log(self.weights) - 3.0 * np.log(s) - 1.5 * np.log(2 * np.pi) - 0.5 * sq / s ** 2, s
+
+    def log_density(self, second_difference: np.ndarray, fps: float) -> np.ndarray:
+        """Log density of second differences ``(..., 15, 3)`` (metres per frame^2) at ``fps``, ``(..., 15)``."""
+        return logsumexp(self._log_parts(second_difference, fps)[0], axis=-1)
 
     def precision(self, second_difference: np.ndarray, fps: float) -> np.ndarray:
         """The EM weights: each second difference's expected precision under its parts'
         responsibilities, ``(..., 15)`` (per frame^-4, metres^-2)."""
-        s = self.sigma_acc / float(fps) ** 2
-        sq = (np.asarray(second_difference, float) ** 2).sum(-1)[..., None]
-        log_r = np.log(self.weights) - 3.0 * np.log(s) - 0.5 * sq / s ** 2
-        r = np.exp(log_r - logsumexp(log_r, axis=-1, keepdims=True))
+        log_p, s = self._log_parts(second_difference, fps)
+        r = np.exp(log_p - logsumexp(log_p, axis=-1, keepdims=True))
         return (r / s ** 2).sum(-1)
 
 
