@@ -3,7 +3,7 @@
     nice -n 5 python benchmarks/monocular.py [--frames 150] [--seeds 0,1]
         [--subjects cmu_131,hdm05_bk] [--priors recommended,limbs]
         [--root-proposals none,laplace,laplace-all,pnp] [--preset recommended]
-        [--floors none,y=0,y=0:ankles,y=0:tilt]
+        [--floors none,y=0,y=0:ankles,y=0:tilt] [--smooth forward-backward]
 
 Fits the priors (through :func:`benchmarks.presets._fitted`, its cache) and the root model
 (:func:`tracker.pipeline.fit_root_model`) on the training subjects of
@@ -27,6 +27,9 @@ Root proposals (``--root-proposals``; :data:`tracker.pipeline.ROOT_PROPOSALS`): 
 Floors (``--floors``): ``none``, or the recordings' floor ``y=0`` with both densities of
 :class:`observations.floor.FloorModel` (``y=0``) or one (``y=0:ankles``, ``y=0:tilt``),
 fitted on the training subjects (:meth:`observations.floor.FloorModel.fit`).
+
+``--smooth`` also smooths each track offline (``forward-backward`` or ``rts``, as
+``kinetrack track --smooth``) and adds its MPJPE and root-aligned MPJPE to the row.
 
 Prints one row per recording, seed, prior, proposal and floor: MPJPE, root-aligned MPJPE
 (:func:`tracker.metrics.mpjpe`), the pelvis's error along the camera ray (mean of its
@@ -80,6 +83,8 @@ def main() -> None:
     ap.add_argument("--floors", default="none",
                     help="floors to compare: none, AXIS=HEIGHT (both densities), AXIS=HEIGHT:ankles or "
                          "AXIS=HEIGHT:tilt (one of them); e.g. none,y=0 (default none)")
+    ap.add_argument("--smooth", default=None, choices=["rts", "forward-backward"],
+                    help="also smooth each track offline and score that")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
 
@@ -125,9 +130,10 @@ def main() -> None:
               f"(bone lengths {1e3 * np.mean(np.abs(default_lengths(h) - prep.lengths)):.0f} mm off the true "
               "ones on average)", flush=True)
     print()
+    smoothed = f" | {args.smooth} MPJPE (mm) | {args.smooth} root-aligned (mm)" if args.smooth else ""
     print("| recording | seed | prior | root proposal | MPJPE (mm) | root-aligned (mm) | depth mean abs (mm) "
-          "| depth last (mm) | lateral (mm) | frames/CPU s |")
-    print("|---|---:|---|---|---:|---:|---:|---:|---:|---:|")
+          f"| depth last (mm) | lateral (mm) | frames/CPU s{smoothed} |")
+    print("|---|---:|---|---|---:|---:|---:|---:|---:|---:|" + "---:|---:|" * bool(args.smooth))
     rows = []
     for prep in tests:
         height = skeleton_height(prep.lengths)
@@ -140,25 +146,29 @@ def main() -> None:
                     c0 = time.process_time()
                     res, s = track_prepared(prep, prior, sc, rec.n_particles, seed=seed, root_model=root_model,
                                             max_frames=args.frames, proposal=rec.proposal, moves=rec.moves,
-                                            root_proposal=proposal, height=height, floor=floor)
+                                            root_proposal=proposal, height=height, floor=floor,
+                                            smooth=args.smooth)
                     cpu = time.process_time() - c0
                     along, across = depth_errors(res.estimates, truth, rig[0].position)
                     label = (proposal or "none") + ("" if floor is None else f", floor {spec}")
                     row = (p.name, seed, pname, label, mpjpe(res.estimates, truth),
                            mpjpe(res.estimates, truth, root_aligned=True), 1e3 * np.mean(np.abs(along)),
                            1e3 * along[-1], 1e3 * np.mean(across), s["frames"] / cpu)
+                    if args.smooth:
+                        row += (mpjpe(res.smoothed, truth), mpjpe(res.smoothed, truth, root_aligned=True))
                     rows.append(row)
-                    print("| {} | {} | {} | {} | {:.1f} | {:.1f} | {:.0f} | {:+.0f} | {:.0f} | {:.1f} |".format(*row),
-                          flush=True)
+                    print("| {} | {} | {} | {} | {:.1f} | {:.1f} | {:.0f} | {:+.0f} | {:.0f} | {:.1f} |".format(*row[:10])
+                          + "".join(f" {v:.1f} |" for v in row[10:]), flush=True)
     print()
     print("| prior | root proposal | MPJPE (mm) | root-aligned (mm) | worst root-aligned (mm) | depth mean abs (mm) "
-          "| lateral (mm) | frames/CPU s |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+          f"| lateral (mm) | frames/CPU s{smoothed} |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|" + "---:|---:|" * bool(args.smooth))
     for pname in priors:
         for label in dict.fromkeys(r[3] for r in rows):
             sel = np.array([r[4:] for r in rows if r[2] == pname and r[3] == label])
             print(f"| {pname} | {label} | {sel[:, 0].mean():.1f} | {sel[:, 1].mean():.1f} | "
-                  f"{sel[:, 1].max():.1f} | {sel[:, 2].mean():.0f} | {sel[:, 4].mean():.0f} | {sel[:, 5].mean():.1f} |")
+                  f"{sel[:, 1].max():.1f} | {sel[:, 2].mean():.0f} | {sel[:, 4].mean():.0f} | {sel[:, 5].mean():.1f} |"
+                  + "".join(f" {v:.1f} |" for v in sel[:, 6:].mean(0)))
 
 
 if __name__ == "__main__":
