@@ -2,7 +2,7 @@
 
     python benchmarks/bundle.py --defaults
     python benchmarks/bundle.py [--test cmu_135] [--recordings 6] [--frames 150] [--seeds 1]
-        [--scenarios multiview,occluded,twoview] [--components 1 2 3]
+        [--scenarios multiview,occluded,twoview] [--components 1 2 3] [--scales 1]
 
 ``--defaults`` fits :class:`tracker.bundle.MotionPrior` on every recording of the
 training subjects (:data:`TRAIN`, at 30 Hz) and prints it as
@@ -12,7 +12,8 @@ Otherwise, for the first ``--recordings`` recordings of each ``--test`` subject 
 ``0 .. --seeds - 1``, the detections every command simulates are triangulated and
 RTS-smoothed (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+rts``) and
 that track is refined by :func:`tracker.bundle.bundle_adjust` with a motion density of
-each ``--components`` parts fitted on :data:`TRAIN`.  Prints MPJPE (mm) per recording,
+each ``--components`` parts fitted on :data:`TRAIN`, its scales times each ``--scales``
+(1: as fitted).  Prints MPJPE (mm) per recording,
 scenario and seed, then the means.  The default test subject, cmu_135, is neither a
 training subject nor one of the held-out subjects of ``docs/results/tracking.md``: it is
 where the number of parts is chosen.
@@ -20,6 +21,7 @@ where the number of parts is chosen.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 import warnings
@@ -47,6 +49,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--scenarios", default="multiview,occluded,twoview")
     ap.add_argument("--components", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--scales", type=float, nargs="+", default=[1.0],
+                    help="each density's scales times these (default 1: as fitted)")
     ap.add_argument("--absolute", action="store_true",
                     help="also each density of the joints' own accelerations (not relative to their parents')")
     a = ap.parse_args()
@@ -73,9 +77,13 @@ def main() -> None:
         if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
             raise SystemExit(f"--scenarios: {sc!r} is not one of "
                              f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
-    motions = {f"bundle, {k} part{'s' * (k > 1)}{', absolute' * (not rel)}": MotionPrior.fit(train, n_components=k,
-                                                                                     relative=rel)
-               for rel in ([False, True] if a.absolute else [True]) for k in a.components}
+    if min(a.scales) <= 0:
+        raise SystemExit(f"--scales: must be positive, got {a.scales}")
+    fitted = {(rel, k): MotionPrior.fit(train, n_components=k, relative=rel)
+              for rel in ([False, True] if a.absolute else [True]) for k in a.components}
+    motions = {f"bundle, {k} part{'s' * (k > 1)}{', absolute' * (not rel)}{f' x{f:g}' * (f != 1)}":
+               dataclasses.replace(m, sigma_acc=m.sigma_acc * f)
+               for (rel, k), m in fitted.items() for f in a.scales}
     columns = ["ransac+rts", *motions]
     print(f"MPJPE (mm), {a.frames} frames; the bundle fit started from ransac+rts")
     print("| scenario | recording | seed | " + " | ".join(columns) + " | seconds |")
