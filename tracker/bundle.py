@@ -42,8 +42,10 @@ track made stays made.  :func:`tracker.pipeline.track_detections` starts it from
 forward-backward smoother's track (:func:`tracker.pipeline.forward_backward`), the
 ``"ransac+bundle"`` baseline (:mod:`tracker.baseline.triangulation`) from the RTS
 smoother's; on cmu_135 the first ends at a lower ``E`` every time and 0.4 mm further
-from the truth on average (14.5 against 14.1 mm).  It needs two cameras or more (one
-camera leaves the depth to the lengths alone).  The spread reported with it is the
+from the truth on average (14.5 against 14.1 mm).  It needs two cameras or more: with
+one, even with the bone lengths held, the energy's minimum moves the body towards the
+camera, limbs turned along the rays, where the same image motion is a smaller motion
+(``docs/results/tracking.md``, "Offline, one camera").  The spread reported with it is the
 starting track's (the fit's own marginal variances would need the inverse of its normal
 matrix).  Memory grows linearly with the frames, about 0.15 MB a frame
 (:data:`tracker.resources.BUNDLE_BYTES`, checked before a track starts).
