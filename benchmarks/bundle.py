@@ -3,6 +3,7 @@
     python benchmarks/bundle.py --defaults
     python benchmarks/bundle.py [--test cmu_135] [--recordings 6] [--frames 150] [--seeds 1]
         [--scenarios multiview,occluded,twoview] [--components 1 2 3] [--scales 1]
+        [--windows 0]
 
 ``--defaults`` fits :class:`tracker.bundle.MotionPrior` on every recording of the
 training subjects (:data:`TRAIN`, at 30 Hz) and prints it as
@@ -13,7 +14,9 @@ Otherwise, for the first ``--recordings`` recordings of each ``--test`` subject 
 RTS-smoothed (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+rts``) and
 that track is refined by :func:`tracker.bundle.bundle_adjust` with a motion density of
 each ``--components`` parts fitted on :data:`TRAIN`, its scales times each ``--scales``
-(1: as fitted).  Prints MPJPE (mm) per recording,
+(1: as fitted), in windows of each ``--windows`` frames (0: all frames at once; windows
+share :data:`tracker.resources.WINDOW_OVERLAP` frames).  ``--frames 0`` takes whole
+recordings.  Prints MPJPE (mm) per recording,
 scenario and seed, then the means.  The default test subject, cmu_135, is neither a
 training subject nor one of the held-out subjects of ``docs/results/tracking.md``: it is
 where the number of parts is chosen.
@@ -51,6 +54,8 @@ def main() -> None:
     ap.add_argument("--components", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0],
                     help="each density's scales times these (default 1: as fitted)")
+    ap.add_argument("--windows", type=int, nargs="+", default=[0],
+                    help="fit in windows of these many frames (default 0: all at once)")
     ap.add_argument("--absolute", action="store_true",
                     help="also each density of the joints' own accelerations (not relative to their parents')")
     a = ap.parse_args()
@@ -60,6 +65,7 @@ def main() -> None:
     from tracker.data.dataset import prepare, select_subjects
     from tracker.data.io import load_corpus
     from tracker.data.simulation import SCENARIOS, simulated_detections
+    from tracker.resources import WINDOW_OVERLAP
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")              # truncated last frames are reported by the loader
@@ -81,11 +87,14 @@ def main() -> None:
         raise SystemExit(f"--scales: must be positive, got {a.scales}")
     fitted = {(rel, k): MotionPrior.fit(train, n_components=k, relative=rel)
               for rel in ([False, True] if a.absolute else [True]) for k in a.components}
-    motions = {f"bundle, {k} part{'s' * (k > 1)}{', absolute' * (not rel)}{f' x{f:g}' * (f != 1)}":
-               dataclasses.replace(m, sigma_acc=m.sigma_acc * f)
-               for (rel, k), m in fitted.items() for f in a.scales}
+    overlap = WINDOW_OVERLAP
+    if any(w and w <= overlap for w in a.windows):
+        raise SystemExit(f"--windows: each must be 0 or more than the {overlap} frames windows share, got {a.windows}")
+    motions = {(f"bundle, {k} part{'s' * (k > 1)}{', absolute' * (not rel)}{f' x{f:g}' * (f != 1)}"
+                f"{f', windows of {w}' * bool(w)}"): (dataclasses.replace(m, sigma_acc=m.sigma_acc * f), w)
+               for (rel, k), m in fitted.items() for f in a.scales for w in a.windows}
     columns = ["ransac+rts", *motions]
-    print(f"MPJPE (mm), {a.frames} frames; the bundle fit started from ransac+rts")
+    print(f"MPJPE (mm), {a.frames or 'all'} frames; the bundle fit started from ransac+rts")
     print("| scenario | recording | seed | " + " | ".join(columns) + " | seconds |")
     print("|---|---|---:|" + "---:|" * (len(columns) + 1))
     rows = []
@@ -97,12 +106,13 @@ def main() -> None:
             for rec in recs:
                 test = prepare(rec, 30.0)
                 for seed in range(a.seeds):
-                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames)
+                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames or None)
                     truth = prep.positions[: kp.n_frames]
                     lik = KeypointLikelihood.from_noise(rig, noise)
                     start = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+rts").joints
                     row, t0 = [start], time.process_time()
-                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m).joints for m in motions.values()]
+                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m, window=w or len(start) + overlap + 1,
+                                          overlap=overlap).joints for m, w in motions.values()]
                     cpu = (time.process_time() - t0) / len(motions)
                     err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
                     rows.append(err)

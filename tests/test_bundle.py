@@ -105,6 +105,36 @@ def test_the_fit_beats_the_detections_triangulated_and_smoothed(scene, rig):
                                                                         _error_mm(rts, truth))
 
 
+def test_a_long_track_fitted_in_windows_is_the_whole_fit(scene):
+    """In windows of 30 frames sharing 10 (two over the 40 frames) the fit is the first
+    window's own fit up to the shared stretch, the bones at that window's lengths
+    throughout; it ends within 2 mm of the fit of all frames at once on average (the
+    lengths of 30 frames are a millimetre or two off those of 40) and as close to the
+    truth, its joints as smooth across the shared stretch; the progress it reports only
+    rises."""
+    truth, kp, lik, start = scene
+    whole = bundle_adjust(start, kp, lik, 30.0)
+    seen = []
+    parts = bundle_adjust(start, kp, lik, 30.0, window=30, overlap=10, progress=lambda k, n: seen.append((k, n)))
+    first = bundle_adjust(start[:30], type(kp)(kp.uv[:, :30], kp.visible[:, :30]), lik, 30.0,
+                          lengths=np.median(_lengths(start), axis=0))       # the whole start's, as the windows'
+    assert np.allclose(parts.lengths, first.lengths, rtol=0, atol=1e-6)
+    assert np.allclose(parts.joints[:20], first.joints[:20], rtol=0, atol=1e-6)
+    gap = 1e3 * np.linalg.norm(parts.joints - whole.joints, axis=-1)
+    assert gap.mean() < 2.0 and gap.max() < 8.0, (gap.mean(), gap.max())
+    assert abs(_error_mm(parts.joints, truth) - _error_mm(whole.joints, truth)) < 0.2
+    jump = np.linalg.norm(np.diff(parts.joints, 2, axis=0), axis=-1).max()
+    assert jump < 1.5 * np.linalg.norm(np.diff(whole.joints, 2, axis=0), axis=-1).max()
+    assert np.allclose(parts.joints[:, 0], 0.5 * (parts.joints[:, JOINT_INDEX["lhip"]]
+                                                  + parts.joints[:, JOINT_INDEX["rhip"]]))
+    assert parts.inlier.shape == kp.visible.shape
+    steps = [k for k, _ in seen]
+    assert steps == sorted(steps) and seen[-1][0] == seen[-1][1] == parts.iterations
+    assert parts.iterations > whole.iterations
+    with pytest.raises(ValueError, match="overlap between 1 and window - 1"):
+        bundle_adjust(start, kp, lik, 30.0, window=30, overlap=30)
+
+
 def test_confidence_weights_the_detections(scene):
     """A detection of confidence 0 does not count: moving one camera's detections of a
     joint far away with confidence 0 leaves the fit as if they were missing."""

@@ -93,7 +93,7 @@ def test_the_api_refuses_another_frame_rate_too(model):
         check_frame_rate(prior, 60.0)
 
 
-def test_too_many_particles_are_refused_before_allocating():
+def test_too_many_particles_are_refused_before_allocating(monkeypatch):
     """Item 5: the memory a setting needs is checked first, in one line."""
     from observations.camera import CameraRig
     from observations.keypoints import KeypointLikelihood
@@ -110,12 +110,21 @@ def test_too_many_particles_are_refused_before_allocating():
     assert memory_needed(1000, 4) < memory_needed(2000, 4) < memory_needed(2000, 8)
     assert memory_needed(1000, 4, 150, keep_history=True) > memory_needed(1000, 4)
     assert memory_needed(500, 4) < 2**30
-    # the skeleton fit's need grows with the frames and is checked against what is free
-    from tracker.resources import BUNDLE_BYTES, check_memory
+    # the skeleton fit's need grows with the frames up to one window's, and is checked
+    # against what is free
+    from tracker import resources
+    from tracker.resources import BASE_BYTES, BUNDLE_BYTES, BUNDLE_WINDOW, check_memory
 
-    assert memory_needed(100, 4, 10**5, bundle=True) >= BUNDLE_BYTES * 10**5 > memory_needed(100, 4, 10**5)
-    with pytest.raises(ValueError, match=r"--smooth bundle: fitting the skeleton to 100000000 frames needs about"):
+    assert memory_needed(100, 4, 1000, bundle=True) == BASE_BYTES + BUNDLE_BYTES * 1000 > memory_needed(100, 4, 1000)
+    assert memory_needed(100, 4, 10**8, bundle=True) == memory_needed(100, 4, BUNDLE_WINDOW, bundle=True)
+    assert memory_needed(100, 4, BUNDLE_WINDOW, bundle=True) > memory_needed(100, 4, 1000, bundle=True)
+    check_memory(100, 4, "--particles", n_frames=10**8, bundle=True)     # a window fits anywhere
+    free = memory_needed(100, 4, 10**8) + 1
+    monkeypatch.setattr(resources, "memory_available", lambda: free)
+    with pytest.raises(ValueError, match=rf"--smooth bundle: fitting the skeleton to {BUNDLE_WINDOW} frames at "
+                                         "once needs about"):
         check_memory(100, 4, "--particles", n_frames=10**8, bundle=True)
+    check_memory(100, 4, "--particles", n_frames=10**8)
 
 
 def test_compare_checks_the_memory_of_all_its_jobs(tmp_path, capsys):

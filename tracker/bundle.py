@@ -48,7 +48,12 @@ camera, limbs turned along the rays, where the same image motion is a smaller mo
 (``docs/results/tracking.md``, "Offline, one camera").  The spread reported with it is the
 starting track's (the fit's own marginal variances would need the inverse of its normal
 matrix).  Memory grows linearly with the frames, about 0.15 MB a frame
-(:data:`tracker.resources.BUNDLE_BYTES`, checked before a track starts).
+(:data:`tracker.resources.BUNDLE_BYTES`, checked before a track starts), so a track
+longer than :data:`tracker.resources.BUNDLE_WINDOW` frames (a minute at 30 Hz) is fitted
+in overlapping windows (:func:`bundle_adjust`'s ``window``): on 135_02 (1,300 frames,
+multiview and occluded) windows of 1,800, 600 and 300 frames end within 0.03 mm of one
+fit of all frames (``python benchmarks/bundle.py --components 2 --recordings 1 --frames 0
+--scenarios multiview,occluded --windows 0 1800 600 300``).
 """
 from __future__ import annotations
 
@@ -61,6 +66,7 @@ from scipy.linalg import solveh_banded
 from scipy.special import logsumexp
 
 from priors.gfmm import one_blas_thread
+from tracker.resources import BUNDLE_WINDOW, WINDOW_OVERLAP
 from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, N_BONES, N_JOINTS
 
 __all__ = ["MotionPrior", "BundleResult", "bundle_adjust", "DEFAULT_MOTION", "MIN_LENGTH_SD"]
@@ -387,19 +393,22 @@ class _Problem:
         return np.stack(cols, axis=-1)
 
 
-def _solve(A: sp.spmatrix, b: np.ndarray, n: int) -> np.ndarray:
+def _solve(A: sp.spmatrix, b: np.ndarray, n: int, fit_lengths: bool = True) -> np.ndarray:
     """``A^-1 b`` for the damped normal matrix: its joints' block ``A[:n, :n]`` is banded
     (frames in order, the second differences reach two frames), the last rows and columns
     are the lengths'; a banded Cholesky of the block and the lengths' Schur complement
-    (a few milliseconds where a general sparse LU takes a second)."""
+    (a few milliseconds where a general sparse LU takes a second).  Without
+    ``fit_lengths`` the lengths are held: their step is 0 and the block alone is solved."""
     A = A.tocsr()
     block = A[:n, :n].tocoo()
-    B = A[:n, n:].toarray()
-    D = A[n:, n:].toarray()
     upper = block.row <= block.col
     u = int(np.max(block.col[upper] - block.row[upper]))
     ab = np.zeros((u + 1, n))
     ab[u + block.row[upper] - block.col[upper], block.col[upper]] = block.data[upper]
+    if not fit_lengths:
+        return np.concatenate([solveh_banded(ab, b[:n]), np.zeros(len(b) - n)])
+    B = A[:n, n:].toarray()
+    D = A[n:, n:].toarray()
     Z = solveh_banded(ab, np.column_stack([b[:n], B]))
     y = np.linalg.solve(D - B.T @ Z[:, 1:], b[n:] - B.T @ Z[:, 0])
     return np.concatenate([Z[:, 0] - Z[:, 1:] @ y, y])
@@ -407,7 +416,8 @@ def _solve(A: sp.spmatrix, b: np.ndarray, n: int) -> np.ndarray:
 
 def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths: np.ndarray | None = None,
                   motion: MotionPrior | None = None, max_iter: int = 50, tol: float = 1e-7,
-                  progress: Callable[[int, int], None] | None = None) -> BundleResult:
+                  progress: Callable[[int, int], None] | None = None, window: int = BUNDLE_WINDOW,
+                  overlap: int = WINDOW_OVERLAP) -> BundleResult:
     """Fit the skeleton to every frame's detections (module docstring).
 
     Parameters
@@ -429,7 +439,16 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
         by less than ``tol * |E|``.
     progress : callable(k, n), optional
         Called after each step with ``n = max_iter``, and at the end with ``k = n`` the
-        steps taken (as :func:`tracker.progress.progress_bar` draws it).
+        steps taken (as :func:`tracker.progress.progress_bar` draws it); over windows,
+        the steps of every window so far against ``max_iter`` for each.
+    window, overlap
+        A track longer than ``window`` frames is fitted in windows of that many frames,
+        each sharing ``overlap`` frames with the next, so that memory stays that of one
+        window (:data:`tracker.resources.BUNDLE_BYTES` a frame).  The first window fits
+        the bone lengths; the others hold them, so the bones keep one length over the
+        whole track.  In a shared stretch the two windows' joints are blended, the
+        earlier's weight falling linearly from 1 to 0 across it.  ``energy`` is then
+        each window's list in turn, ``iterations`` their sum.
 
     Raises
     ------
@@ -453,13 +472,47 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
     X0[:, _PELVIS] = 0.5 * (X0[:, _LHIP] + X0[:, _RHIP])
     if lengths is None:
         lengths = np.median(np.linalg.norm(X0[:, BONE_CHILDREN] - X0[:, BONE_PARENTS], axis=-1), axis=0)
-    problem = _Problem(likelihood, uv, visible, getattr(keypoints, "confidence", None), fps, motion)
-    x = problem.pack(X0, np.asarray(lengths, float))
+    window, overlap = int(window), int(overlap)
+    if window < 3 or not 0 < overlap < window:
+        raise ValueError(f"bundle_adjust: window must be at least 3 frames and overlap between 1 and "
+                         f"window - 1, got window {window}, overlap {overlap}")
+    confidence = getattr(keypoints, "confidence", None)
+    lengths = np.asarray(lengths, float)
+    T = len(X0)
+    starts = list(range(0, max(T - overlap, 1), window - overlap)) if T > window else [0]
+    out = BundleResult(X0.copy(), lengths)
+    done = 0
+
+    def tick(k: int, n: int) -> None:
+        if progress is not None and k < n:
+            progress(done + k, max_iter * len(starts))
+
     with one_blas_thread():                 # the banded Cholesky: threads stall when the cores are busy
-        return _minimise(problem, x, max_iter, tol, progress)
+        for i, a in enumerate(starts):
+            b = min(a + window, T)
+            part = slice(a, b)
+            problem = _Problem(likelihood, uv[:, part], visible[:, part],
+                               None if confidence is None else np.asarray(confidence)[:, part], fps, motion)
+            fit = _minimise(problem, problem.pack(X0[part], out.lengths), max_iter, tol, tick, fit_lengths=i == 0)
+            out.lengths = fit.lengths
+            if i == 0:
+                out.joints[part], out.inlier = fit.joints, fit.inlier
+            else:
+                shared = min(overlap, b - a)
+                fade = np.linspace(1.0, 0.0, shared + 2)[1:-1, None, None]     # the earlier window's weight
+                out.joints[a:a + shared] = fade * out.joints[a:a + shared] + (1.0 - fade) * fit.joints[:shared]
+                out.joints[a + shared:b] = fit.joints[shared:]
+                out.inlier = np.concatenate([out.inlier[:, :a + shared], fit.inlier[:, shared:]], axis=1)
+            out.energy += fit.energy
+            out.iterations += fit.iterations
+            done += fit.iterations
+    if progress is not None:
+        progress(done, done)                                          # done: the bar closes
+    return out
 
 
-def _minimise(problem: _Problem, x: np.ndarray, max_iter: int, tol: float, progress) -> BundleResult:
+def _minimise(problem: _Problem, x: np.ndarray, max_iter: int, tol: float, progress,
+              fit_lengths: bool = True) -> BundleResult:
     """The Levenberg-Marquardt loop of :func:`bundle_adjust` from the packed start ``x``."""
     E = problem.energy(x)
     out = BundleResult(problem.joints(x), x[problem.n_free:].copy(), [E])
@@ -472,7 +525,7 @@ def _minimise(problem: _Problem, x: np.ndarray, max_iter: int, tol: float, progr
         kept = False
         for _ in range(12):
             A = H + sp.diags(damping * np.maximum(diag, 1e-12) + 1e-12)
-            step = _solve(A, -g, problem.n_free)
+            step = _solve(A, -g, problem.n_free, fit_lengths)
             x_new = x + step
             E_new = problem.energy(x_new)
             if np.isfinite(E_new) and E_new < E:
@@ -490,8 +543,6 @@ def _minimise(problem: _Problem, x: np.ndarray, max_iter: int, tol: float, progr
         out.energy.append(E)
         if drop < tol * abs(E):
             break
-    if progress is not None:
-        progress(out.iterations, out.iterations)                     # done: the bar closes
     out.joints = problem.joints(x)
     out.lengths = x[problem.n_free:].copy()
     out.inlier = problem.inlier(out.joints)

@@ -12,7 +12,8 @@ needs about half.  :data:`BYTES_PER_PARTICLE` and :data:`BYTES_PER_CAMERA` are t
 rounded up; a particle history (``keep_history``, the particle smoother) adds
 :data:`HISTORY_BYTES` per particle and frame, and the skeleton fit of ``--smooth bundle``
 (:mod:`tracker.bundle`) :data:`BUNDLE_BYTES` per frame (its peak traced allocation was
-150 kB a frame at 600 and at 1,800 frames, four cameras).
+150 kB a frame at 600 and at 1,800 frames, four cameras) of one window of
+:data:`BUNDLE_WINDOW` frames at most: a longer track is fitted a window at a time.
 """
 from __future__ import annotations
 
@@ -25,17 +26,26 @@ BYTES_PER_PARTICLE = 1024         # state: root, bone directions, two frames bef
 BYTES_PER_CAMERA = 3 * 1024       # per particle and camera: projections, residuals, temporaries
 HISTORY_BYTES = 640               # per particle and frame kept: directions, root, weight
 BUNDLE_BYTES = 160 * 1024         # per frame of the skeleton fit: Jacobian, banded normal matrix
+#: Frames of the skeleton fit at once (a minute at 30 Hz, about 290 MB), and the frames
+#: two windows share (:func:`tracker.bundle.bundle_adjust`).
+BUNDLE_WINDOW = 1800
+WINDOW_OVERLAP = 60
 
 
 def memory_needed(n_particles: int, n_cameras: int, n_frames: int = 0, keep_history: bool = False,
                   bundle: bool = False) -> int:
     """Estimated peak bytes of tracking with ``n_particles`` against ``n_cameras`` (and
-    with ``bundle``, fitting the skeleton to ``n_frames`` after; the two do not overlap)."""
+    with ``bundle``, fitting the skeleton to ``n_frames`` after, :data:`BUNDLE_WINDOW` at
+    most at once; the two do not overlap)."""
     n = int(n_particles)
     per = BYTES_PER_PARTICLE + BYTES_PER_CAMERA * max(int(n_cameras), 1)
     if keep_history:
         per += HISTORY_BYTES * max(int(n_frames), 1)
-    return BASE_BYTES + max(n * per, BUNDLE_BYTES * int(n_frames) if bundle else 0)
+    return BASE_BYTES + max(n * per, _bundle_bytes(n_frames) if bundle else 0)
+
+
+def _bundle_bytes(n_frames: int) -> int:
+    return BUNDLE_BYTES * min(int(n_frames), BUNDLE_WINDOW)
 
 
 def _read_int(path: str) -> int | None:
@@ -86,10 +96,11 @@ def check_memory(n_particles: int, n_cameras: int, what: str = "n_particles", n_
     free = memory_available()
     if free is not None and need > free:
         jobs = f" for {copies} jobs at once" if copies > 1 else ""
-        if bundle and BUNDLE_BYTES * int(n_frames) >= memory_needed(n_particles, n_cameras, n_frames, keep_history):
-            raise ValueError(f"--smooth bundle: fitting the skeleton to {n_frames} frames needs about "
-                             f"{_gib(need)}{jobs}, and {_gib(free)} of memory is free; use --smooth "
-                             "forward-backward or track fewer frames at once")
+        if bundle and BASE_BYTES + _bundle_bytes(n_frames) > memory_needed(n_particles, n_cameras, n_frames,
+                                                                           keep_history):
+            raise ValueError(f"--smooth bundle: fitting the skeleton to {min(int(n_frames), BUNDLE_WINDOW)} frames "
+                             f"at once needs about {_gib(need)}{jobs}, and {_gib(free)} of memory is free; "
+                             "use --smooth forward-backward")
         raise ValueError(f"{what} {n_particles}: tracking needs about {_gib(need)}{jobs}, and {_gib(free)} "
                          "of memory is free; use fewer particles")
     return need
