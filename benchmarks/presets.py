@@ -60,14 +60,18 @@ def _variant(text: str):
 
 
 def _fitted(kind: str, train, fps: float, subjects) -> object:
-    """The untailed prior ``kind`` fitted on ``train``, from the benchmark's cache."""
+    """The untailed prior ``kind`` fitted on ``train``, from the benchmark's cache (keyed
+    by the settings, the training frames and the source a fit depends on:
+    :func:`tracker.api.fitting_source`, so that a changed fit is refitted)."""
     from priors.persist import load_prior
     from tracker import presets
+    from tracker.api import fitting_source
     from tracker.body import BONES
     from tracker.data.io import cache
 
     folder = cache.cache_dir()
-    key = cache.content_key(kind, f"{fps:g}", *sorted(subjects), str(sum(len(p.positions) for p in train)))
+    key = cache.content_key(kind, f"{fps:g}", *sorted(subjects), str(sum(len(p.positions) for p in train)),
+                            fitting_source())
     path = None if folder is None else folder / "benchmark-priors" / f"{kind}-{key[:16]}.npz"
     if path is not None and path.is_file():
         return load_prior(path, bones=BONES)

@@ -698,8 +698,9 @@ def shipped_prior(preset: _presets.Preset, fps: float = 30.0):
     return prior
 
 
-def _source_fingerprint() -> bytes:
-    """The source of everything a fitted prior depends on: the priors and the data path."""
+def fitting_source() -> bytes:
+    """The source of everything a fitted prior depends on: the priors and the data path
+    (a part of every cache key of a fitted prior, here and in ``benchmarks/``)."""
     root = Path(__file__).resolve().parents[1]
     files = sorted((root / "priors").glob("*.py")) + [root / "tracker" / n for n in
                                                       ("body.py", "data/dataset.py", "data/synthetic.py", "presets.py")]
@@ -724,7 +725,7 @@ def builtin_prior(preset: _presets.Preset, fps: float = 30.0, seed: int = 0, say
     data = pose_triples(prepared) if kind.endswith(_presets.MOMENTUM) else pose_pairs(prepared)
     settings = json.dumps({"prior": kind, "fps": float(fps), "seed": int(seed), "corpus": "synthetic"}, sort_keys=True)
     arrays = [data.poses, data.next_poses] + ([data.previous_poses] if hasattr(data, "previous_poses") else [])
-    key = cache.content_key(settings, *(np.ascontiguousarray(a).tobytes() for a in arrays), _source_fingerprint())
+    key = cache.content_key(settings, *(np.ascontiguousarray(a).tobytes() for a in arrays), fitting_source())
     folder = cache.cache_dir()
     path = None if folder is None else folder / "priors" / f"{key}.npz"
     fitted = None
