@@ -148,8 +148,10 @@ def test_cli_writes_loadable_estimates_and_prints_mpjpe(files, smooth, capsys):
                                  str(files / "rig.json"), "--smooth", smooth, "--estimates", str(out),
                                  "--truth", str(files / "truth.npz"), "--frames", "50"])
     assert args.func(args) == 0 and args.func is run
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "MPJPE" in text and "over 50 frames" in text
+    assert ("fitting the skeleton to every frame" in captured.err) == (smooth == "bundle")
     mm = float(text.split("MPJPE ")[1].split()[0])
     assert mm < 40.0
     est = TrackEstimates.load(out)

@@ -154,6 +154,7 @@ def run(args) -> int:
 
     from observations.camera import CameraRig
     from observations.keypoints import Keypoints2D
+    from tracker.app.console import progress_bar
     from tracker import body
     from tracker.baseline.triangulation import run_baseline
     from tracker.estimates import TrackEstimates
@@ -175,9 +176,10 @@ def run(args) -> int:
                          None if conf is None else conf[:, :args.frames], kp.settings, kp.camera_names)
     method = SMOOTH_CHOICES[args.smooth]
     sigma_px = detector_noise(Scenario("cli", len(rig), args.noise_px)).sigma_px
+    bar = progress_bar("fitting the skeleton to every frame", "step") if method == "ransac+bundle" else None
     res = run_baseline(kp, rig, sigma_px, args.fps, method, bone_tolerance=args.bone_tolerance or None,
                        sigma_acc=args.sigma_acc,
-                       sigma_meas=None if args.sigma_meas is None else args.sigma_meas / 1000.0)
+                       sigma_meas=None if args.sigma_meas is None else args.sigma_meas / 1000.0, progress=bar)
 
     joints = body.recentre_pelvis(res.joints)
     dec = body.decompose(joints, "the baseline's joints")

@@ -73,6 +73,7 @@ found no lower RTS error than these defaults in ``multiview``, ``occluded`` and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -365,12 +366,13 @@ class BaselineResult:
 def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = "ransac+kalman",
                  noise: ConstantVelocityNoise | None = None, *, bone_tolerance: float | None = BONE_TOLERANCE,
                  bone_window: int = BONE_WINDOW, sigma_acc: float | None = None,
-                 sigma_meas: float | None = None, outlier_rate: float = 0.05) -> BaselineResult:
+                 sigma_meas: float | None = None, outlier_rate: float = 0.05,
+                 progress: Callable[[int, int], None] | None = None) -> BaselineResult:
     """The baseline (module notes) with its by-products; :func:`triangulation_baseline`
     returns just the joints.  Parameters as there, ``sigma_acc`` (m/s^2) or
     ``sigma_meas`` (m), which replace that part of :func:`default_noise` (only without
-    ``noise``), and ``outlier_rate``, the outlier weight of ``"ransac+bundle"``'s
-    keypoint term."""
+    ``noise``), ``outlier_rate``, the outlier weight of ``"ransac+bundle"``'s keypoint
+    term, and ``progress``, told its fit's steps (:func:`tracker.bundle.bundle_adjust`)."""
     method = _check_method(method)
     rig = _check_rig(rig)
     s = _sigma15(sigma_px)
@@ -426,7 +428,8 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
         from observations.keypoints import KeypointLikelihood
         from tracker.bundle import bundle_adjust
 
-        joints = bundle_adjust(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps).joints
+        joints = bundle_adjust(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps,
+                               progress=progress).joints
     if smoother == "kalman":
         tr = np.trace(cov, axis1=-2, axis2=-1)
         tr[:, pelvis] = 0.25 * (tr[:, lhip] + tr[:, rhip])
