@@ -24,9 +24,10 @@ disagree about where the ankle joint sits above the sole (6 to 9 cm for the CMU 
 given wrong by more than that biases the track: the density holds the ankles where it
 says the floor is.
 
-**Measured** (``docs/results/tracking.md``, "The floor").  With four or two cameras it
-helps a little on average (0.3 to 2.2 mm), most where the legs are occluded or seen
-twice, and hurts on a recording that bends down to the floor.  With one camera it does
+**Measured** (``docs/results/tracking.md``, "The floor").  With four clear views or two
+it helps a little on average (0.3 and 0.9 mm); occluded it costs 1.6 mm, most on a
+recording that bends down to the floor (an earlier gain occluded was the machine's
+numerics, not the floor's: measured again, it went).  With one camera it does
 not hold the depth it was meant to hold: at 8.5 m with the camera 1.5 m up the ankles'
 rays are 9 degrees below the horizon, so 2 cm of ankle height is 15 cm along the ray,
 weaker than the body's size in the image; the monocular track got worse with it.

@@ -182,8 +182,9 @@ class MonocularReseeder(DetectionReseeder):
     MPJPE, mean depth error, frames per CPU second): without the check 137.7 mm / 0.90 m /
     9.0 (per-bone diffusion) and 147.7 / 0.94 / 9.2 (limb prior); every 10 frames, 3
     checks, 0.75 m: 133.5 / 0.78 / 7.8 and 146.5 / 0.97 / 8.1; every 5 frames, 2 checks,
-    0.5 m (the defaults): 132.7 / 0.59 / 6.9 and 133.1 / 0.73 / 7.0.  A search costs about
-    0.2 s of CPU.
+    0.5 m (the defaults): 132.7 / 0.59 / 6.9 and 133.1 / 0.73 / 7.0 (the limb prior refitted
+    by later code: 146.8 / 0.64; ``docs/results/tracking.md``, "One camera").  A search
+    costs about 0.2 s of CPU.
 
     Parameters as :class:`DetectionReseeder`'s (``inlier_px`` unused), and ``camera``,
     the rig's camera to fit; ``depth_every`` (None: no depth check), ``depth_checks``,
