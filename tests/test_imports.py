@@ -157,7 +157,8 @@ def test_observations_and_priors_import_nothing_of_the_tracker_but_file_writing(
 LAYERS = [
     ("tracker.body", "tracker.metrics", "tracker.progress", "tracker.resources", "tracker.argtypes", "tracker.paths",
      "tracker.data"),
-    ("tracker.baseline", "tracker.bundle", "tracker.filter", "tracker.viz", "tracker.estimates", "tracker.loglik"),
+    ("tracker.baseline", "tracker.bundle", "tracker.filter", "tracker.viz", "tracker.estimates", "tracker.loglik",
+     "tracker.skeleton"),
     ("tracker.pipeline", "tracker.presets"),
     ("tracker.api",),
     ("tracker.app",),

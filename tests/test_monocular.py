@@ -379,11 +379,36 @@ def test_one_camera_without_a_height_uses_the_default_and_says_so(simulated_file
 
     sim, _ = simulated_files
     assert _track_cli(sim, tmp_path / "d.npz", "--frames", "6") == 0
-    assert "(the default height; --height gives the person's)" in capsys.readouterr().err
+    assert "(the default height; --height or --skeleton gives the person's)" in capsys.readouterr().err
     # --height is a one-camera setting: refused with four cameras, before any work
     assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--height", "1.7", "--frames", "4"]) == 2
     assert "--height sets the skeleton of a one-camera track" in capsys.readouterr().err
     assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--height", "3.5"]) == 2
+
+
+def test_one_camera_takes_the_persons_skeleton_from_a_file(simulated_files, tmp_path, capsys):
+    """``--skeleton`` (here the recording the detections were simulated from): the track
+    uses exactly those lengths and says so; with ``--height`` too, or a file that is no
+    skeleton, it is refused before any work, naming the option."""
+    from tracker.app.cli import main
+    from tracker.estimates import TrackEstimates
+    from tracker.skeleton import load_lengths
+
+    sim, height = simulated_files
+    assert _track_cli(sim, tmp_path / "k.npz", "--frames", "6", "--skeleton", str(sim / "truth.npz")) == 0
+    assert f"the skeleton of {sim / 'truth.npz'} (standing {height:.2f} m)" in capsys.readouterr().err
+    assert np.array_equal(TrackEstimates.load(tmp_path / "k.npz").lengths, load_lengths(sim / "truth.npz"))
+    assert _track_cli(sim, tmp_path / "x.npz", "--skeleton", str(sim / "truth.npz"), "--height", "1.7") == 2
+    assert "--skeleton gives the bone lengths, --height scales the default ones: not both" in capsys.readouterr().err
+    assert _track_cli(sim, tmp_path / "x.npz", "--skeleton", str(sim / "rig.json")) == 2
+    assert "--skeleton" in capsys.readouterr().err and not (tmp_path / "x.npz").exists()
+    assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--skeleton", str(sim / "truth.npz"),
+                 "--oracle-root", "--frames", "4"]) == 2
+    assert "--oracle-root hands the true ones in" in capsys.readouterr().err
+    # four simulated cameras would triangulate the skeleton: a given one is used instead
+    assert main(["track", str(sim / "truth.npz"), "--prior", "local", "--train", "synth_00", "--particles", "30",
+                 "--frames", "10", "--skeleton", str(sim / "truth.npz"), "--estimates", str(tmp_path / "m.npz")]) == 0
+    assert np.array_equal(TrackEstimates.load(tmp_path / "m.npz").lengths, load_lengths(sim / "truth.npz"))
 
 
 def _mono_track(walk, rig, seed, frames, root_proposal="auto"):

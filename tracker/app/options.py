@@ -16,7 +16,8 @@ SubjectOptions     --subjects, --train, --test
 FilterOptions      --preset, --particles, --proposal, --moves, --anneal, --smooth,
                    --oracle-root: the particle filter (:mod:`tracker.presets`)
 DetectionOptions   --keypoints, --rig, --rig-scale, --truth, --cameras, --noise-px,
-                   --dropout, --outlier-rate, --swap-rate, --scenario, --scenarios
+                   --dropout, --outlier-rate, --swap-rate, --height, --skeleton, --floor,
+                   --scenario, --scenarios
 RecordingOptions   --seq-fps, --frames
 OutputOptions      --out (a folder), --out (a model file), --rrd, --log-particles,
                    --estimates, --bvh, --trc, --json
@@ -416,6 +417,11 @@ class DetectionOptions(OptionGroup):
                                   help="standing height in metres of the person seen by one camera: the default "
                                        "adult skeleton is scaled to it (one camera only; with two or more the "
                                        "skeleton is triangulated)")
+    skeleton: str | None = option("--skeleton", shown="none",
+                                  help="the person's bone lengths from a file, instead of a skeleton scaled to "
+                                       "--height or triangulated: .json {\"bones\": {name: metres}}, a track's "
+                                       "estimates .npz (e.g. an earlier track of the same person by more cameras) "
+                                       "or a recording of the person (.amc, .bvh, .npz; tracker.skeleton)")
     floor: str | None = option("--floor", type=floor, shown="none",
                                help="the floor of the rig's world frame, AXIS=HEIGHT: the axis that points up "
                                     "(-y where y points down) and the floor's coordinate on it in metres (y=0 "

@@ -47,7 +47,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     SubjectOptions.add_to(p, "train")
     FilterOptions.add_to(p)
     DetectionOptions.add_to(p, "keypoints", "rig", "rig_scale", "truth", "cameras", "noise_px", "dropout",
-                            "outlier_rate", "swap_rate", "height", "floor")
+                            "outlier_rate", "swap_rate", "height", "skeleton", "floor")
     RecordingOptions.add_to(p)
     OutputOptions.add_to(p, "estimates", "bvh", "trc", "rrd", "log_particles", "json")
     p.set_defaults(func=run)
@@ -164,6 +164,15 @@ def run(args: argparse.Namespace) -> int:
     if det.height is not None and (cameras >= 2 or oracle):
         raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more (or "
                          "--oracle-root) the skeleton is measured, not given")
+    lengths = None
+    if det.skeleton is not None:
+        if det.height is not None:
+            raise ValueError("--skeleton gives the bone lengths, --height scales the default ones: not both")
+        if oracle:
+            raise ValueError("--skeleton gives the bone lengths; --oracle-root hands the true ones in")
+        from tracker.skeleton import load_lengths
+
+        lengths = load_lengths(det.skeleton)
     if det.floor is not None and oracle:
         raise ValueError("--floor shapes the tracked root; --oracle-root hands the true one in")
     from tracker.pipeline import check_smoother
@@ -173,9 +182,12 @@ def run(args: argparse.Namespace) -> int:
         from tracker.filter.initialise import DEFAULT_HEIGHT
         from tracker.pipeline import MONOCULAR_ROOT_PROPOSAL
 
+        from tracker.filter.initialise import skeleton_height
+
         height = DEFAULT_HEIGHT if det.height is None else det.height
-        info(f"one camera: the default adult skeleton at {height:.2f} m"
-             + (" (the default height; --height gives the person's)" if det.height is None else "")
+        info((f"one camera: the skeleton of {det.skeleton} (standing {skeleton_height(lengths):.2f} m)"
+              if lengths is not None else f"one camera: the default adult skeleton at {height:.2f} m"
+              + (" (the default height; --height or --skeleton gives the person's)" if det.height is None else ""))
              + ", the first pose searched over a pose library and placed by PnP, root proposal "
              + (MONOCULAR_ROOT_PROPOSAL or "the root model alone")
              + "; one view does not hold the depth: measured, the track drifts by decimetres to metres "
@@ -237,7 +249,8 @@ def run(args: argparse.Namespace) -> int:
             res = track_detections(keypoints, rig, prior, likelihood=likelihood, sigma_px=noise.sigma_px,
                                    root_model=root_model, seed=fit.seed, fps=fit.fps, truth=truth,
                                    rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
-                                   height=det.height, floor=det.floor, **preset.filter_options()).result
+                                   height=det.height, lengths=lengths, floor=det.floor,
+                                   **preset.filter_options()).result
             summary = run_summary(res, truth, False, preset.moves)
         name = Path(det.keypoints).name
     else:
@@ -248,7 +261,7 @@ def run(args: argparse.Namespace) -> int:
                                       root_model=root_model, anneal_layers=preset.anneal, max_frames=n_frames,
                                       rrd=outputs["rrd"], log_particles=outs.log_particles, progress=bar,
                                       proposal=preset.proposal, moves=preset.moves, smooth=preset.smooth,
-                                      height=det.height, floor=det.floor)
+                                      height=det.height, lengths=lengths, floor=det.floor)
         name = prep.name
     how = "oracle root (the prior-only ablation)" if oracle else "root tracked from the detections"
     label = f"{preset.prior} (shipped)" if pretrained else preset.prior
