@@ -4,6 +4,7 @@
         [--subjects cmu_131,hdm05_bk] [--priors recommended,limbs]
         [--root-proposals none,laplace,laplace-all,pnp] [--preset recommended]
         [--floors none,y=0,y=0:ankles,y=0:tilt] [--smooth forward-backward]
+        [--skeletons height,true]
 
 Fits the priors (through :func:`benchmarks.presets._fitted`, its cache) and the root model
 (:func:`tracker.pipeline.fit_root_model`) on the training subjects of
@@ -27,6 +28,10 @@ Root proposals (``--root-proposals``; :data:`tracker.pipeline.ROOT_PROPOSALS`): 
 Floors (``--floors``): ``none``, or the recordings' floor ``y=0`` with both densities of
 :class:`observations.floor.FloorModel` (``y=0``) or one (``y=0:ankles``, ``y=0:tilt``),
 fitted on the training subjects (:meth:`observations.floor.FloorModel.fit`).
+
+Skeletons (``--skeletons``): ``height`` (the default adult's at the subject's height, as
+above) or ``true`` (the recording's own bone lengths, as ``kinetrack track --skeleton``
+gives a person's).
 
 ``--smooth`` also smooths each track offline (``forward-backward`` or ``rts``, as
 ``kinetrack track --smooth``) and adds its MPJPE and root-aligned MPJPE to the row.
@@ -83,6 +88,7 @@ def main() -> None:
     ap.add_argument("--floors", default="none",
                     help="floors to compare: none, AXIS=HEIGHT (both densities), AXIS=HEIGHT:ankles or "
                          "AXIS=HEIGHT:tilt (one of them); e.g. none,y=0 (default none)")
+    ap.add_argument("--skeletons", default="height", help="height, true or both (default height)")
     ap.add_argument("--smooth", default=None, choices=["rts", "forward-backward"],
                     help="also smooth each track offline and score that")
     args = ap.parse_args()
@@ -105,6 +111,9 @@ def main() -> None:
         presets.set_width(prior, tail, inflation)
         priors[name] = prior
     proposals = [None if p in ("none", "") else p for p in args.root_proposals.split(",")]
+    skeletons = args.skeletons.split(",")
+    if not set(skeletons) <= {"height", "true"}:
+        raise SystemExit(f"--skeletons: expected height and/or true, got {args.skeletons!r}")
     specs = [None if f in ("none", "") else f for f in args.floors.split(",")]
     floors = [None] * len(specs)
     if any(specs):
@@ -141,16 +150,18 @@ def main() -> None:
             p, kp, rig, _ = simulated_detections(prep, sc, seed, args.frames)
             truth = p.positions[:kp.n_frames]
             for pname, prior0 in priors.items():
-                for proposal, (spec, floor) in [(q, f) for q in proposals for f in zip(specs, floors)]:
+                for proposal, (spec, floor), skeleton in [(q, f, k) for q in proposals for f in zip(specs, floors)
+                                                          for k in skeletons]:
                     prior = copy.deepcopy(prior0)
                     c0 = time.process_time()
+                    given = dict(lengths=prep.lengths) if skeleton == "true" else dict(height=height)
                     res, s = track_prepared(prep, prior, sc, rec.n_particles, seed=seed, root_model=root_model,
                                             max_frames=args.frames, proposal=rec.proposal, moves=rec.moves,
-                                            root_proposal=proposal, height=height, floor=floor,
-                                            smooth=args.smooth)
+                                            root_proposal=proposal, floor=floor, smooth=args.smooth, **given)
                     cpu = time.process_time() - c0
                     along, across = depth_errors(res.estimates, truth, rig[0].position)
-                    label = (proposal or "none") + ("" if floor is None else f", floor {spec}")
+                    label = ((proposal or "none") + ("" if floor is None else f", floor {spec}")
+                             + (", true skeleton" if skeleton == "true" else ""))
                     row = (p.name, seed, pname, label, mpjpe(res.estimates, truth),
                            mpjpe(res.estimates, truth, root_aligned=True), 1e3 * np.mean(np.abs(along)),
                            1e3 * along[-1], 1e3 * np.mean(across), s["frames"] / cpu)
