@@ -341,6 +341,8 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
                  "--out", str(sim)]) == 0
     assert {p.name for p in sim.iterdir()} == {"rig.json", "rig.toml", "truth.npz"} | {
         f"cam{i}.json" for i in range(4)}
+    hint = capsys.readouterr().out.split("track them with: ")[1].split("   (")[0]     # a command that runs
+    assert hint == f"kinetrack track --keypoints {sim} --rig {sim / 'rig.toml'} --truth {sim / 'truth.npz'}"
     base = ["track", "--keypoints", str(sim), "--rig", str(sim / "rig.toml"), "--prior", "local",
             "--train", "synth_00", "--particles", "40", "--proposal", "partitioned", "--moves", "2"]
     rc = main(base + ["--estimates", str(tmp_path / "t.csv"), "--bvh", str(tmp_path / "t.bvh"),

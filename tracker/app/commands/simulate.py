@@ -47,5 +47,5 @@ def run(args: argparse.Namespace) -> int:
     paths = write_simulation(prep, SCENARIOS[scenario], fit.seed, out, rec.frames)
     print(f"{prep.name}: {scenario}, seed {fit.seed}: wrote {', '.join(sorted(paths))} to {out}/")
     print(f"track them with: kinetrack track --keypoints {out} --rig {out / 'rig.toml'} "
-          f"--truth {out / 'truth.npz'} --prior MODEL")
+          f"--truth {out / 'truth.npz'}   (the shipped prior; --prior chooses another)")
     return 0
