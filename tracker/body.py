@@ -69,6 +69,8 @@ N_BONES = len(BONES)
 BONE_INDEX = {name: i for i, name in enumerate(BONES)}
 BONE_CHILDREN = np.arange(1, N_JOINTS)
 BONE_PARENTS = np.asarray(PARENTS[1:])
+#: Standing heights (metres) taken as a person's: ``--height``, and a given skeleton's.
+PERSON_HEIGHT_M = (0.5, 2.6)
 
 LEFT_RIGHT_JOINTS: tuple[tuple[int, int], ...] = ((1, 4), (2, 5), (3, 6), (9, 12), (10, 13), (11, 14))
 

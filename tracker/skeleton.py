@@ -16,7 +16,7 @@ the person's own from a file.  :func:`load_lengths` reads the 14 bone lengths of
 
 Every length must be finite and between :data:`MIN_BONE_M` and :data:`MAX_BONE_M`, and
 the skeleton's standing height (:func:`tracker.filter.initialise.skeleton_height`) a
-person's (0.5 to 2.6 m, as ``--height``); errors name the file and the bone.
+person's (:data:`tracker.body.PERSON_HEIGHT_M`, as ``--height``); errors name the file and the bone.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tracker.body import BONES, N_BONES
+from tracker.body import BONES, N_BONES, PERSON_HEIGHT_M
 
 __all__ = ["load_lengths", "save_lengths", "check_lengths", "MIN_BONE_M", "MAX_BONE_M"]
 
@@ -46,9 +46,9 @@ def check_lengths(lengths, where: str) -> np.ndarray:
     for name, value in zip(BONES, a):
         if not (np.isfinite(value) and MIN_BONE_M <= value <= MAX_BONE_M):
             raise ValueError(f"{where}: bone {name!r} is {float(value):g} m; expected {MIN_BONE_M} to {MAX_BONE_M} m")
-    height = skeleton_height(a)
-    if not 0.5 <= height <= 2.6:
-        raise ValueError(f"{where}: the skeleton stands {height:.2f} m; expected a person's height (0.5 to 2.6 m)")
+    height, (lo, hi) = skeleton_height(a), PERSON_HEIGHT_M
+    if not lo <= height <= hi:
+        raise ValueError(f"{where}: the skeleton stands {height:.2f} m; expected a person's height ({lo} to {hi} m)")
     return a
 
 
@@ -74,13 +74,14 @@ def load_lengths(path: str | Path) -> np.ndarray:
         from tracker.estimates import TrackEstimates
 
         try:
-            return check_lengths(TrackEstimates.load(path).lengths, where)
+            lengths = TrackEstimates.load(path).lengths
         except ValueError as estimates_error:
             try:
-                return check_lengths(_recording_lengths(path), where)
+                lengths = _recording_lengths(path)
             except ValueError as recording_error:
                 raise ValueError(f"{where}: neither a track's estimates ({estimates_error}) nor a recording "
                                  f"({recording_error})") from None
+        return check_lengths(lengths, where)
     if suffix in _RECORDINGS:
         return check_lengths(_recording_lengths(path), where)
     raise ValueError(f"{where}: unknown skeleton file {suffix or 'without a suffix'}; expected .json, .npz (a "

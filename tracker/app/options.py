@@ -42,6 +42,7 @@ from typing import Any, ClassVar, Sequence, TypeVar
 
 from tracker import presets
 from tracker.argtypes import floor, integer, integers, real, reals
+from tracker.body import PERSON_HEIGHT_M
 
 __all__ = ["REQUIRED", "Option", "option", "OptionGroup", "FitOptions", "PriorOptions", "SubjectOptions",
            "FilterOptions", "DetectionOptions", "RecordingOptions", "OutputOptions", "GridOptions",
@@ -413,7 +414,7 @@ class DetectionOptions(OptionGroup):
     outlier_rate: float = option("--outlier-rate", type=real(0, 1, hi_open=True), default=0.05,
                                  help="detections that are wrong (simulated, and the likelihood's)")
     swap_rate: float = option("--swap-rate", type=real(0, 1), default=0.0, help="simulated left-right swaps")
-    height: float | None = option("--height", type=real(0.5, 2.6), shown="the default adult's, 1.65 m",
+    height: float | None = option("--height", type=real(*PERSON_HEIGHT_M), shown="the default adult's, 1.65 m",
                                   help="standing height in metres of the person seen by one camera: the default "
                                        "adult skeleton is scaled to it (one camera only; with two or more the "
                                        "skeleton is triangulated)")

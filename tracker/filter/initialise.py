@@ -31,7 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracker.body import BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, decompose
+from tracker.body import (BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, PERSON_HEIGHT_M,
+                          decompose)
 from tracker.baseline.triangulation import bone_gate, detection_threshold_px
 from tracker.filter.records import InitialState
 
@@ -75,8 +76,9 @@ def default_lengths(height: float | None = None) -> np.ndarray:
     if height is None:
         return DEFAULT_LENGTHS.copy()
     h = float(height)
-    if not (np.isfinite(h) and 0.5 <= h <= 2.6):
-        raise ValueError(f"--height: {height} m is not a person's height (expected 0.5 to 2.6 m)")
+    lo, hi = PERSON_HEIGHT_M
+    if not (np.isfinite(h) and lo <= h <= hi):
+        raise ValueError(f"--height: {height} m is not a person's height (expected {lo} to {hi} m)")
     # the bones scale, the ankle's height and the crown above the head joint do not
     return DEFAULT_LENGTHS * ((h - HEIGHT_OFFSET) / (DEFAULT_HEIGHT - HEIGHT_OFFSET))
 

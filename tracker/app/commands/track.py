@@ -179,10 +179,8 @@ def run(args: argparse.Namespace) -> int:
 
     check_smoother(preset.smooth, cameras, "the rig" if real else f"--cameras {cameras}")
     if not oracle and cameras < 2:
-        from tracker.filter.initialise import DEFAULT_HEIGHT
+        from tracker.filter.initialise import DEFAULT_HEIGHT, skeleton_height
         from tracker.pipeline import MONOCULAR_ROOT_PROPOSAL
-
-        from tracker.filter.initialise import skeleton_height
 
         height = DEFAULT_HEIGHT if det.height is None else det.height
         info((f"one camera: the skeleton of {det.skeleton} (standing {skeleton_height(lengths):.2f} m)"
