@@ -111,8 +111,8 @@ def main() -> None:
                     lik = KeypointLikelihood.from_noise(rig, noise)
                     start = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+rts").joints
                     row, t0 = [start], time.process_time()
-                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m, window=w or len(start) + overlap + 1,
-                                          overlap=overlap).joints for m, w in motions.values()]
+                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m, window=w or None, overlap=overlap).joints
+                            for m, w in motions.values()]
                     cpu = (time.process_time() - t0) / len(motions)
                     err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
                     rows.append(err)

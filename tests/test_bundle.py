@@ -131,6 +131,7 @@ def test_a_long_track_fitted_in_windows_is_the_whole_fit(scene):
     steps = [k for k, _ in seen]
     assert steps == sorted(steps) and seen[-1][0] == seen[-1][1] == parts.iterations
     assert parts.iterations > whole.iterations
+    assert np.array_equal(bundle_adjust(start, kp, lik, 30.0, window=None).joints, whole.joints)
     with pytest.raises(ValueError, match="overlap between 1 and window - 1"):
         bundle_adjust(start, kp, lik, 30.0, window=30, overlap=30)
 

@@ -416,7 +416,7 @@ def _solve(A: sp.spmatrix, b: np.ndarray, n: int, fit_lengths: bool = True) -> n
 
 def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths: np.ndarray | None = None,
                   motion: MotionPrior | None = None, max_iter: int = 50, tol: float = 1e-7,
-                  progress: Callable[[int, int], None] | None = None, window: int = BUNDLE_WINDOW,
+                  progress: Callable[[int, int], None] | None = None, window: int | None = BUNDLE_WINDOW,
                   overlap: int = WINDOW_OVERLAP) -> BundleResult:
     """Fit the skeleton to every frame's detections (module docstring).
 
@@ -444,7 +444,8 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
     window, overlap
         A track longer than ``window`` frames is fitted in windows of that many frames,
         each sharing ``overlap`` frames with the next, so that memory stays that of one
-        window (:data:`tracker.resources.BUNDLE_BYTES` a frame).  The first window fits
+        window (:data:`tracker.resources.BUNDLE_BYTES` a frame); ``window=None`` fits
+        all frames at once, however many.  The first window fits
         the bone lengths; the others hold them, so the bones keep one length over the
         whole track.  In a shared stretch the two windows' joints are blended, the
         earlier's weight falling linearly from 1 to 0 across it.  ``energy`` is then
@@ -472,13 +473,13 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
     X0[:, _PELVIS] = 0.5 * (X0[:, _LHIP] + X0[:, _RHIP])
     if lengths is None:
         lengths = np.median(np.linalg.norm(X0[:, BONE_CHILDREN] - X0[:, BONE_PARENTS], axis=-1), axis=0)
-    window, overlap = int(window), int(overlap)
+    T = len(X0)
+    window, overlap = (max(T, int(overlap)) + 1 if window is None else int(window)), int(overlap)
     if window < 3 or not 0 < overlap < window:
         raise ValueError(f"bundle_adjust: window must be at least 3 frames and overlap between 1 and "
                          f"window - 1, got window {window}, overlap {overlap}")
     confidence = getattr(keypoints, "confidence", None)
     lengths = np.asarray(lengths, float)
-    T = len(X0)
     starts = list(range(0, max(T - overlap, 1), window - overlap)) if T > window else [0]
     out = BundleResult(X0.copy(), lengths)
     done = 0
@@ -498,11 +499,11 @@ def bundle_adjust(start: np.ndarray, keypoints, likelihood, fps: float, lengths:
             if i == 0:
                 out.joints[part], out.inlier = fit.joints, fit.inlier
             else:
-                shared = min(overlap, b - a)
-                fade = np.linspace(1.0, 0.0, shared + 2)[1:-1, None, None]     # the earlier window's weight
-                out.joints[a:a + shared] = fade * out.joints[a:a + shared] + (1.0 - fade) * fit.joints[:shared]
-                out.joints[a + shared:b] = fit.joints[shared:]
-                out.inlier = np.concatenate([out.inlier[:, :a + shared], fit.inlier[:, shared:]], axis=1)
+                o = overlap                                      # every later window is longer than that
+                fade = np.linspace(1.0, 0.0, o + 2)[1:-1, None, None]          # the earlier window's weight
+                out.joints[a:a + o] = fade * out.joints[a:a + o] + (1.0 - fade) * fit.joints[:o]
+                out.joints[a + o:b] = fit.joints[o:]
+                out.inlier = np.concatenate([out.inlier[:, :a + o], fit.inlier[:, o:]], axis=1)
             out.energy += fit.energy
             out.iterations += fit.iterations
             done += fit.iterations
