@@ -321,6 +321,38 @@ def test_forward_backward_smoothing_tracks_the_frames_again_in_reverse(sim):
         live.result()
 
 
+def test_window_refines_each_frame_as_it_comes(sim):
+    """``smooth="window"``: the filter's estimate of each frame refined by the causal
+    skeleton fit, live and over the whole sequence alike (what :meth:`Tracker.step`
+    returns is the track's ``joints``), the same as the command line's path (the fit of
+    :func:`tracker.window_fit.window_fit` over the filter's track), closer to the truth
+    than the filter's own estimate, and refused with one camera."""
+    from tracker.pipeline import track_detections
+    from tracker.window_fit import window_fit
+    from observations.keypoints import KeypointLikelihood
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig.names)
+    truth = np.load(root / "truth.npz")["joints"][:N_FRAMES]
+    lik = KeypointLikelihood(rig, 5.0, 0.02)
+    res = track_detections(kp, rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20, moves=2, seed=0,
+                           smooth="window").result
+    np.testing.assert_array_equal(res.smoothed, window_fit(res.estimates, kp, lik, 30.0, res.lengths))
+    err = lambda x: np.linalg.norm(x - truth, axis=-1).mean()   # noqa: E731
+    assert err(res.smoothed) < 0.9 * err(res.estimates), (err(res.smoothed), err(res.estimates))
+    whole = _tracker(sim, smooth="window").track(root, truth=root / "truth.npz")
+    assert not np.array_equal(whole.joints, whole.result.estimates)
+    assert err(whole.joints) < err(whole.result.estimates)
+    live = _tracker(sim, smooth="window")
+    stepped = [e for e in live.stream(kp.frame(k) for k in range(kp.n_frames))]
+    np.testing.assert_array_equal(np.stack([e.joints for e in stepped]), whole.joints)
+    np.testing.assert_array_equal(live.result().joints, whole.joints)
+    one = CameraRig([rig[0]])
+    with pytest.raises(ValueError, match="--smooth window.*two cameras or more"):
+        track_detections(Keypoints2D(kp.uv[:1], kp.visible[:1]), one, prior, likelihood=KeypointLikelihood(one, 5.0),
+                         sigma_px=5.0, n_particles=20, smooth="window")
+
+
 def test_bundle_smoothing_fits_the_skeleton_to_the_forward_backward_track(sim):
     """``smooth="bundle"``: the forward-backward estimate refined by the skeleton fit,
     on the command line's path and the API's alike (the same seed, the same result);

@@ -34,6 +34,7 @@ def test_kalman_and_rts_beat_raw_ransac_on_5px_noise(walk, rig):
     assert err["ransac+rts"] < err["ransac+kalman"]
     assert err["ransac+savgol"] < err["ransac"]
     assert err["ransac+bundle"] < 0.9 * err["ransac+rts"], err   # the skeleton fit goes back to the pixels
+    assert err["ransac+window"] < 0.9 * err["ransac+kalman"], err      # and so does its causal form
 
 
 def test_every_frame_is_finite_through_dropout_and_empty_frames(walk, rig):

@@ -377,6 +377,7 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--floor", "w=1"], "argument --floor: expected AXIS=HEIGHT"),
     (["SEQ", "--floor", "y=0", "--oracle-root"], "--floor shapes the tracked root"),
     (["SEQ", "--cameras", "1", "--smooth", "bundle"], "--smooth bundle fits the skeleton to the detections of two"),
+    (["SEQ", "--cameras", "1", "--smooth", "window"], "--smooth window fits the skeleton to the detections of two"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]
@@ -391,7 +392,8 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, ca
                  "--baselines", "triangulation", "--out", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())
     names = {r["prior"] for r in res["runs"]}
-    assert names == {"local", "ransac", "ransac+kalman", "ransac+rts", "ransac+savgol", "ransac+bundle"}
+    assert names == {"local", "ransac", "ransac+kalman", "ransac+window", "ransac+rts", "ransac+savgol",
+                     "ransac+bundle"}
     assert all(r["particles"] == 0 for r in res["runs"] if r.get("baseline"))
     md = (out / "results.md").read_text()
     assert "| ransac+rts | - |" in md and "| local | 20 |" in md
@@ -401,6 +403,19 @@ def test_compare_puts_the_triangulation_baselines_beside_the_priors(tmp_path, ca
     assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--scenarios", "multiview,monocular",
                  "--smooth", "bundle", "--out", str(tmp_path / "bad")]) == 2
     assert "--scenarios monocular has 1: use --smooth forward-backward" in capsys.readouterr().err
+
+
+def test_compare_reports_a_causal_refinement_as_causal(tmp_path):
+    """``--smooth window`` refines each frame as it comes: its rows are named "refined",
+    not "smoothed", and are not marked offline."""
+    out = tmp_path / "cmp"
+    assert main(["compare", "--train", "synth_00", "--test", "synth_02", "--priors", "local", "--particles", "20",
+                 "--scenarios", "multiview", "--seeds", "1", "--frames", "12", "--max-test", "1",
+                 "--smooth", "window", "--out", str(out)]) == 0
+    runs = json.loads((out / "results.json").read_text())["runs"]
+    refined = [r for r in runs if r["prior"] == "local (refined: window)"]
+    assert len(refined) == 1 and refined[0]["offline"] is False
+    assert "| local (refined: window) | 20 |" in (out / "results.md").read_text()
 
 
 @pytest.mark.parametrize("prior", ["sklearn", "sklearn-limbs+momentum"])

@@ -40,6 +40,13 @@ path of the command line (:func:`tracker.pipeline.track_detections`) measures th
 skeleton over the whole sequence instead; a causal track cannot, so the two differ by
 what the later frames would have told the skeleton.
 
+**Refined as it comes.**  With ``smooth="window"`` (``Tracker.from_preset(...,
+smooth="window")``) each frame's estimate is refined as the frame comes by the causal
+skeleton fit (:class:`tracker.window_fit.WindowFit`, the start's bone lengths held):
+:meth:`Tracker.step` returns the refined joints, and :meth:`Tracker.result` and
+:meth:`Tracker.track` give them as the track's ``joints`` (the filter's own in
+``result.estimates``).
+
 **Cameras.**  The detections' cameras are put in the rig's order by name (a folder read
 without the rig's names comes in sorted order); detections with other cameras than the
 rig's are refused, naming both.
@@ -74,8 +81,9 @@ class FrameEstimate:
     frame : int
         The frame's index (from 0, the first frame given to the tracker).
     joints : ndarray, shape (15, 3)
-        Estimated joints (the particle cloud's weighted mean), metres, in the rig's frame,
-        joint order :data:`tracker.body.JOINTS`.
+        Estimated joints (the particle cloud's weighted mean; with ``smooth="window"`` that
+        refined by the causal skeleton fit, :class:`tracker.window_fit.WindowFit`), metres,
+        in the rig's frame, joint order :data:`tracker.body.JOINTS`.
     spread : ndarray, shape (15,)
         Each joint's spread in the cloud, metres.
     ess : float
@@ -103,9 +111,10 @@ class FrameEstimate:
     seconds: float
 
     @classmethod
-    def from_record(cls, record) -> "FrameEstimate":
-        """From a :class:`tracker.filter.particle.FrameRecord`."""
-        return cls(record.frame, np.array(record.estimate), np.array(record.spread), float(record.ess),
+    def from_record(cls, record, joints=None) -> "FrameEstimate":
+        """From a :class:`tracker.filter.particle.FrameRecord` (``joints`` in place of its estimate)."""
+        joints = record.estimate if joints is None else joints
+        return cls(record.frame, np.array(joints), np.array(record.spread), float(record.ess),
                    float(record.log_evidence), bool(record.degenerate), bool(record.reseeded),
                    float(record.reprojection_px), float(record.seconds))
 
@@ -224,7 +233,8 @@ class _Run:
         self.seed = np.random.SeedSequence(tracker.seed) if seed is None else seed
         self.buffer: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
         self.records: list = []
-        self.filter = self.state = self.init = None
+        self.refined: dict[int, np.ndarray] = {}        # smooth="window": each frame's refined joints
+        self.filter = self.state = self.init = self.window = None
         self.wall = self.cpu = 0.0
 
     @property
@@ -270,6 +280,10 @@ class _Run:
                                      anneal_layers=p.anneal, root_model=root_model, proposal=p.proposal,
                                      moves=p.moves, reseeder=reseeder)
         self.init = start.state
+        if p.smooth == "window":
+            from tracker.window_fit import WindowFit
+
+            self.window = WindowFit(t._likelihood, t.fps, start.lengths)
         rng = np.random.default_rng(self.seed)
         self.state = self.filter.start(start.state, rng, keep_history=self.keep_history, n_frames=self.n_frames)
         buffered, self.buffer = self.buffer, []
@@ -280,6 +294,8 @@ class _Run:
             raise ValueError(f"the track was started for {self.n_frames} frames")
         r = self.filter.step(self.state, uv, visible, confidence)
         self.records.append(r)
+        if self.window is not None:
+            self.refined[r.frame] = self.window.update(r.estimate, uv, visible, confidence)
         return r
 
     def finish(self, truth=None, source=None, backward=None, keypoints=None) -> Track:
@@ -300,10 +316,14 @@ class _Run:
         if p.smooth in _presets.BACKWARD_SMOOTHERS and backward is None:
             raise ValueError(f"smooth={p.smooth!r} tracks the detections again in reverse time, which a "
                              "stream does not keep: track the whole sequence (Tracker.track), or smooth='rts'")
-        from tracker.pipeline import smooth_track
+        if self.window is not None:                      # refined frame by frame as they came
+            res.smoothed = np.stack([self.refined[r.frame] for r in self.records])
+            res.smoothed_spread = res.spread
+        else:
+            from tracker.pipeline import smooth_track
 
-        smooth_track(res, p.smooth, t.fps, self.filter.prior, self.filter.root_model, backward,
-                     keypoints=keypoints, likelihood=self.filter.likelihood)
+            smooth_track(res, p.smooth, t.fps, self.filter.prior, self.filter.root_model, backward,
+                         keypoints=keypoints, likelihood=self.filter.likelihood)
         label = t._prior_label()
         meta = {"preset": p.name, "prior": label or p.prior, "particles": p.n_particles, "seed": t.seed,
                 "settings": p.settings()}
@@ -612,7 +632,7 @@ class Tracker:
         done = self._run.advance(*self._frame(frame))
         for r in done:
             r.particles = r.weights = None
-        return [FrameEstimate.from_record(r) for r in done]
+        return [FrameEstimate.from_record(r, self._run.refined.get(r.frame)) for r in done]
 
     def result(self, truth=None) -> Track:
         """The :class:`Track` of the frames stepped so far (scored by ``truth`` when

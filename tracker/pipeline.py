@@ -43,7 +43,7 @@ __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model"
            "smooth_track", "check_smoother", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL",
            "named_root_proposal"]
 
-#: The offline smoothers of :func:`track_detections` (None: the causal filter alone).
+#: The smoothers of :func:`track_detections` (None: the causal filter alone; :data:`tracker.presets.CAUSAL_SMOOTHERS` causal).
 SMOOTHERS = (None, *presets.SMOOTHERS)
 
 #: Root model noise at 30 frames/s when no training recordings are given: the
@@ -232,8 +232,8 @@ def track_detections(
         its triangulated pose (:class:`tracker.filter.recovery.DetectionReseeder`), with
         one camera the pose-library search and PnP of the frame
         (:class:`tracker.filter.recovery.MonocularReseeder`).
-    smooth : {None, "rts", "forward-backward", "bundle", "particles"}
-        Also smooth offline, into ``smoothed`` and ``smoothed_spread`` of the result
+    smooth : {None, "rts", "forward-backward", "bundle", "particles", "window"}
+        Also smooth, into ``smoothed`` and ``smoothed_spread`` of the result
         (:data:`SMOOTHERS`): ``"rts"``, a Rauch-Tung-Striebel smoother over each joint of
         the filter's estimates, constant velocity, the measurement noise the median of
         the cloud's spread (:func:`tracker.baseline.smoothing.rts`);
@@ -244,7 +244,9 @@ def track_detections(
         filter's time); ``"bundle"``, the forward-backward estimate refined by fitting the
         skeleton to every frame's detections at once (:func:`tracker.bundle.bundle_adjust`;
         two cameras or more); ``"particles"``, the marginal particle smoother with the
-        prior's transition density (:func:`tracker.filter.smoother.smooth_marginal`).
+        prior's transition density (:func:`tracker.filter.smoother.smooth_marginal`);
+        ``"window"``, causal, each frame's estimate refined by the skeleton fitted to the
+        last frames' detections (:func:`tracker.window_fit.window_fit`; two cameras or more).
     """
     from tracker.filter.initialise import detection_threshold_px, initialise_multiview
     from tracker.filter.root_proposal import DetectionRootProposal
@@ -323,12 +325,12 @@ def track_detections(
 
 
 def check_smoother(smooth: str | None, n_cameras: int, where: str = "") -> None:
-    """Refuse an unknown ``smooth`` (:data:`SMOOTHERS`), and ``"bundle"`` with fewer than
-    two cameras (``where`` names what has them, for the message)."""
+    """Refuse an unknown ``smooth`` (:data:`SMOOTHERS`), and the skeleton fits (``"bundle"``,
+    ``"window"``) with fewer than two cameras (``where`` names what has them, for the message)."""
     if smooth not in SMOOTHERS:
         raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
-    if smooth == "bundle" and n_cameras < 2:
-        raise ValueError(f"--smooth bundle fits the skeleton to the detections of two cameras or more; "
+    if smooth in ("bundle", "window") and n_cameras < 2:
+        raise ValueError(f"--smooth {smooth} fits the skeleton to the detections of two cameras or more; "
                          f"{where or 'the rig'} has {n_cameras}: use --smooth forward-backward")
 
 
@@ -347,7 +349,9 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     nothing): ``"particles"`` needs ``res.history`` (and drops it after),
     ``"forward-backward"`` the ``backward`` track of the same frames in reverse time, and
     ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too (with
-    ``show_progress`` its steps drawn on stderr)."""
+    ``show_progress`` its steps drawn on stderr); ``"window"``, causal, the ``keypoints``
+    and ``likelihood`` (:func:`tracker.window_fit.window_fit` of the filter's track, the
+    bones at ``res.lengths``; the spread the filter's)."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
@@ -357,11 +361,16 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
         res.smoothed, res.smoothed_spread = rts_over(res.estimates, res.spread, fps), res.spread
     elif smooth in presets.BACKWARD_SMOOTHERS:
         res.smoothed, res.smoothed_spread = forward_backward(res, backward, fps)
+    if smooth in ("bundle", "window") and (keypoints is None or likelihood is None):
+        raise ValueError(f"smooth={smooth!r} needs the keypoints tracked and their likelihood")
+    if smooth == "window":
+        from tracker.window_fit import window_fit
+
+        res.smoothed = window_fit(res.estimates, keypoints, likelihood, fps, res.lengths)
+        res.smoothed_spread = res.spread
     if smooth == "bundle":
         from tracker.bundle import bundle_adjust
 
-        if keypoints is None or likelihood is None:
-            raise ValueError("smooth='bundle' needs the keypoints tracked and their likelihood")
         from tracker.progress import progress_bar
 
         bar = progress_bar("fitting the skeleton to every frame", "step") if show_progress else None

@@ -54,7 +54,7 @@ __all__ = [
     "Preset", "PRESETS", "get", "names", "resolve", "prior", "fit_prior", "set_width", "prepared_recordings",
     "check_prior_name", "OPTIONS",
     "PRIOR_CHOICES", "SAVABLE_PRIORS", "TAILED", "FACTORED_PARAMS", "LIMB_PARAMS", "TRACKING_REG_COVAR",
-    "PROPOSALS", "SMOOTHERS", "BACKWARD_SMOOTHERS", "MOMENTUM",
+    "PROPOSALS", "SMOOTHERS", "CAUSAL_SMOOTHERS", "BACKWARD_SMOOTHERS", "MOMENTUM",
 ]
 
 #: Appended to a prior's name: the second-order prior on it (:mod:`priors.momentum`).
@@ -85,8 +85,11 @@ LIMB_PARAMS = dict(groups=limb_groups(), max_components=30, reg_covar=1e-4, shri
 TRACKING_REG_COVAR = 1e-6
 #: Proposals of the filter (:data:`tracker.filter.particle.PROPOSALS`).
 PROPOSALS = ("bootstrap", "partitioned")
-#: Offline smoothers (:func:`tracker.pipeline.track_detections`; ``None``: the causal track alone).
-SMOOTHERS = ("rts", "forward-backward", "bundle", "particles")
+#: Smoothers of the finished track (:func:`tracker.pipeline.track_detections`; ``None``: the
+#: filter's track alone), offline but for those of :data:`CAUSAL_SMOOTHERS`.
+SMOOTHERS = ("rts", "forward-backward", "bundle", "particles", "window")
+#: The smoothers that read no detection after the frame they estimate, and so run live.
+CAUSAL_SMOOTHERS = ("window",)
 #: The smoothers that track the detections again in reverse time (and so need the whole sequence).
 BACKWARD_SMOOTHERS = ("forward-backward", "bundle")
 
@@ -153,8 +156,9 @@ class Preset:
         ``None``: the prior's own (1 for a prior fitted now).
     anneal : int
         Annealing layers per frame (``--anneal``; bootstrap only).
-    smooth : {None, "rts", "forward-backward", "bundle", "particles"}
-        Offline smoothing of the finished track (``--smooth``).
+    smooth : {None, "rts", "forward-backward", "bundle", "particles", "window"}
+        Smoothing of the track (``--smooth``): offline, but ``"window"``, which refines
+        each frame as it comes (:mod:`tracker.window_fit`).
 
     Raises
     ------
@@ -249,7 +253,8 @@ class Preset:
     def _line(self, prior_text: str, particles_text: str) -> str:
         moves = f", {self.moves} sweep{'s' * (self.moves > 1)} of moves" if self.moves else ""
         anneal = f", {self.anneal} annealing layer{'s' * (self.anneal > 1)}" if self.anneal else ""
-        smooth = f", smoothed offline ({self.smooth})" if self.smooth else ""
+        smooth = (f", refined causally ({self.smooth})" if self.smooth in CAUSAL_SMOOTHERS else
+                  f", smoothed offline ({self.smooth})" if self.smooth else "")
         return f"{self.name}: {prior_text}, {particles_text}, {self.proposal}{moves}{anneal}{smooth}"
 
 

@@ -361,7 +361,9 @@ class FilterOptions(OptionGroup):
                                      "averaged and RTS-smoothed; twice the time), bundle (that, then the "
                                      "skeleton fitted to every frame's detections at once; two cameras or more) "
                                      "or particles (the marginal "
-                                     "particle smoother with the prior's transition density); track writes the "
+                                     "particle smoother with the prior's transition density); or causally: window "
+                                     "(each frame, as it comes, refined by the skeleton fitted to the last frames' "
+                                     "detections; two cameras or more); track writes the "
                                      "smoothed track to --estimates, --bvh and --trc")
     oracle_root: bool = option("--oracle-root", action="store_true", default=False,
                                help="ABLATION: hand the true root, first pose and skeleton to the filter every "
@@ -505,9 +507,9 @@ class GridOptions(OptionGroup):
     tune_seeds: int = option("--tune-seeds", type=integer(1), default=1,
                              help="seeds of the validation runs, their errors averaged")
     baselines: Sequence[str] = option("--baselines", type=baselines, default=(),
-                                      help="'triangulation' (RANSAC, +Kalman, +RTS, +Savitzky-Golay) or a comma "
-                                           "list of ransac, ransac+kalman, ransac+rts, ransac+savgol: rows beside "
-                                           "the priors, on the same detections")
+                                      help="'triangulation' (every method of kinetrack triangulate) or a comma list "
+                                           "of them (e.g. ransac+kalman,ransac+window): rows beside the priors, "
+                                           "on the same detections")
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from typing import Callable, Sequence as Seq
 
 import numpy as np
 
+from tracker import presets
 from tracker.data.dataset import Prepared
 from tracker.data.simulation import SCENARIOS, simulated_detections
 from tracker.pipeline import fit_root_model, track_prepared
@@ -34,6 +35,12 @@ __all__ = ["run_baselines", "fit_root_model", "run_grid",
 #: Appended to a prior's name in the rows of a comparison run with the true root, so that
 #: the prior-only ablation is never read as a tracking result.
 ORACLE_LABEL = " (oracle root)"
+
+
+def smoothed_label(kind: str, smooth: str) -> str:
+    """The row name of a prior's smoothed track: ``"limbs (smoothed: rts)"``, and for a
+    causal smoother (:data:`tracker.presets.CAUSAL_SMOOTHERS`) ``"limbs (refined: window)"``."""
+    return f"{kind} ({'refined' if smooth in presets.CAUSAL_SMOOTHERS else 'smoothed'}: {smooth})"
 
 
 def _job(args) -> list[dict]:
@@ -52,7 +59,8 @@ def _job(args) -> list[dict]:
            "inflation": float(getattr(prior, "inflation", 1.0)), **s}
     if "smoothed_mpjpe_mm" not in s:
         return [row]
-    smoothed = dict(row, prior=f"{kind} (smoothed: {smooth})", offline=True, mpjpe_mm=s["smoothed_mpjpe_mm"],
+    smoothed = dict(row, prior=smoothed_label(kind, smooth), offline=smooth not in presets.CAUSAL_SMOOTHERS,
+                    mpjpe_mm=s["smoothed_mpjpe_mm"],
                     mpjpe_root_aligned_mm=s["smoothed_mpjpe_root_aligned_mm"])
     return [row, smoothed]
 
@@ -302,7 +310,7 @@ def expected_runs(priors: Seq[str], tests: Seq[Prepared], scenarios: Seq[str], p
     :func:`summarise` marks cells complete against."""
     labels = [k + (ORACLE_LABEL if oracle_root else "") for k in priors]
     if smooth and not oracle_root:
-        labels += [f"{k} (smoothed: {smooth})" for k in priors]
+        labels += [smoothed_label(k, smooth) for k in priors]
     per_cell = len(tests) * int(seeds)
     out = {(sc, label, int(n)): per_cell for sc in scenarios for label in labels for n in particles}
     out.update({(sc, m, 0): per_cell for sc in scenarios if SCENARIOS[sc].cameras >= 2 for m in baselines})

@@ -1,6 +1,6 @@
 """``kinetrack triangulate``: the classical baseline from the command line.
 
-    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|rts|savgol|bundle]
+    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|window|rts|savgol|bundle]
                           [--noise-px 5] [--fps 30] --estimates OUT.npz|.csv
                           [--truth SEQ] [--frames N]
 
@@ -9,7 +9,9 @@ Triangulates the detections of every frame robustly and smooths each joint's tra
 ``"ransac+kalman"`` and so on; default ``rts``).  ``bundle`` refines the RTS track by
 fitting the skeleton to every frame's detections at once (:func:`tracker.bundle.bundle_adjust`,
 outlier weight 0.05): the most accurate for a recorded file, a second or two more per
-150 frames.
+150 frames.  ``window`` refines the Kalman track frame by frame by fitting the skeleton
+to the last frames' detections (:func:`tracker.window_fit.window_fit`): the most accurate
+causal method, at about 70 frames a second.
 
 * ``--keypoints``: read with :func:`observations.detections.load_detections` (a
   :class:`~observations.keypoints.Keypoints2D` ``.npz``, a COCO JSON file, a folder of
@@ -48,8 +50,8 @@ import numpy as np
 __all__ = ["SMOOTH_CHOICES", "DEFAULT_SMOOTH", "add_parser", "run"]
 
 #: ``--smooth`` values and the baseline method of each.
-SMOOTH_CHOICES = {"none": "ransac", "kalman": "ransac+kalman", "rts": "ransac+rts", "savgol": "ransac+savgol",
-                  "bundle": "ransac+bundle"}
+SMOOTH_CHOICES = {"none": "ransac", "kalman": "ransac+kalman", "window": "ransac+window", "rts": "ransac+rts",
+                  "savgol": "ransac+savgol", "bundle": "ransac+bundle"}
 DEFAULT_SMOOTH = "rts"
 
 
@@ -65,8 +67,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="detections: Keypoints2D .npz, COCO JSON, or a folder of per-camera COCO/OpenPose files")
     p.add_argument("--rig", required=True, help="camera rig (.json, .toml, .yaml, .xml), at least two cameras")
     p.add_argument("--smooth", choices=list(SMOOTH_CHOICES), default=DEFAULT_SMOOTH,
-                   help="none (per-frame RANSAC, gaps held), kalman (causal), rts (offline), savgol "
-                        "(offline), bundle (rts, then the skeleton fitted to every frame's detections; "
+                   help="none (per-frame RANSAC, gaps held), kalman (causal), window (kalman, then the "
+                        "skeleton fitted to the last frames' detections as each comes; causal), rts (offline), "
+                        "savgol (offline), bundle (rts, then the skeleton fitted to every frame's detections; "
                         f"offline); default {DEFAULT_SMOOTH}")
     p.add_argument("--noise-px", type=float, default=5.0, help="mean detector noise, pixels (default 5)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate of the detections (default 30)")
@@ -176,7 +179,8 @@ def run(args) -> int:
                          None if conf is None else conf[:, :args.frames], kp.settings, kp.camera_names)
     method = SMOOTH_CHOICES[args.smooth]
     sigma_px = detector_noise(Scenario("cli", len(rig), args.noise_px)).sigma_px
-    bar = progress_bar("fitting the skeleton to every frame", "step") if method == "ransac+bundle" else None
+    bar = (progress_bar("fitting the skeleton to every frame", "step") if method == "ransac+bundle" else
+           progress_bar("fitting the skeleton to the last frames", "frame") if method == "ransac+window" else None)
     res = run_baseline(kp, rig, sigma_px, args.fps, method, bone_tolerance=args.bone_tolerance or None,
                        sigma_acc=args.sigma_acc,
                        sigma_meas=None if args.sigma_meas is None else args.sigma_meas / 1000.0, progress=bar)

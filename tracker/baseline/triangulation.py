@@ -43,6 +43,10 @@ a ``(T, 15, 3)`` array finite in every frame:
      filter.
    * ``"ransac+savgol"``: :func:`tracker.baseline.smoothing.savgol` (window 9, order 2) after
      linear interpolation of the gaps; offline.
+   * ``"ransac+window"``: the ``"ransac+kalman"`` track refined frame by frame by fitting
+     the skeleton to the last frames' detections (:func:`tracker.window_fit.window_fit`,
+     the same keypoint term, the bone lengths held at the gate's reference lengths,
+     :func:`reference_lengths`); causal.
    * ``"ransac+bundle"``: the ``"ransac+rts"`` track refined by fitting the skeleton to
      every frame's detections at once (:func:`tracker.bundle.bundle_adjust`, with the
      robust keypoint term of :class:`observations.keypoints.KeypointLikelihood` at
@@ -83,15 +87,19 @@ from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, JOINTS, N_JOI
 from tracker.baseline.smoothing import ConstantVelocityNoise, kalman, positive, smooth
 
 __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "MOCAP_SIGMA_ACC",
-           "SAVGOL_WINDOW", "BaselineResult", "mocap_sigma_acc", "default_noise", "bone_gate",
+           "SAVGOL_WINDOW", "CAUSAL_METHODS", "BaselineResult", "mocap_sigma_acc", "default_noise", "bone_gate",
+           "reference_lengths",
            "triangulation_uncertainty", "run_baseline", "triangulation_baseline", "simulated_detections"]
 
 #: The baseline's methods, in the order the command line and the benchmark list them.
-BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+rts", "ransac+savgol", "ransac+bundle")
-#: The :data:`tracker.baseline.smoothing.SMOOTHERS` name behind each method (``"ransac+bundle"``
-#: starts from the RTS smoother's track).
-SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+rts": "rts", "ransac+savgol": "savgol",
-               "ransac+bundle": "rts"}
+BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+window", "ransac+rts", "ransac+savgol", "ransac+bundle")
+#: The :data:`tracker.baseline.smoothing.SMOOTHERS` name behind each method (``"ransac+window"``
+#: starts from the Kalman filter's track, ``"ransac+bundle"`` from the RTS smoother's).
+SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+window": "kalman", "ransac+rts": "rts",
+               "ransac+savgol": "savgol", "ransac+bundle": "rts"}
+#: The methods that read no detection after the frame they estimate (beyond the first
+#: measurements of the bone gate's reference lengths).
+CAUSAL_METHODS = ("ransac", "ransac+kalman", "ransac+window")
 #: Relative bone-length tolerance of the gate (step 2 of the module notes).
 BONE_TOLERANCE = 0.4
 #: Measured lengths per bone whose median is the gate's reference length.
@@ -272,6 +280,23 @@ def default_noise(sigma_px, rig: CameraRig, fps: float, triangulation: Triangula
 # -- gate and gaps ---------------------------------------------------------------------
 
 
+def reference_lengths(points: np.ndarray, window: int = BONE_WINDOW) -> np.ndarray:
+    """Each bone's reference length, ``(14,)`` metres: the median of its first ``window``
+    measured lengths in ``points (T, 15, 3)`` (frames where both of its joints are finite;
+    NaN for a bone never measured).  Needs no future beyond those first measurements."""
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
+    p = np.asarray(points, dtype=float)
+    length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)   # (T, 14)
+    measured = np.isfinite(length)
+    ref = np.full(length.shape[1], np.nan)
+    for b in range(length.shape[1]):
+        seen = length[measured[:, b], b]
+        if seen.size:
+            ref[b] = np.median(seen[:window])
+    return ref
+
+
 def bone_gate(points: np.ndarray, tolerance: float = BONE_TOLERANCE, window: int = BONE_WINDOW) -> np.ndarray:
     """Joints to drop, ``(T, 15)`` bool: those whose measured bones all break their length.
 
@@ -291,16 +316,10 @@ def bone_gate(points: np.ndarray, tolerance: float = BONE_TOLERANCE, window: int
         True where a joint has at least one measured bone and none consistent.
     """
     tolerance = positive(tolerance, "bone_tolerance")
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-        raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
     p = np.asarray(points, dtype=float)
     length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)   # (T, 14)
     measured = np.isfinite(length)
-    ref = np.full(length.shape[1], np.nan)
-    for b in range(length.shape[1]):
-        seen = length[measured[:, b], b]
-        if seen.size:
-            ref[b] = np.median(seen[:window])
+    ref = reference_lengths(p, window)
     with np.errstate(invalid="ignore"):
         good = np.abs(length - ref) <= tolerance * ref                            # NaN: False
     any_measured = np.zeros(p.shape[:2], bool)
@@ -371,8 +390,9 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     """The baseline (module notes) with its by-products; :func:`triangulation_baseline`
     returns just the joints.  Parameters as there, ``sigma_acc`` (m/s^2) or
     ``sigma_meas`` (m), which replace that part of :func:`default_noise` (only without
-    ``noise``), ``outlier_rate``, the outlier weight of ``"ransac+bundle"``'s keypoint
-    term, and ``progress``, told its fit's steps (:func:`tracker.bundle.bundle_adjust`)."""
+    ``noise``), ``outlier_rate``, the outlier weight of the skeleton fits' keypoint
+    term, and ``progress``, told its fit's steps (:func:`tracker.bundle.bundle_adjust`) or
+    frames (:func:`tracker.window_fit.window_fit`)."""
     method = _check_method(method)
     rig = _check_rig(rig)
     s = _sigma15(sigma_px)
@@ -424,7 +444,15 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     else:
         joints = smooth(points, smoother, fps, noise)
     joints = _hip_midpoint(joints)
-    if method == "ransac+bundle":
+    if method == "ransac+window":
+        from observations.keypoints import KeypointLikelihood
+        from tracker.window_fit import window_fit
+
+        ref = reference_lengths(points, bone_window)
+        ref = np.where(np.isfinite(ref), ref, reference_lengths(joints, bone_window))
+        joints = window_fit(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps, ref,
+                            progress=progress)
+    elif method == "ransac+bundle":
         from observations.keypoints import KeypointLikelihood
         from tracker.bundle import bundle_adjust
 

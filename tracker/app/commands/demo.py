@@ -114,7 +114,7 @@ def _from_detections(test, prior, seed: int, particles, moves: int, frames: int 
             ("  the same, smoothed offline (rts)", s["smoothed_mpjpe_mm"])]
     eps = KeypointLikelihood.from_noise(rig, noise).outlier_rate              # the tracker's
     rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m, outlier_rate=eps).joints, truth))
-             for m in ("ransac", "ransac+kalman", "ransac+rts", "ransac+bundle")]
+             for m in ("ransac", "ransac+kalman", "ransac+window", "ransac+rts", "ransac+bundle")]
     table = "| tracked from the detections alone | MPJPE (mm) |\n|---|---:|\n" + "\n".join(
         f"| {name} | {err:.1f} |" for name, err in rows)
     print(f"Tracking {test.name} from the detections alone (no root, pose or skeleton handed in):\n{table}\n")

@@ -1,0 +1,94 @@
+"""The causal skeleton fit's window and steps, on recordings no fit saw.
+
+    python benchmarks/window_fit.py [--test cmu_135] [--recordings 6] [--frames 150]
+        [--seeds 1] [--scenarios multiview,occluded,twoview] [--windows 5 10 20]
+        [--iters 3 5 10]
+
+For the first ``--recordings`` recordings of each ``--test`` subject and seeds
+``0 .. --seeds - 1``, the detections every command simulates are triangulated and
+Kalman-filtered (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+kalman``),
+and that causal track is refined by :func:`tracker.window_fit.window_fit` with every
+window of ``--windows`` frames and at most each ``--iters`` steps a frame, the bones held
+at the bone gate's reference lengths (what ``ransac+window`` does).  Prints MPJPE (mm)
+per recording, scenario and seed, then the means and each setting's frames per CPU
+second.  The default test subject, cmu_135, is neither a training subject nor one of the
+held-out subjects of ``docs/results/tracking.md``: it is where the window is chosen.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+import warnings
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from _common import corpus_root  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--test", nargs="+", default=["cmu_135"])
+    ap.add_argument("--recordings", type=int, default=6)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+    ap.add_argument("--windows", type=int, nargs="+", default=[5, 10, 20])
+    ap.add_argument("--iters", type=int, nargs="+", default=[3, 5, 10])
+    a = ap.parse_args()
+    from observations.keypoints import KeypointLikelihood
+    from tracker.baseline.triangulation import reference_lengths, run_baseline
+    from tracker.data.dataset import prepare
+    from tracker.data.io import load_corpus
+    from tracker.data.simulation import SCENARIOS, simulated_detections
+    from tracker.window_fit import window_fit
+
+    scenarios = a.scenarios.split(",")
+    for sc in scenarios:
+        if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
+            raise SystemExit(f"--scenarios: {sc!r} is not one of "
+                             f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
+    if min(a.windows) < 1 or min(a.iters) < 1:
+        raise SystemExit(f"--windows and --iters: each must be at least 1, got {a.windows}, {a.iters}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")              # truncated last frames are reported by the loader
+        seqs = load_corpus(corpus_root())
+    settings = [(w, k) for w in a.windows for k in a.iters]
+    columns = ["ransac+kalman", *(f"window {w}, {k} steps" for w, k in settings)]
+    print(f"MPJPE (mm), {a.frames} frames; the causal fit started from ransac+kalman")
+    print("| scenario | recording | seed | " + " | ".join(columns) + " |")
+    print("|---|---|---:|" + "---:|" * len(columns))
+    rows, cpu = [], np.zeros(len(settings))
+    frames = 0
+    for subject in a.test:
+        recs = [s for s in seqs if s.subject == subject][: a.recordings]
+        if not recs:
+            raise SystemExit(f"--test {subject}: no such subject in the corpus")
+        for sc in scenarios:
+            for rec in recs:
+                test = prepare(rec, 30.0)
+                for seed in range(a.seeds):
+                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames or None)
+                    truth = prep.positions[: kp.n_frames]
+                    lik = KeypointLikelihood.from_noise(rig, noise)
+                    res = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+kalman")
+                    lengths = reference_lengths(res.joints)
+                    row = [res.joints]
+                    for i, (w, k) in enumerate(settings):
+                        t0 = time.process_time()
+                        row.append(window_fit(res.joints, kp, lik, 30.0, lengths, window=w, max_iter=k))
+                        cpu[i] += time.process_time() - t0
+                    frames += kp.n_frames
+                    err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
+                    rows.append(err)
+                    print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err) + " |",
+                          flush=True)
+    print("| mean | | | " + " | ".join(f"{v:.2f}" for v in np.mean(rows, axis=0)) + " |")
+    print("| frames / CPU s | | | - | " + " | ".join(f"{frames / c:.0f}" for c in cpu) + " |")
+
+
+if __name__ == "__main__":
+    main()
