@@ -209,7 +209,8 @@ class Track:
         if "mpjpe_mm" in s:
             lines.append(f"  MPJPE {s['mpjpe_mm']:.1f} mm (root-aligned {s['mpjpe_root_aligned_mm']:.1f} mm)")
         if "smoothed_mpjpe_mm" in s:
-            lines.append(f"  smoothed ({self.preset.smooth}): MPJPE {s['smoothed_mpjpe_mm']:.1f} mm")
+            word = _presets.smoothed_word(self.preset.smooth)
+            lines.append(f"  {word} ({self.preset.smooth}): MPJPE {s['smoothed_mpjpe_mm']:.1f} mm")
         per = " per group of bones" if self.preset.proposal == "partitioned" else ""
         lines.append(f"  ESS{per} mean {s['ess_mean']:.1f} (min {s['ess_min']:.1f}), "
                      f"{s['degenerate_frames']} degenerate frames, {s['reseeded_frames']} re-seeded")

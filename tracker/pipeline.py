@@ -43,7 +43,8 @@ __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model"
            "smooth_track", "check_smoother", "backward_seed", "rts_over", "MONOCULAR_ROOT_PROPOSAL",
            "named_root_proposal"]
 
-#: The smoothers of :func:`track_detections` (None: the causal filter alone; :data:`tracker.presets.CAUSAL_SMOOTHERS` causal).
+#: The smoothers of :func:`track_detections` (None: the causal filter alone; those of
+#: :data:`tracker.presets.CAUSAL_SMOOTHERS` causal).
 SMOOTHERS = (None, *presets.SMOOTHERS)
 
 #: Root model noise at 30 frames/s when no training recordings are given: the

@@ -52,7 +52,7 @@ from tracker.body import limb_groups
 
 __all__ = [
     "Preset", "PRESETS", "get", "names", "resolve", "prior", "fit_prior", "set_width", "prepared_recordings",
-    "check_prior_name", "OPTIONS",
+    "check_prior_name", "smoothed_word", "OPTIONS",
     "PRIOR_CHOICES", "SAVABLE_PRIORS", "TAILED", "FACTORED_PARAMS", "LIMB_PARAMS", "TRACKING_REG_COVAR",
     "PROPOSALS", "SMOOTHERS", "CAUSAL_SMOOTHERS", "BACKWARD_SMOOTHERS", "MOMENTUM",
 ]
@@ -92,6 +92,12 @@ SMOOTHERS = ("rts", "forward-backward", "bundle", "particles", "window")
 CAUSAL_SMOOTHERS = ("window",)
 #: The smoothers that track the detections again in reverse time (and so need the whole sequence).
 BACKWARD_SMOOTHERS = ("forward-backward", "bundle")
+
+def smoothed_word(smooth: str | None) -> str:
+    """How a track's second estimate is named: ``"refined"`` for a causal smoother
+    (:data:`CAUSAL_SMOOTHERS`), ``"smoothed"`` for the others."""
+    return "refined" if smooth in CAUSAL_SMOOTHERS else "smoothed"
+
 
 #: Command-line option (its ``argparse`` name) -> :class:`Preset` field.
 OPTIONS = {"prior": "prior", "tail": "tail", "inflation": "inflation", "particles": "n_particles",

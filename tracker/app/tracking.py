@@ -40,7 +40,7 @@ ORACLE_LABEL = " (oracle root)"
 def smoothed_label(kind: str, smooth: str) -> str:
     """The row name of a prior's smoothed track: ``"limbs (smoothed: rts)"``, and for a
     causal smoother (:data:`tracker.presets.CAUSAL_SMOOTHERS`) ``"limbs (refined: window)"``."""
-    return f"{kind} ({'refined' if smooth in presets.CAUSAL_SMOOTHERS else 'smoothed'}: {smooth})"
+    return f"{kind} ({presets.smoothed_word(smooth)}: {smooth})"
 
 
 def _job(args) -> list[dict]:

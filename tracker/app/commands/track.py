@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from tracker import presets
 from tracker.app.console import check_writable, error, info, progress_bar
 from tracker.app.fitting import (check_tail, describe_provenance, fit_named_prior, inflate, load_recordings, prepared,
                                  takes_tail)
@@ -267,8 +268,8 @@ def run(args: argparse.Namespace) -> int:
     if "mpjpe_mm" in summary:
         print(f"  MPJPE {summary['mpjpe_mm']:.1f} mm (root-aligned {summary['mpjpe_root_aligned_mm']:.1f} mm)")
     if "smoothed_mpjpe_mm" in summary:
-        print(f"  smoothed ({preset.smooth}): MPJPE {summary['smoothed_mpjpe_mm']:.1f} mm "
-              f"(root-aligned {summary['smoothed_mpjpe_root_aligned_mm']:.1f} mm)")
+        print(f"  {presets.smoothed_word(preset.smooth)} ({preset.smooth}): MPJPE {summary['smoothed_mpjpe_mm']:.1f} "
+              f"mm (root-aligned {summary['smoothed_mpjpe_root_aligned_mm']:.1f} mm)")
     per = " per group of bones" if preset.proposal == "partitioned" else ""
     print(f"  ESS{per} mean {summary['ess_mean']:.1f} (min {summary['ess_min']:.1f}), "
           f"{summary['n_resamples']} resamples, {summary['degenerate_frames']} degenerate frames")
