@@ -2,14 +2,15 @@
 
     python benchmarks/window_fit.py [--test cmu_135] [--recordings 6] [--frames 150]
         [--seeds 1] [--scenarios multiview,occluded,twoview] [--windows 5 10 20]
-        [--iters 3 5 10]
+        [--iters 3 5 10] [--lags 0]
 
 For the first ``--recordings`` recordings of each ``--test`` subject and seeds
 ``0 .. --seeds - 1``, the detections every command simulates are triangulated and
 Kalman-filtered (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+kalman``),
 and that causal track is refined by :func:`tracker.window_fit.window_fit` with every
-window of ``--windows`` frames and at most each ``--iters`` steps a frame, the bones held
-at the bone gate's reference lengths (what ``ransac+window`` does).  Prints MPJPE (mm)
+window of ``--windows`` frames, at most each ``--iters`` steps a frame and each lag of
+``--lags`` frames (0: causal), the bones held at the bone gate's reference lengths (what
+``ransac+window`` does).  Prints MPJPE (mm)
 per recording, scenario and seed, then the means and each setting's frames per CPU
 second.  The default test subject, cmu_135, is neither a training subject nor one of the
 held-out subjects of ``docs/results/tracking.md``: it is where the window is chosen.
@@ -38,6 +39,7 @@ def main() -> None:
     ap.add_argument("--scenarios", default="multiview,occluded,twoview")
     ap.add_argument("--windows", type=int, nargs="+", default=[5, 10, 20])
     ap.add_argument("--iters", type=int, nargs="+", default=[3, 5, 10])
+    ap.add_argument("--lags", type=int, nargs="+", default=[0], help="frames each estimate waits for (0: causal)")
     a = ap.parse_args()
     from observations.keypoints import KeypointLikelihood
     from tracker.baseline.triangulation import reference_lengths, run_baseline
@@ -51,13 +53,14 @@ def main() -> None:
         if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
             raise SystemExit(f"--scenarios: {sc!r} is not one of "
                              f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
-    if min(a.windows) < 1 or min(a.iters) < 1:
-        raise SystemExit(f"--windows and --iters: each must be at least 1, got {a.windows}, {a.iters}")
+    if min(a.windows) < 1 or min(a.iters) < 1 or min(a.lags) < 0 or max(a.lags) >= min(a.windows):
+        raise SystemExit(f"--windows and --iters: each must be at least 1, --lags from 0 to the shortest window "
+                         f"less 1; got {a.windows}, {a.iters}, {a.lags}")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")              # truncated last frames are reported by the loader
         seqs = load_corpus(corpus_root())
-    settings = [(w, k) for w in a.windows for k in a.iters]
-    columns = ["ransac+kalman", *(f"window {w}, {k} steps" for w, k in settings)]
+    settings = [(w, k, lag) for w in a.windows for k in a.iters for lag in a.lags]
+    columns = ["ransac+kalman", *(f"window {w}, {k} steps{f', lag {lag}' * bool(lag)}" for w, k, lag in settings)]
     print(f"MPJPE (mm), {a.frames} frames; the causal fit started from ransac+kalman")
     print("| scenario | recording | seed | " + " | ".join(columns) + " |")
     print("|---|---|---:|" + "---:|" * len(columns))
@@ -77,9 +80,9 @@ def main() -> None:
                     res = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+kalman")
                     lengths = reference_lengths(res.joints)
                     row = [res.joints]
-                    for i, (w, k) in enumerate(settings):
+                    for i, (w, k, lag) in enumerate(settings):
                         t0 = time.process_time()
-                        row.append(window_fit(res.joints, kp, lik, 30.0, lengths, window=w, max_iter=k))
+                        row.append(window_fit(res.joints, kp, lik, 30.0, lengths, window=w, max_iter=k, lag=lag))
                         cpu[i] += time.process_time() - t0
                     frames += kp.n_frames
                     err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]

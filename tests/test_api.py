@@ -347,6 +347,17 @@ def test_window_refines_each_frame_as_it_comes(sim):
     stepped = [e for e in live.stream(kp.frame(k) for k in range(kp.n_frames))]
     np.testing.assert_array_equal(np.stack([e.joints for e in stepped]), whole.joints)
     np.testing.assert_array_equal(live.result().joints, whole.joints)
+    # a lag of 2: each estimate two frames late, the last two at the end, the same over the sequence
+    lagged = _tracker(sim, smooth="window:2")
+    out = [lagged.step(kp.frame(k)) for k in range(kp.n_frames)]
+    frames = [e.frame for e in out if e is not None]
+    assert frames == list(range(START_FRAMES - 1 - 2, kp.n_frames - 2))       # the start's, then t - 2
+    again = _tracker(sim, smooth="window:2")
+    whole = again.track(root)
+    np.testing.assert_array_equal(lagged.result().joints, whole.joints)
+    np.testing.assert_array_equal(whole.joints, window_fit(whole.result.estimates, kp, again._likelihood, 30.0,
+                                                          whole.result.lengths, lag=2))
+    assert err(whole.joints) < err(_tracker(sim, smooth="window").track(root).joints)
     one = CameraRig([rig[0]])
     with pytest.raises(ValueError, match="--smooth window.*two cameras or more"):
         track_detections(Keypoints2D(kp.uv[:1], kp.visible[:1]), one, prior, likelihood=KeypointLikelihood(one, 5.0),

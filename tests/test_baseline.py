@@ -139,7 +139,7 @@ def files(tmp_path_factory, walk, rig):
     return d
 
 
-@pytest.mark.parametrize("smooth", ["none", "kalman", "rts", "savgol", "bundle"])
+@pytest.mark.parametrize("smooth", ["none", "kalman", "window", "window:2", "rts", "savgol", "bundle"])
 def test_cli_writes_loadable_estimates_and_prints_mpjpe(files, smooth, capsys):
     from tracker.app.triangulate import run
     from tracker.estimates import TrackEstimates
@@ -153,12 +153,14 @@ def test_cli_writes_loadable_estimates_and_prints_mpjpe(files, smooth, capsys):
     text = captured.out
     assert "MPJPE" in text and "over 50 frames" in text
     assert ("fitting the skeleton to every frame" in captured.err) == (smooth == "bundle")
+    assert ("fitting the skeleton to the last frames" in captured.err) == smooth.startswith("window")
     mm = float(text.split("MPJPE ")[1].split()[0])
     assert mm < 40.0
     est = TrackEstimates.load(out)
     assert est.n_frames == 50 and est.fps == 30.0
     assert np.isfinite(est.joints).all() and (est.ess == 0).all() and (est.spread > 0).all()
-    assert est.meta["method"] == ("ransac" if smooth == "none" else f"ransac+{smooth}")
+    assert est.meta["method"] == ("ransac" if smooth == "none" else f"ransac+{smooth.split(':')[0]}")
+    assert est.meta["lag"] == (2 if smooth == "window:2" else 0)
 
 
 def test_cli_writes_csv_and_takes_the_model_noise(files, capsys):
@@ -179,6 +181,12 @@ def test_cli_refuses_bad_arguments_before_work(files, capsys):
     with pytest.raises(SystemExit):
         _parser().parse_args(base + ["--smooth", "median", "--estimates", str(files / "x.npz")])
     assert "--smooth" in capsys.readouterr().err
+    for bad, message in (("kalman:2", "expected one of none, kalman"), ("window:10", "from 1 to 9")):
+        with pytest.raises(SystemExit):
+            _parser().parse_args(base + ["--smooth", bad, "--estimates", str(files / "x.npz")])
+        assert message in capsys.readouterr().err
+    with pytest.raises(ValueError, match="lag: only ransac\\+window"):
+        run_baseline(Keypoints2D.load(files / "dets.npz"), capture_rig(4), 5.0, 30.0, "ransac+rts", lag=2)
     args = _parser().parse_args(base + ["--estimates", str(files / "x.npz")])
     with pytest.raises(ValueError, match="--smooth"):
         run(replace_ns(args, smooth="median"))

@@ -378,6 +378,8 @@ def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, cap
     (["SEQ", "--floor", "y=0", "--oracle-root"], "--floor shapes the tracked root"),
     (["SEQ", "--cameras", "1", "--smooth", "bundle"], "--smooth bundle fits the skeleton to the detections of two"),
     (["SEQ", "--cameras", "1", "--smooth", "window"], "--smooth window fits the skeleton to the detections of two"),
+    (["SEQ", "--cameras", "1", "--smooth", "window:2"], "--smooth window:2 fits the skeleton to the detections of"),
+    (["SEQ", "--smooth", "window:12"], "argument --smooth: 'window:12': the lag is a number of frames from 1 to 9"),
 ])
 def test_track_refuses_contradictory_inputs(args, message, sequence, capsys):
     args = [str(sequence) if a == "SEQ" else a for a in args]

@@ -60,6 +60,51 @@ def test_frame_by_frame_is_the_track(scene):
     np.testing.assert_array_equal(fit.update(kalman[0], kp.uv[:, 0], kp.visible[:, 0]), live[0])
 
 
+def test_a_lag_waits_for_its_frames_and_no_longer(scene):
+    """With a lag of 2 a frame's estimate reads the two frames after it and none later;
+    frame by frame the estimates come two frames late and :meth:`WindowFit.flush` gives
+    the last two; the later frames make the estimate better than the causal one."""
+    truth, kp, lik, kalman, lengths, fps = scene
+    lagged = window_fit(kalman, kp, lik, fps, lengths, lag=2)
+    assert lagged.shape == kalman.shape
+    causal = window_fit(kalman, kp, lik, fps, lengths)
+    assert _error_mm(lagged, truth) < 0.9 * _error_mm(causal, truth), (_error_mm(lagged, truth),
+                                                                         _error_mm(causal, truth))
+    uv = kp.uv.copy()
+    uv[:, 31:] += np.random.default_rng(5).normal(0.0, 40.0, uv[:, 31:].shape)
+    after = window_fit(kalman, Keypoints2D(uv, kp.visible), lik, fps, lengths, lag=2)
+    np.testing.assert_array_equal(after[:29], lagged[:29])
+    assert not np.allclose(after[29], lagged[29])           # frame 29 reads frame 31
+    fit = WindowFit(lik, fps, lengths, lag=2)
+    got = [fit.update(kalman[t], kp.uv[:, t], kp.visible[:, t]) for t in range(N_FRAMES)]
+    assert got[0] is None and got[1] is None
+    np.testing.assert_array_equal(np.concatenate([np.stack(got[2:]), fit.flush()]), lagged)
+    assert fit.flush().shape == (0, 15, 3)                  # flushed: nothing is left
+    with pytest.raises(ValueError, match="lag: at most 9 frames"):
+        WindowFit(lik, fps, lengths, lag=10)
+
+
+def test_the_presets_longest_lag_is_the_windows():
+    from tracker import presets
+    from tracker.window_fit import WINDOW, check_lag
+
+    assert presets.MAX_LAG == WINDOW - 1 == check_lag(WINDOW - 1)
+
+
+@pytest.mark.parametrize("text, ok", [("window", True), ("window:1", True), ("window:9", True), ("rts", True),
+                                      ("window:0", False), ("window:10", False), ("window:x", False),
+                                      ("rts:2", False), ("bundle:1", False), ("windows", False)])
+def test_smoother_names_with_a_lag(text, ok):
+    from tracker import presets
+
+    if ok:
+        assert presets.check_smooth(text) == text
+        assert presets.get("recommended").replace(smooth=text).smooth == text
+    else:
+        with pytest.raises(ValueError, match="--smooth: "):
+            presets.check_smooth(text)
+
+
 def test_noise_free_detections_from_the_truth_stay_on_it(walk, rig):
     """With detections said to be sharp (0.2 px) the keypoint term outweighs the motion
     density, whose pull towards small accelerations is the fit's only bias (at 5 px it

@@ -45,7 +45,9 @@ smooth="window")``) each frame's estimate is refined as the frame comes by the c
 skeleton fit (:class:`tracker.window_fit.WindowFit`, the start's bone lengths held):
 :meth:`Tracker.step` returns the refined joints, and :meth:`Tracker.result` and
 :meth:`Tracker.track` give them as the track's ``joints`` (the filter's own in
-``result.estimates``).
+``result.estimates``).  With ``smooth="window:L"`` each estimate waits for ``L`` more
+frames: :meth:`Tracker.step` returns the estimate of the frame ``L`` before the one
+given, and :meth:`Tracker.result` the last ``L`` frames' as the last window has them.
 
 **Cameras.**  The detections' cameras are put in the rig's order by name (a folder read
 without the rig's names comes in sorted order); detections with other cameras than the
@@ -250,7 +252,7 @@ class _Run:
             self.buffer.append((uv, visible, confidence))
             done = self._start() if len(self.buffer) >= START_FRAMES else []
         else:
-            done = [self._step(uv, visible, confidence)]
+            done = [r for r in [self._step(uv, visible, confidence)] if r is not None]
         self.wall += time.perf_counter() - t0
         self.cpu += time.process_time() - c0
         return done
@@ -281,23 +283,29 @@ class _Run:
                                      anneal_layers=p.anneal, root_model=root_model, proposal=p.proposal,
                                      moves=p.moves, reseeder=reseeder)
         self.init = start.state
-        if p.smooth == "window":
+        name, lag = _presets.smoother_lag(p.smooth)
+        if name == "window":
             from tracker.window_fit import WindowFit
 
-            self.window = WindowFit(t._likelihood, t.fps, start.lengths)
+            self.window = WindowFit(t._likelihood, t.fps, start.lengths, lag=lag)
         rng = np.random.default_rng(self.seed)
         self.state = self.filter.start(start.state, rng, keep_history=self.keep_history, n_frames=self.n_frames)
         buffered, self.buffer = self.buffer, []
-        return [self._step(*frame) for frame in buffered]
+        return [r for r in (self._step(*frame) for frame in buffered) if r is not None]
 
     def _step(self, uv, visible, confidence):
         if self.n_frames is not None and self.state.frame >= self.n_frames:
             raise ValueError(f"the track was started for {self.n_frames} frames")
         r = self.filter.step(self.state, uv, visible, confidence)
         self.records.append(r)
-        if self.window is not None:
-            self.refined[r.frame] = self.window.update(r.estimate, uv, visible, confidence)
-        return r
+        if self.window is None:
+            return r
+        joints = self.window.update(r.estimate, uv, visible, confidence)
+        if joints is None:                  # a lag: the first frames wait for the later ones
+            return None
+        done = self.records[r.frame - self.window.lag]
+        self.refined[done.frame] = joints
+        return done
 
     def finish(self, truth=None, source=None, backward=None, keypoints=None) -> Track:
         """The :class:`Track` of the frames so far, smoothed as the preset says (as
@@ -318,7 +326,9 @@ class _Run:
             raise ValueError(f"smooth={p.smooth!r} tracks the detections again in reverse time, which a "
                              "stream does not keep: track the whole sequence (Tracker.track), or smooth='rts'")
         if self.window is not None:                      # refined frame by frame as they came
-            res.smoothed = np.stack([self.refined[r.frame] for r in self.records])
+            rest = self.window.pending()                 # with a lag, the last frames' so far
+            refined = {**self.refined, **{len(self.records) - len(rest) + k: j for k, j in enumerate(rest)}}
+            res.smoothed = np.stack([refined[r.frame] for r in self.records])
             res.smoothed_spread = res.spread
         else:
             from tracker.pipeline import smooth_track

@@ -247,7 +247,8 @@ def track_detections(
         two cameras or more); ``"particles"``, the marginal particle smoother with the
         prior's transition density (:func:`tracker.filter.smoother.smooth_marginal`);
         ``"window"``, causal, each frame's estimate refined by the skeleton fitted to the
-        last frames' detections (:func:`tracker.window_fit.window_fit`; two cameras or more).
+        last frames' detections (:func:`tracker.window_fit.window_fit`; two cameras or more);
+        ``"window:L"``, the same waiting ``L`` frames for each estimate.
     """
     from tracker.filter.initialise import detection_threshold_px, initialise_multiview
     from tracker.filter.root_proposal import DetectionRootProposal
@@ -328,9 +329,11 @@ def track_detections(
 def check_smoother(smooth: str | None, n_cameras: int, where: str = "") -> None:
     """Refuse an unknown ``smooth`` (:data:`SMOOTHERS`), and the skeleton fits (``"bundle"``,
     ``"window"``) with fewer than two cameras (``where`` names what has them, for the message)."""
-    if smooth not in SMOOTHERS:
+    name = presets.smoother_lag(smooth)[0]
+    if name not in SMOOTHERS:
         raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
-    if smooth in ("bundle", "window") and n_cameras < 2:
+    presets.check_smooth(smooth)
+    if name in ("bundle", "window") and n_cameras < 2:
         raise ValueError(f"--smooth {smooth} fits the skeleton to the detections of two cameras or more; "
                          f"{where or 'the rig'} has {n_cameras}: use --smooth forward-backward")
 
@@ -352,7 +355,8 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too (with
     ``show_progress`` its steps drawn on stderr); ``"window"``, causal, the ``keypoints``
     and ``likelihood`` (:func:`tracker.window_fit.window_fit` of the filter's track, the
-    bones at ``res.lengths``; the spread the filter's)."""
+    bones at ``res.lengths``; the spread the filter's), ``"window:L"`` the same with a lag
+    of ``L`` frames."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 
@@ -362,12 +366,13 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
         res.smoothed, res.smoothed_spread = rts_over(res.estimates, res.spread, fps), res.spread
     elif smooth in presets.BACKWARD_SMOOTHERS:
         res.smoothed, res.smoothed_spread = forward_backward(res, backward, fps)
-    if smooth in ("bundle", "window") and (keypoints is None or likelihood is None):
+    name, lag = presets.smoother_lag(smooth)
+    if name in ("bundle", "window") and (keypoints is None or likelihood is None):
         raise ValueError(f"smooth={smooth!r} needs the keypoints tracked and their likelihood")
-    if smooth == "window":
+    if name == "window":
         from tracker.window_fit import window_fit
 
-        res.smoothed = window_fit(res.estimates, keypoints, likelihood, fps, res.lengths)
+        res.smoothed = window_fit(res.estimates, keypoints, likelihood, fps, res.lengths, lag=lag)
         res.smoothed_spread = res.spread
     if smooth == "bundle":
         from tracker.bundle import bundle_adjust

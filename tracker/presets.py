@@ -52,7 +52,7 @@ from tracker.body import limb_groups
 
 __all__ = [
     "Preset", "PRESETS", "get", "names", "resolve", "prior", "fit_prior", "set_width", "prepared_recordings",
-    "check_prior_name", "smoothed_word", "OPTIONS",
+    "check_prior_name", "smoothed_word", "smoother_lag", "check_smooth", "MAX_LAG", "OPTIONS",
     "PRIOR_CHOICES", "SAVABLE_PRIORS", "TAILED", "FACTORED_PARAMS", "LIMB_PARAMS", "TRACKING_REG_COVAR",
     "PROPOSALS", "SMOOTHERS", "CAUSAL_SMOOTHERS", "BACKWARD_SMOOTHERS", "MOMENTUM",
 ]
@@ -88,15 +88,41 @@ PROPOSALS = ("bootstrap", "partitioned")
 #: Smoothers of the finished track (:func:`tracker.pipeline.track_detections`; ``None``: the
 #: filter's track alone), offline but for those of :data:`CAUSAL_SMOOTHERS`.
 SMOOTHERS = ("rts", "forward-backward", "bundle", "particles", "window")
-#: The smoothers that read no detection after the frame they estimate, and so run live.
+#: The smoothers that read no detection after the frame they estimate, and so run live;
+#: ``"window:L"`` is the same one waiting ``L`` frames for each estimate (:func:`smoother_lag`).
 CAUSAL_SMOOTHERS = ("window",)
+#: The longest lag of ``"window:L"``: the causal fit's window less its newest frame
+#: (:data:`tracker.window_fit.WINDOW`, checked equal by the tests).
+MAX_LAG = 9
 #: The smoothers that track the detections again in reverse time (and so need the whole sequence).
 BACKWARD_SMOOTHERS = ("forward-backward", "bundle")
 
+def smoother_lag(smooth: str | None) -> tuple[str | None, int]:
+    """A ``--smooth`` value as its smoother and lag: ``("window", 2)`` of ``"window:2"``,
+    ``(smooth, 0)`` of any other (unchecked: :func:`check_smooth` checks)."""
+    if isinstance(smooth, str) and ":" in smooth:
+        name, _, lag = smooth.partition(":")
+        return name, int(lag) if lag.isdigit() else -1
+    return smooth, 0
+
+
+def check_smooth(smooth: str | None) -> str | None:
+    """``smooth`` if it is a smoother of :data:`SMOOTHERS` or ``"window:L"`` with a lag
+    ``L`` from 1 to :data:`MAX_LAG` frames; else a ``ValueError`` in the command line's words."""
+    if smooth is None:
+        return None
+    name, lag = smoother_lag(smooth)
+    if not isinstance(smooth, str) or name not in SMOOTHERS or (":" in smooth and name not in CAUSAL_SMOOTHERS):
+        raise ValueError(f"--smooth: expected one of {', '.join(SMOOTHERS)} or window:LAG, got {smooth!r}")
+    if ":" in smooth and not 1 <= lag <= MAX_LAG:
+        raise ValueError(f"--smooth: {smooth!r}: the lag is a number of frames from 1 to {MAX_LAG}")
+    return smooth
+
+
 def smoothed_word(smooth: str | None) -> str:
     """How a track's second estimate is named: ``"refined"`` for a causal smoother
-    (:data:`CAUSAL_SMOOTHERS`), ``"smoothed"`` for the others."""
-    return "refined" if smooth in CAUSAL_SMOOTHERS else "smoothed"
+    (:data:`CAUSAL_SMOOTHERS`, with or without a lag), ``"smoothed"`` for the others."""
+    return "refined" if smoother_lag(smooth)[0] in CAUSAL_SMOOTHERS else "smoothed"
 
 
 #: Command-line option (its ``argparse`` name) -> :class:`Preset` field.
@@ -162,9 +188,10 @@ class Preset:
         ``None``: the prior's own (1 for a prior fitted now).
     anneal : int
         Annealing layers per frame (``--anneal``; bootstrap only).
-    smooth : {None, "rts", "forward-backward", "bundle", "particles", "window"}
+    smooth : {None, "rts", "forward-backward", "bundle", "particles", "window", "window:L"}
         Smoothing of the track (``--smooth``): offline, but ``"window"``, which refines
-        each frame as it comes (:mod:`tracker.window_fit`).
+        each frame as it comes (:mod:`tracker.window_fit`), and ``"window:L"``, the same
+        waiting ``L`` frames (1 to :data:`MAX_LAG`) for each estimate.
 
     Raises
     ------
@@ -194,8 +221,7 @@ class Preset:
         set_(self, "moves", _parsed("moves", integer(0), self.moves))
         set_(self, "anneal", _parsed("anneal", integer(0), self.anneal))
         _choice("proposal", self.proposal, PROPOSALS)
-        if self.smooth is not None:
-            _choice("smooth", self.smooth, SMOOTHERS)
+        check_smooth(self.smooth)
         if self.inflation is not None:
             set_(self, "inflation", _parsed("inflation", real(0, lo_open=True), self.inflation))
         if self.tail is not None:
@@ -259,7 +285,9 @@ class Preset:
     def _line(self, prior_text: str, particles_text: str) -> str:
         moves = f", {self.moves} sweep{'s' * (self.moves > 1)} of moves" if self.moves else ""
         anneal = f", {self.anneal} annealing layer{'s' * (self.anneal > 1)}" if self.anneal else ""
-        smooth = (f", refined causally ({self.smooth})" if self.smooth in CAUSAL_SMOOTHERS else
+        name, lag = smoother_lag(self.smooth)
+        when = f"{lag} frame{'s' * (lag > 1)} late" if lag else "causally"
+        smooth = (f", refined {when} ({self.smooth})" if name in CAUSAL_SMOOTHERS else
                   f", smoothed offline ({self.smooth})" if self.smooth else "")
         return f"{self.name}: {prior_text}, {particles_text}, {self.proposal}{moves}{anneal}{smooth}"
 

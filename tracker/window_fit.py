@@ -10,6 +10,14 @@ Frame ``t``'s fitted joints are the estimate.  An earlier frame's joints move in
 window (they are the next fits' starts) but its estimate is the one given when it came,
 so nothing reads a detection after the frame it estimates: the fit is causal, and runs
 frame by frame (:class:`WindowFit`) as well as over a whole track (:func:`window_fit`).
+
+**A lag.**  With ``lag = L > 0`` the estimate of frame ``t - L`` is given when frame ``t``
+comes: its joints in the window ending at ``t``, which has seen ``L`` frames after it
+(the last ``L`` frames of a take from its last window, :meth:`WindowFit.flush`).  A
+latency of ``L`` frames, no longer causal, and most of the offline fit's accuracy: on
+cmu_135 (three recordings, seed 0) the lags 0, 1, 2 and 3 gave 17.1, 12.9, 11.5 and 10.8 mm
+multiview, 33.3, 26.9, 23.7 and 22.1 occluded (``python benchmarks/window_fit.py
+--lags 0 1 2 3``).
 The first frame has no motion term (one frame is no second difference), the second none
 either; from the third on the window holds it.
 
@@ -40,7 +48,7 @@ from priors.gfmm import one_blas_thread
 from tracker.body import JOINT_INDEX, N_BONES, N_JOINTS
 from tracker.bundle import DEFAULT_MOTION, MotionPrior, _minimise, _Problem
 
-__all__ = ["WindowFit", "window_fit", "WINDOW", "MAX_ITER"]
+__all__ = ["WindowFit", "window_fit", "WINDOW", "MAX_ITER", "check_lag"]
 
 #: Frames the causal fit spans (the newest included).
 WINDOW = 10
@@ -54,6 +62,14 @@ def _count(value, name: str, least: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         raise ValueError(f"{name}: expected an integer of at least {least}, got {value!r}")
     return int(value)
+
+
+def check_lag(lag, window: int = WINDOW) -> int:
+    """``lag`` as an int: from 0 to ``window - 1`` frames (the lagged frame is in the window)."""
+    lag = _count(lag, "lag", 0)
+    if lag >= window:
+        raise ValueError(f"lag: at most {window - 1} frames (the window's {window} less the newest), got {lag}")
+    return lag
 
 
 class WindowFit:
@@ -71,16 +87,19 @@ class WindowFit:
         Default :data:`tracker.bundle.DEFAULT_MOTION`.
     window, max_iter
         :data:`WINDOW` frames and :data:`MAX_ITER` steps by default.
+    lag : int
+        Frames the estimates wait for (module docstring), less than ``window``; 0: causal.
 
     Examples
     --------
     >>> fit = WindowFit(likelihood, 30.0, lengths)            # doctest: +SKIP
     >>> for t in range(T):                                     # doctest: +SKIP
     ...     joints = fit.update(estimate[t], uv[:, t], visible[:, t])
+    >>> fit.flush()        # with a lag: the last frames' joints, (lag, 15, 3)   # doctest: +SKIP
     """
 
     def __init__(self, likelihood, fps: float, lengths, motion: MotionPrior | None = None,
-                 window: int = WINDOW, max_iter: int = MAX_ITER):
+                 window: int = WINDOW, max_iter: int = MAX_ITER, lag: int = 0):
         rig = likelihood.rig
         if len(rig) < 2:
             raise ValueError("the causal skeleton fit needs the detections of two cameras or more; "
@@ -95,6 +114,7 @@ class WindowFit:
         self.motion = DEFAULT_MOTION if motion is None else motion
         self.window = _count(window, "window", 1)
         self.max_iter = _count(max_iter, "max_iter", 1)
+        self.lag = check_lag(lag, self.window)
         self.reset()
 
     def reset(self) -> None:
@@ -103,9 +123,11 @@ class WindowFit:
         self._uv: list[np.ndarray] = []
         self._visible: list[np.ndarray] = []
         self._confidence: list[np.ndarray] = []
+        self._seen = 0                                  # frames given to update
 
-    def update(self, start, uv, visible, confidence=None) -> np.ndarray:
-        """Fit the window ending at a new frame and return that frame's joints.
+    def update(self, start, uv, visible, confidence=None) -> np.ndarray | None:
+        """Fit the window ending at a new frame and return that frame's joints (with a
+        lag, those of the frame ``lag`` before it; ``None`` for the first ``lag`` frames).
 
         Parameters
         ----------
@@ -119,8 +141,8 @@ class WindowFit:
 
         Returns
         -------
-        (15, 3)
-            The frame's fitted joints, the pelvis the hips' midpoint.
+        (15, 3) or None
+            The fitted joints, the pelvis the hips' midpoint.
         """
         C = len(self.likelihood.rig)
         X = np.array(start, float)
@@ -142,11 +164,25 @@ class WindowFit:
             fit = _minimise(problem, problem.pack(np.stack(self._joints), self.lengths), self.max_iter, 1e-7,
                             None, fit_lengths=False)
         self._joints = list(fit.joints)
-        return fit.joints[-1].copy()
+        self._seen += 1
+        return fit.joints[-1 - self.lag].copy() if self._seen > self.lag else None
+
+    def pending(self) -> np.ndarray:
+        """The joints of the frames :meth:`update` has not returned yet (the last
+        ``min(lag, frames seen)``) as the last window has them, ``(k, 15, 3)``; the fit
+        goes on as before."""
+        k = min(self.lag, self._seen)
+        return np.stack(self._joints[len(self._joints) - k:]) if k else np.empty((0, N_JOINTS, 3))
+
+    def flush(self) -> np.ndarray:
+        """:meth:`pending`, then :meth:`reset`: the end of a take."""
+        rest = self.pending()
+        self.reset()
+        return rest
 
 
 def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, motion: MotionPrior | None = None,
-               window: int = WINDOW, max_iter: int = MAX_ITER,
+               window: int = WINDOW, max_iter: int = MAX_ITER, lag: int = 0,
                progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """The causal skeleton fit over a whole track, frame by frame (:class:`WindowFit`).
 
@@ -156,7 +192,7 @@ def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, mo
         The causal track refined (each frame's start), metres.
     keypoints : Keypoints2D-like
         ``uv (C, T, 15, 2)``, ``visible (C, T, 15)`` and optional ``confidence``.
-    likelihood, fps, lengths, motion, window, max_iter
+    likelihood, fps, lengths, motion, window, max_iter, lag
         As :class:`WindowFit`.
     progress : callable(k, n), optional
         Called after each frame with the frames done and their number.
@@ -164,7 +200,7 @@ def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, mo
     Returns
     -------
     (T, 15, 3)
-        Each frame's joints as fitted when it came.
+        Each frame's joints as fitted when it came (with a lag, ``lag`` frames later).
     """
     start = np.asarray(start, float)
     uv = np.asarray(keypoints.uv, float)
@@ -172,11 +208,13 @@ def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, mo
     conf = getattr(keypoints, "confidence", None)
     if uv.ndim != 4 or start.shape != (uv.shape[1], N_JOINTS, 3):
         raise ValueError(f"window_fit: start {start.shape} and keypoints {uv.shape} do not match")
-    fit = WindowFit(likelihood, fps, lengths, motion, window, max_iter)
-    out = np.empty_like(start)
+    fit = WindowFit(likelihood, fps, lengths, motion, window, max_iter, lag)
+    out = []
     T = len(start)
     for t in range(T):
-        out[t] = fit.update(start[t], uv[:, t], visible[:, t], None if conf is None else np.asarray(conf)[:, t])
+        joints = fit.update(start[t], uv[:, t], visible[:, t], None if conf is None else np.asarray(conf)[:, t])
+        if joints is not None:
+            out.append(joints)
         if progress is not None:
             progress(t + 1, T)
-    return out
+    return np.concatenate([np.reshape(out, (-1, N_JOINTS, 3)), fit.flush()])

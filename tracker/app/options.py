@@ -199,6 +199,14 @@ def name_list(text: str) -> list[str]:
     return [x for x in text.split(",") if x]
 
 
+def smoother(text: str) -> str:
+    """``--smooth``: a smoother of :data:`tracker.presets.SMOOTHERS` or ``window:LAG``."""
+    try:
+        return presets.check_smooth(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--smooth: ")) from None
+
+
 def baselines(text: str) -> list[str]:
     """``--baselines``: ``triangulation`` (every method) or a comma list of the methods
     of :data:`tracker.baseline.triangulation.BASELINE_METHODS`."""
@@ -355,7 +363,8 @@ class FilterOptions(OptionGroup):
                                     "tracker.filter.particle.ParticleFilter._move)")
     anneal: int | None = option("--anneal", type=integer(0), shown="the preset's",
                                 help="annealing layers per frame (bootstrap only)")
-    smooth: str | None = option("--smooth", choices=list(presets.SMOOTHERS), shown="the preset's",
+    smooth: str | None = option("--smooth", type=smoother, metavar="{" + ",".join(presets.SMOOTHERS) + ",window:LAG}",
+                                shown="the preset's",
                                 help="also smooth offline: rts (Rauch-Tung-Striebel over the filter's estimates), "
                                      "forward-backward (the filter run again in reverse time, the two tracks "
                                      "averaged and RTS-smoothed; twice the time), bundle (that, then the "
@@ -363,8 +372,9 @@ class FilterOptions(OptionGroup):
                                      "or particles (the marginal "
                                      "particle smoother with the prior's transition density); or causally: window "
                                      "(each frame, as it comes, refined by the skeleton fitted to the last frames' "
-                                     "detections; two cameras or more); track writes the "
-                                     "smoothed track to --estimates, --bvh and --trc")
+                                     "detections; two cameras or more), window:LAG (the same, each estimate "
+                                     f"waiting LAG frames, 1 to {presets.MAX_LAG}, for the frames after it); "
+                                     "track writes the smoothed track to --estimates, --bvh and --trc")
     oracle_root: bool = option("--oracle-root", action="store_true", default=False,
                                help="ABLATION: hand the true root, first pose and skeleton to the filter every "
                                     "frame (isolates the pose prior; not a tracking result)")

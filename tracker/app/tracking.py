@@ -59,7 +59,7 @@ def _job(args) -> list[dict]:
            "inflation": float(getattr(prior, "inflation", 1.0)), **s}
     if "smoothed_mpjpe_mm" not in s:
         return [row]
-    smoothed = dict(row, prior=smoothed_label(kind, smooth), offline=smooth not in presets.CAUSAL_SMOOTHERS,
+    smoothed = dict(row, prior=smoothed_label(kind, smooth), offline=presets.smoothed_word(smooth) == "smoothed",
                     mpjpe_mm=s["smoothed_mpjpe_mm"],
                     mpjpe_root_aligned_mm=s["smoothed_mpjpe_root_aligned_mm"])
     return [row, smoothed]

@@ -1,6 +1,6 @@
 """``kinetrack triangulate``: the classical baseline from the command line.
 
-    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|window|rts|savgol|bundle]
+    kinetrack triangulate --keypoints DETS --rig RIG [--smooth none|kalman|window[:LAG]|rts|savgol|bundle]
                           [--noise-px 5] [--fps 30] --estimates OUT.npz|.csv
                           [--truth SEQ] [--frames N]
 
@@ -11,7 +11,9 @@ fitting the skeleton to every frame's detections at once (:func:`tracker.bundle.
 outlier weight 0.05): the most accurate for a recorded file, a second or two more per
 150 frames.  ``window`` refines the Kalman track frame by frame by fitting the skeleton
 to the last frames' detections (:func:`tracker.window_fit.window_fit`): the most accurate
-causal method, at about 70 frames a second.
+causal method, at about 70 frames a second; ``window:LAG`` gives each frame's estimate
+``LAG`` frames late, fitted with the frames after it (a latency, and most of ``bundle``'s
+accuracy).
 
 * ``--keypoints``: read with :func:`observations.detections.load_detections` (a
   :class:`~observations.keypoints.Keypoints2D` ``.npz``, a COCO JSON file, a folder of
@@ -47,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SMOOTH_CHOICES", "DEFAULT_SMOOTH", "add_parser", "run"]
+__all__ = ["SMOOTH_CHOICES", "DEFAULT_SMOOTH", "add_parser", "run", "smooth_method"]
 
 #: ``--smooth`` values and the baseline method of each.
 SMOOTH_CHOICES = {"none": "ransac", "kalman": "ransac+kalman", "window": "ransac+window", "rts": "ransac+rts",
@@ -66,9 +68,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--keypoints", required=True,
                    help="detections: Keypoints2D .npz, COCO JSON, or a folder of per-camera COCO/OpenPose files")
     p.add_argument("--rig", required=True, help="camera rig (.json, .toml, .yaml, .xml), at least two cameras")
-    p.add_argument("--smooth", choices=list(SMOOTH_CHOICES), default=DEFAULT_SMOOTH,
+    p.add_argument("--smooth", type=_smooth_choice, default=DEFAULT_SMOOTH,
+                   metavar="{" + ",".join(SMOOTH_CHOICES) + ",window:LAG}",
                    help="none (per-frame RANSAC, gaps held), kalman (causal), window (kalman, then the "
-                        "skeleton fitted to the last frames' detections as each comes; causal), rts (offline), "
+                        "skeleton fitted to the last frames' detections as each comes; causal; window:LAG each "
+                        "estimate waiting LAG frames for the frames after it), rts (offline), "
                         "savgol (offline), bundle (rts, then the skeleton fitted to every frame's detections; "
                         f"offline); default {DEFAULT_SMOOTH}")
     p.add_argument("--noise-px", type=float, default=5.0, help="mean detector noise, pixels (default 5)")
@@ -98,12 +102,32 @@ def _positive(value, option: str) -> None:
         positive(value, option)
 
 
+def smooth_method(text: str) -> tuple[str, int]:
+    """A ``--smooth`` value as the baseline method and lag: ``("ransac+window", 2)`` of
+    ``window:2``; a ``ValueError`` naming the choices for any other text."""
+    from tracker.presets import check_smooth, smoother_lag
+
+    name, lag = smoother_lag(text)
+    if name not in SMOOTH_CHOICES or (":" in text and name != "window"):
+        raise ValueError(f"--smooth: expected one of {', '.join(SMOOTH_CHOICES)} or window:LAG, got {text!r}")
+    if lag:
+        check_smooth(text)
+    return SMOOTH_CHOICES[name], lag
+
+
+def _smooth_choice(text: str) -> str:
+    try:
+        smooth_method(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--smooth: ")) from None
+    return text
+
+
 def _check_args(args) -> Path:
     """Everything that can be checked before reading a file; returns the output path."""
     from tracker.paths import check_writable
 
-    if args.smooth not in SMOOTH_CHOICES:
-        raise ValueError(f"--smooth: expected one of {', '.join(SMOOTH_CHOICES)}, got {args.smooth!r}")
+    smooth_method(args.smooth)
     _positive(args.noise_px, "--noise-px")
     _positive(args.fps, "--fps")
     _positive(args.sigma_acc, "--sigma-acc")
@@ -177,18 +201,19 @@ def run(args) -> int:
         conf = kp.confidence
         kp = Keypoints2D(kp.uv[:, :args.frames], kp.visible[:, :args.frames],
                          None if conf is None else conf[:, :args.frames], kp.settings, kp.camera_names)
-    method = SMOOTH_CHOICES[args.smooth]
+    method, lag = smooth_method(args.smooth)
     sigma_px = detector_noise(Scenario("cli", len(rig), args.noise_px)).sigma_px
     bar = (progress_bar("fitting the skeleton to every frame", "step") if method == "ransac+bundle" else
            progress_bar("fitting the skeleton to the last frames", "frame") if method == "ransac+window" else None)
     res = run_baseline(kp, rig, sigma_px, args.fps, method, bone_tolerance=args.bone_tolerance or None,
                        sigma_acc=args.sigma_acc,
-                       sigma_meas=None if args.sigma_meas is None else args.sigma_meas / 1000.0, progress=bar)
+                       sigma_meas=None if args.sigma_meas is None else args.sigma_meas / 1000.0, progress=bar,
+                       lag=lag)
 
     joints = body.recentre_pelvis(res.joints)
     dec = body.decompose(joints, "the baseline's joints")
     T = joints.shape[0]
-    meta = {"source": "kinetrack triangulate", "method": method, "keypoints": str(args.keypoints),
+    meta = {"source": "kinetrack triangulate", "method": method, "lag": lag, "keypoints": str(args.keypoints),
             "rig": str(args.rig), "noise_px": float(args.noise_px),
             "sigma_acc": res.noise.sigma_acc, "sigma_meas": res.noise.sigma_meas,
             "bone_tolerance": float(args.bone_tolerance),

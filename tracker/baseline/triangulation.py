@@ -386,14 +386,17 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
                  noise: ConstantVelocityNoise | None = None, *, bone_tolerance: float | None = BONE_TOLERANCE,
                  bone_window: int = BONE_WINDOW, sigma_acc: float | None = None,
                  sigma_meas: float | None = None, outlier_rate: float = 0.05,
-                 progress: Callable[[int, int], None] | None = None) -> BaselineResult:
+                 progress: Callable[[int, int], None] | None = None, lag: int = 0) -> BaselineResult:
     """The baseline (module notes) with its by-products; :func:`triangulation_baseline`
     returns just the joints.  Parameters as there, ``sigma_acc`` (m/s^2) or
     ``sigma_meas`` (m), which replace that part of :func:`default_noise` (only without
     ``noise``), ``outlier_rate``, the outlier weight of the skeleton fits' keypoint
     term, and ``progress``, told its fit's steps (:func:`tracker.bundle.bundle_adjust`) or
-    frames (:func:`tracker.window_fit.window_fit`)."""
+    frames (:func:`tracker.window_fit.window_fit`), and ``lag``, the frames each estimate of
+    ``"ransac+window"`` waits for (0: causal)."""
     method = _check_method(method)
+    if lag and method != "ransac+window":
+        raise ValueError(f"lag: only ransac+window waits for later frames, not {method}")
     rig = _check_rig(rig)
     s = _sigma15(sigma_px)
     fps = positive(fps, "fps")
@@ -450,7 +453,7 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
 
         ref = reference_lengths(points, bone_window)
         ref = np.where(np.isfinite(ref), ref, reference_lengths(joints, bone_window))
-        joints = window_fit(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps, ref,
+        joints = window_fit(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps, ref, lag=lag,
                             progress=progress)
     elif method == "ransac+bundle":
         from observations.keypoints import KeypointLikelihood
