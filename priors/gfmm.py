@@ -346,11 +346,18 @@ def one_blas_thread():
     Mahalanobis product of 14 components, 8,738 points, ``D = 12`` took 115 ms of CPU
     time with two threads against 3.5 ms with one, and the wall time was worse too.
     """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - depends on the environment
-        return contextlib.nullcontext()
-    return threadpool_limits(1, user_api="blas")
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - depends on the environment
+            return contextlib.nullcontext()
+        _CONTROLLER = ThreadpoolController()     # finds the libraries once: a scan per call costs ms
+    return _CONTROLLER.limit(limits=1, user_api="blas")
+
+
+#: The process's BLAS libraries as :func:`one_blas_thread` found them on its first call.
+_CONTROLLER = None
 
 
 def _as_flat(manifold):

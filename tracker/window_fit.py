@@ -17,7 +17,7 @@ comes: its joints in the window ending at ``t``, which has seen ``L`` frames aft
 latency of ``L`` frames, no longer causal, and most of the offline fit's accuracy: on
 cmu_135 (three recordings, seed 0) the lags 0, 1, 2 and 3 gave 17.1, 12.9, 11.5 and 10.8 mm
 multiview, 33.3, 26.9, 23.7 and 22.1 occluded (``python benchmarks/window_fit.py
---lags 0 1 2 3``).
+--recordings 3 --scenarios multiview,occluded --windows 10 --iters 5 --lags 0 1 2 3``).
 The first frame has no motion term (one frame is no second difference), the second none
 either; from the third on the window holds it.
 
