@@ -9,8 +9,9 @@ For the first ``--recordings`` recordings of each ``--test`` subject and seeds
 Kalman-filtered (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+kalman``),
 and that causal track is refined by :func:`tracker.window_fit.window_fit` with every
 window of ``--windows`` frames, at most each ``--iters`` steps a frame and each lag of
-``--lags`` frames (0: causal), the bones held at the bone gate's reference lengths (what
-``ransac+window`` does).  Prints MPJPE (mm)
+``--lags`` frames (0: causal), the bones held at the median of each bone's length over
+the Kalman track's first 30 frames (``ransac+window`` takes the gate's reference lengths,
+of the triangulations: within a few tenths of a millimetre).  Prints MPJPE (mm)
 per recording, scenario and seed, then the means and each setting's frames per CPU
 second.  The default test subject, cmu_135, is neither a training subject nor one of the
 held-out subjects of ``docs/results/tracking.md``: it is where the window is chosen.
