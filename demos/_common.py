@@ -39,18 +39,21 @@ def add_data_options(ap: argparse.ArgumentParser) -> None:
 
 def add_preset_options(ap: argparse.ArgumentParser, default: str) -> None:
     """``--preset`` (default ``default``) and the single settings given over it:
-    ``--prior``, ``--particles``, ``--moves``."""
+    ``--prior``, ``--particles``, ``--moves``, ``--smooth``."""
     ap.add_argument("--preset", default=default, help=f"tracking preset (default {default})")
     ap.add_argument("--prior", default=None, help="a prior name in place of the preset's")
     ap.add_argument("--particles", type=int, default=None, help="particles (default: the preset's)")
     ap.add_argument("--moves", type=int, default=None, help="sweeps of moves per frame (default: the preset's)")
+    ap.add_argument("--smooth", default=None, help="a smoother in place of the preset's: window (each frame refined "
+                                                  "as it comes), window:LAG (LAG frames late), rts, ...")
 
 
 def preset_of(args):
     """The :class:`tracker.presets.Preset` of :func:`add_preset_options`' options."""
     from tracker import presets
 
-    return presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves)
+    return presets.resolve(args.preset, prior=args.prior, particles=args.particles, moves=args.moves,
+                           smooth=getattr(args, "smooth", None))
 
 
 def recordings(args) -> tuple[list, list]:

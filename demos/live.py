@@ -3,12 +3,14 @@
     python demos/live.py                       # the realtime preset, as fast as it goes
     python demos/live.py --pace 30             # frames arrive at 30 frames/s, as from cameras
     python demos/live.py --data /work/shared/data/mocap --frames 300
+    python demos/live.py --smooth window       # each frame refined as it comes (window:2: 2 frames late)
 
 A held-out recording's detections are simulated for four cameras and handed over one
 frame at a time, as a capture loop would, to :meth:`tracker.api.Tracker.step`.  The
 track starts once the first frames are in (their triangulations give the skeleton and
 the first pose, see :mod:`tracker.api`); from then on every call returns its own
-frame's estimate.  Prints one line every ``--every`` frames (the hip centre, the
+frame's estimate (with ``--smooth window:LAG``, the estimate of the frame ``LAG``
+before).  Prints one line every ``--every`` frames (the hip centre, the
 spread of the cloud, the ESS and the frame's latency) and, at the end, the latency and
 the error of the whole stream; a slow frame is one the tracker took longer for than
 the stream's frame interval.
@@ -56,11 +58,13 @@ def main(argv=None) -> int:
     tracker = Tracker(rig, preset=preset, fps=args.fps, seed=args.seed).fit(train)
     print(f"{rec.name}: {keypoints.n_frames} frames from {len(rig)} cameras; {preset.summary()}", flush=True)
 
-    latency, estimates = [], {}
+    latency, estimates, start = [], {}, None
     for k, frame in enumerate(camera_stream(keypoints, args.pace)):
         t0 = time.perf_counter()
         est = tracker.step(frame)
         latency.append(time.perf_counter() - t0)
+        if start is None and tracker.started:
+            start = k                                     # the call that started the track
         if est is None:
             print(f"frame {k:4d}: starting ({k + 1} frames in)")
             continue
@@ -70,7 +74,6 @@ def main(argv=None) -> int:
             print(f"frame {est.frame:4d}: hip centre {hip} m, spread {1e3 * np.mean(est.spread):5.1f} mm, "
                   f"ESS {est.ess:5.1f}, {1e3 * latency[-1]:5.1f} ms")
     track = tracker.result(truth=prep.positions)          # every frame, the start's included
-    start = len(latency) - len(estimates)                 # the call that started the track
     lat = np.array(latency[start + 1:]) * 1e3
     interval = 1e3 / (args.pace or args.fps)
     print(f"\n{len(estimates)} frames estimated as they came, {track.n_frames} in the track")

@@ -327,6 +327,7 @@ def test_demo_runs_end_to_end_on_a_small_setting(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert list(out.glob("*.rrd")), "no Rerun recording"
     assert "| ransac+bundle |" in (out / "detections.md").read_text()
+    assert "|   the same, refined as each frame comes (window, causal) |" in (out / "detections.md").read_text()
 
 
 def test_simulate_then_track_the_files_with_no_recording(tmp_path, sequence, capsys):

@@ -103,16 +103,20 @@ def _from_detections(test, prior, seed: int, particles, moves: int, frames: int 
     from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.metrics import mpjpe
     from tracker.pipeline import track_prepared
+    from tracker.window_fit import window_fit
 
     sc = SCENARIOS["multiview"]
     n, moves = min(100, max(particles)), max(moves, 10)
-    _, s = track_prepared(test, prior, sc, n, seed=seed, max_frames=frames, proposal="partitioned",
-                          moves=moves, smooth="rts")
+    res, s = track_prepared(test, prior, sc, n, seed=seed, max_frames=frames, proposal="partitioned",
+                            moves=moves, smooth="rts")
     p, kp, rig, noise = simulated_detections(test, sc, seed, frames)
     truth = p.positions[:kp.n_frames]
+    likelihood = KeypointLikelihood.from_noise(rig, noise)                   # the tracker's
+    refined = window_fit(res.estimates, kp, likelihood, p.fps, res.lengths)
     rows = [(f"GFMM, {n} particles, partitioned, {moves} sweeps of moves", s["mpjpe_mm"]),
+            ("  the same, refined as each frame comes (window, causal)", mpjpe(refined, truth)),
             ("  the same, smoothed offline (rts)", s["smoothed_mpjpe_mm"])]
-    eps = KeypointLikelihood.from_noise(rig, noise).outlier_rate              # the tracker's
+    eps = likelihood.outlier_rate
     rows += [(m, mpjpe(run_baseline(kp, rig, noise.sigma_px, p.fps, m, outlier_rate=eps).joints, truth))
              for m in ("ransac", "ransac+kalman", "ransac+window", "ransac+rts", "ransac+bundle")]
     table = "| tracked from the detections alone | MPJPE (mm) |\n|---|---:|\n" + "\n".join(
