@@ -49,3 +49,35 @@ def held_out_fold(subjects: str, train_subjects, fps: float = 30.0):
             sys.exit(f"--subjects: {subject} is a training subject")
         tests.append(prepare(first, fps))
     return seqs, train, tests
+
+
+def multi_camera_scenarios(text: str) -> list[str]:
+    """``--scenarios``: a comma list of the scenarios with two cameras or more; exit naming a bad one."""
+    from tracker.data.simulation import SCENARIOS
+
+    scenarios = text.split(",")
+    for sc in scenarios:
+        if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
+            sys.exit(f"--scenarios: {sc!r} is not one of "
+                     f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
+    return scenarios
+
+
+def simulated_runs(seqs, subjects, recordings: int, scenarios, seeds: int, frames: int | None, fps: float = 30.0):
+    """The detections every command simulates, run by run: for each subject of
+    ``subjects``, each scenario, each of its first ``recordings`` recordings and seeds
+    ``0 .. seeds - 1``, ``(scenario, prepared recording, seed, keypoints, rig, noise,
+    truth)``, ``frames`` frames (None: all); exit naming a subject with no recording."""
+    from tracker.data.dataset import prepare
+    from tracker.data.simulation import SCENARIOS, simulated_detections
+
+    for subject in subjects:
+        recs = [s for s in seqs if s.subject == subject][:recordings]
+        if not recs:
+            sys.exit(f"--test {subject}: no such subject in the corpus")
+        for sc in scenarios:
+            for rec in recs:
+                test = prepare(rec, fps)
+                for seed in range(seeds):
+                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, frames)
+                    yield sc, test, seed, kp, rig, noise, prep.positions[: kp.n_frames]

@@ -34,7 +34,7 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root  # noqa: E402
+from _common import corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
 
 TRAIN = ("cmu_05", "cmu_07", "cmu_55", "cmu_64", "cmu_87", "hdm05_bd", "hdm05_dg")
 
@@ -64,7 +64,6 @@ def main() -> None:
     from tracker.bundle import MotionPrior, bundle_adjust
     from tracker.data.dataset import prepare, select_subjects
     from tracker.data.io import load_corpus
-    from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.resources import WINDOW_OVERLAP
 
     with warnings.catch_warnings():
@@ -78,11 +77,7 @@ def main() -> None:
               "    length_sd=np.array([" + ", ".join(f"{v:.4g}" for v in m.length_sd) + "]),\n"
               f"    relative={m.relative},\n)")
         return
-    scenarios = a.scenarios.split(",")
-    for sc in scenarios:
-        if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
-            raise SystemExit(f"--scenarios: {sc!r} is not one of "
-                             f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
+    scenarios = multi_camera_scenarios(a.scenarios)
     if min(a.scales) <= 0:
         raise SystemExit(f"--scales: must be positive, got {a.scales}")
     fitted = {(rel, k): MotionPrior.fit(train, n_components=k, relative=rel)
@@ -98,26 +93,18 @@ def main() -> None:
     print("| scenario | recording | seed | " + " | ".join(columns) + " | seconds |")
     print("|---|---|---:|" + "---:|" * (len(columns) + 1))
     rows = []
-    for subject in a.test:
-        recs = [s for s in seqs if s.subject == subject][: a.recordings]
-        if not recs:
-            raise SystemExit(f"--test {subject}: no such subject in the corpus")
-        for sc in scenarios:
-            for rec in recs:
-                test = prepare(rec, 30.0)
-                for seed in range(a.seeds):
-                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames or None)
-                    truth = prep.positions[: kp.n_frames]
-                    lik = KeypointLikelihood.from_noise(rig, noise)
-                    start = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+rts").joints
-                    row, t0 = [start], time.process_time()
-                    row += [bundle_adjust(start, kp, lik, 30.0, motion=m, window=w or None, overlap=overlap).joints
-                            for m, w in motions.values()]
-                    cpu = (time.process_time() - t0) / len(motions)
-                    err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
-                    rows.append(err)
-                    print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err)
-                          + f" | {cpu:.1f} |", flush=True)
+    for sc, test, seed, kp, rig, noise, truth in simulated_runs(seqs, a.test, a.recordings, scenarios, a.seeds,
+                                                                a.frames or None):
+        lik = KeypointLikelihood.from_noise(rig, noise)
+        start = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+rts").joints
+        row, t0 = [start], time.process_time()
+        row += [bundle_adjust(start, kp, lik, 30.0, motion=m, window=w or None, overlap=overlap).joints
+                for m, w in motions.values()]
+        cpu = (time.process_time() - t0) / len(motions)
+        err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
+        rows.append(err)
+        print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err) + f" | {cpu:.1f} |",
+              flush=True)
     print("| mean | | | " + " | ".join(f"{v:.2f}" for v in np.mean(rows, axis=0)) + " | |")
 
 

@@ -28,7 +28,7 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root  # noqa: E402
+from _common import corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
 
 
 def main() -> None:
@@ -44,16 +44,10 @@ def main() -> None:
     a = ap.parse_args()
     from observations.keypoints import KeypointLikelihood
     from tracker.baseline.triangulation import reference_lengths, run_baseline
-    from tracker.data.dataset import prepare
     from tracker.data.io import load_corpus
-    from tracker.data.simulation import SCENARIOS, simulated_detections
     from tracker.window_fit import window_fit
 
-    scenarios = a.scenarios.split(",")
-    for sc in scenarios:
-        if sc not in SCENARIOS or SCENARIOS[sc].cameras < 2:
-            raise SystemExit(f"--scenarios: {sc!r} is not one of "
-                             f"{', '.join(k for k, v in SCENARIOS.items() if v.cameras > 1)}")
+    scenarios = multi_camera_scenarios(a.scenarios)
     if min(a.windows) < 1 or min(a.iters) < 1 or min(a.lags) < 0 or max(a.lags) >= min(a.windows):
         raise SystemExit(f"--windows and --iters: each must be at least 1, --lags from 0 to the shortest window "
                          f"less 1; got {a.windows}, {a.iters}, {a.lags}")
@@ -67,29 +61,20 @@ def main() -> None:
     print("|---|---|---:|" + "---:|" * len(columns))
     rows, cpu = [], np.zeros(len(settings))
     frames = 0
-    for subject in a.test:
-        recs = [s for s in seqs if s.subject == subject][: a.recordings]
-        if not recs:
-            raise SystemExit(f"--test {subject}: no such subject in the corpus")
-        for sc in scenarios:
-            for rec in recs:
-                test = prepare(rec, 30.0)
-                for seed in range(a.seeds):
-                    prep, kp, rig, noise = simulated_detections(test, SCENARIOS[sc], seed, a.frames or None)
-                    truth = prep.positions[: kp.n_frames]
-                    lik = KeypointLikelihood.from_noise(rig, noise)
-                    res = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+kalman")
-                    lengths = reference_lengths(res.joints)
-                    row = [res.joints]
-                    for i, (w, k, lag) in enumerate(settings):
-                        t0 = time.process_time()
-                        row.append(window_fit(res.joints, kp, lik, 30.0, lengths, window=w, max_iter=k, lag=lag))
-                        cpu[i] += time.process_time() - t0
-                    frames += kp.n_frames
-                    err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
-                    rows.append(err)
-                    print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err) + " |",
-                          flush=True)
+    for sc, test, seed, kp, rig, noise, truth in simulated_runs(seqs, a.test, a.recordings, scenarios, a.seeds,
+                                                                a.frames or None):
+        lik = KeypointLikelihood.from_noise(rig, noise)
+        res = run_baseline(kp, rig, noise.sigma_px, 30.0, "ransac+kalman")
+        lengths = reference_lengths(res.joints)
+        row = [res.joints]
+        for i, (w, k, lag) in enumerate(settings):
+            t0 = time.process_time()
+            row.append(window_fit(res.joints, kp, lik, 30.0, lengths, window=w, max_iter=k, lag=lag))
+            cpu[i] += time.process_time() - t0
+        frames += kp.n_frames
+        err = [1e3 * float(np.linalg.norm(x - truth, axis=-1).mean()) for x in row]
+        rows.append(err)
+        print(f"| {sc} | {test.name} | {seed} | " + " | ".join(f"{v:.1f}" for v in err) + " |", flush=True)
     print("| mean | | | " + " | ".join(f"{v:.2f}" for v in np.mean(rows, axis=0)) + " |")
     print("| frames / CPU s | | | - | " + " | ".join(f"{frames / c:.0f}" for c in cpu) + " |")
 
