@@ -328,7 +328,8 @@ def test_window_refines_each_frame_as_it_comes(sim):
     :func:`tracker.window_fit.window_fit` over the filter's track), closer to the truth
     than the filter's own estimate, and refused with one camera."""
     from tracker.pipeline import track_detections
-    from tracker.window_fit import window_fit
+    from tracker.baseline.triangulation import CausalLengths
+    from tracker.window_fit import WindowFit, window_fit
     from observations.keypoints import KeypointLikelihood
 
     root, rig, prior, _ = sim
@@ -355,8 +356,16 @@ def test_window_refines_each_frame_as_it_comes(sim):
     again = _tracker(sim, smooth="window:2")
     whole = again.track(root)
     np.testing.assert_array_equal(lagged.result().joints, whole.joints)
-    np.testing.assert_array_equal(whole.joints, window_fit(whole.result.estimates, kp, again._likelihood, 30.0,
-                                                          whole.result.lengths, lag=2))
+    # as the docstring says: the fit of the filter's estimates, its bones the lengths measured so far
+    fit = WindowFit(again._likelihood, 30.0, whole.result.lengths, lag=2)
+    measured, out = CausalLengths(rig, again._sigma_px), []
+    for k in range(kp.n_frames):
+        uv, visible, confidence = again._frame(kp.frame(k))
+        measured.add(uv, visible, confidence)
+        fit.lengths = measured.lengths(whole.result.lengths)
+        out.append(fit.update(whole.result.estimates[k], uv, visible, confidence))
+    np.testing.assert_array_equal(whole.joints, np.concatenate([np.stack(out[2:]), fit.flush()]))
+    assert not np.allclose(fit.lengths, whole.result.lengths)          # measured over more frames
     assert err(whole.joints) < err(_tracker(sim, smooth="window").track(root).joints)
     one = CameraRig([rig[0]])
     with pytest.raises(ValueError, match="--smooth window.*two cameras or more"):

@@ -214,3 +214,40 @@ def test_cli_reads_a_keypoint_npz_without_the_detections_module(files, monkeypat
                                  str(files / "rig.json"), "--estimates", str(out)])
     assert args.func(args) == 0
     assert "ransac+rts" in capsys.readouterr().out and out.exists()
+
+
+def test_causal_lengths_measure_the_bones_as_frames_come(walk, rig):
+    """The live fit's bone lengths: noise-free detections give the true lengths from one
+    frame; noisy ones the median of each bone's first measurements, as the bone gate's
+    reference; a bone not seen yet keeps the fallback; complete once every bone has its
+    measurements, after which frames change nothing."""
+    from observations.triangulation import triangulate
+    from tracker.baseline.triangulation import CausalLengths, detection_threshold_px, reference_lengths
+    from tracker.body import BONE_CHILDREN, BONE_PARENTS
+
+    truth = walk.positions[:40]
+    true = np.linalg.norm(truth[0, BONE_CHILDREN] - truth[0, BONE_PARENTS], axis=-1)
+    uv = rig.project(truth)
+    exact = CausalLengths(rig, 5.0)
+    visible = np.isfinite(uv).all(-1)
+    visible[:, 0, 11] = False                                    # the left wrist unseen in frame 0
+    exact.add(uv[:, 0], visible[:, 0])
+    got = exact.lengths(np.full(14, 9.0))
+    wrist = [b for b, c in enumerate(BONE_CHILDREN) if c == 11]
+    np.testing.assert_array_equal(got[wrist], 9.0)
+    np.testing.assert_allclose(np.delete(got, wrist), np.delete(true, wrist), atol=1e-4)
+    kp = _noisy(truth, rig, 5.0, dropout=0.2, outliers=0.05, seed=3)
+    live = CausalLengths(rig, 5.0, window=5)
+    points = []
+    for t in range(40):
+        if not live.complete:
+            p = triangulate(rig, kp.uv[:, t], kp.visible[:, t], threshold_px=detection_threshold_px(
+                np.full(15, 5.0)), min_views=2).points
+            p[0] = 0.5 * (p[1] + p[4])
+            points.append(p)
+        live.add(kp.uv[:, t], kp.visible[:, t])
+    assert live.complete and len(points) < 40
+    np.testing.assert_allclose(live.lengths(true), reference_lengths(np.stack(points), 5))
+    assert np.abs(live.lengths(true) - true).mean() < 0.02
+    with pytest.raises(ValueError, match="bone_window"):
+        CausalLengths(rig, 5.0, window=0)

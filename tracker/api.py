@@ -42,7 +42,11 @@ what the later frames would have told the skeleton.
 
 **Refined as it comes.**  With ``smooth="window"`` (``Tracker.from_preset(...,
 smooth="window")``) each frame's estimate is refined as the frame comes by the causal
-skeleton fit (:class:`tracker.window_fit.WindowFit`, the start's bone lengths held):
+skeleton fit (:class:`tracker.window_fit.WindowFit`), its bones held at the lengths
+measured so far (:class:`tracker.baseline.triangulation.CausalLengths`: each bone's
+median over its first 30 triangulated lengths, the start's skeleton until then; the
+start's eight frames alone gave bones 10 to 48 mm off on average, and tracks 1 to 34 mm
+worse, in ``python benchmarks/live_track.py``):
 :meth:`Tracker.step` returns the refined joints, and :meth:`Tracker.result` and
 :meth:`Tracker.track` give them as the track's ``joints`` (the filter's own in
 ``result.estimates``).  With ``smooth="window:L"`` each estimate waits for ``L`` more
@@ -237,7 +241,7 @@ class _Run:
         self.buffer: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
         self.records: list = []
         self.refined: dict[int, np.ndarray] = {}        # smooth="window": each frame's refined joints
-        self.filter = self.state = self.init = self.window = None
+        self.filter = self.state = self.init = self.window = self.lengths = self.start_lengths = None
         self.wall = self.cpu = 0.0
 
     @property
@@ -287,7 +291,11 @@ class _Run:
         if name == "window":
             from tracker.window_fit import WindowFit
 
+            from tracker.baseline.triangulation import CausalLengths
+
             self.window = WindowFit(t._likelihood, t.fps, start.lengths, lag=lag)
+            self.lengths = CausalLengths(t.rig, t._sigma_px)              # the fit's, as frames come
+            self.start_lengths = start.lengths
         rng = np.random.default_rng(self.seed)
         self.state = self.filter.start(start.state, rng, keep_history=self.keep_history, n_frames=self.n_frames)
         buffered, self.buffer = self.buffer, []
@@ -300,6 +308,9 @@ class _Run:
         self.records.append(r)
         if self.window is None:
             return r
+        if not self.lengths.complete:
+            self.lengths.add(uv, visible, confidence)
+            self.window.lengths = self.lengths.lengths(self.start_lengths)
         joints = self.window.update(r.estimate, uv, visible, confidence)
         if joints is None:                  # a lag: the first frames wait for the later ones
             return None

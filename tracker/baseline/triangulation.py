@@ -88,8 +88,8 @@ from tracker.baseline.smoothing import ConstantVelocityNoise, kalman, positive, 
 
 __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "MOCAP_SIGMA_ACC",
            "SAVGOL_WINDOW", "CAUSAL_METHODS", "BaselineResult", "mocap_sigma_acc", "default_noise", "bone_gate",
-           "reference_lengths",
-           "triangulation_uncertainty", "run_baseline", "triangulation_baseline", "simulated_detections"]
+           "reference_lengths", "CausalLengths", "triangulation_uncertainty", "run_baseline", "triangulation_baseline",
+           "simulated_detections"]
 
 #: The baseline's methods, in the order the command line and the benchmark list them.
 BASELINE_METHODS = ("ransac", "ransac+kalman", "ransac+window", "ransac+rts", "ransac+savgol", "ransac+bundle")
@@ -295,6 +295,56 @@ def reference_lengths(points: np.ndarray, window: int = BONE_WINDOW) -> np.ndarr
         if seen.size:
             ref[b] = np.median(seen[:window])
     return ref
+
+
+class CausalLengths:
+    """Bone lengths measured as frames come: :func:`reference_lengths` of the frames'
+    triangulations so far (each bone's median over its first ``window`` measured
+    lengths; the pelvis the hips' midpoint, as in the body model), for a live track that
+    cannot wait for the whole take.
+
+    Parameters
+    ----------
+    rig : CameraRig
+        Two cameras or more.
+    sigma_px : float or (15,)
+        Detector noise, pixels (the inlier threshold, :func:`detection_threshold_px`).
+    window : int
+        Measurements per bone (default :data:`BONE_WINDOW`); a frame is triangulated only
+        while some bone has fewer.
+    """
+
+    def __init__(self, rig: CameraRig, sigma_px, window: int = BONE_WINDOW):
+        self.rig = _check_rig(rig)
+        self.threshold = detection_threshold_px(_sigma15(sigma_px))
+        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+            raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
+        self.window = int(window)
+        self._points: list[np.ndarray] = []
+        self._counts = np.zeros(len(BONE_CHILDREN), int)
+
+    @property
+    def complete(self) -> bool:
+        """Every bone has its ``window`` measurements: later frames change nothing."""
+        return bool((self._counts >= self.window).all())
+
+    def add(self, uv, visible, confidence=None) -> None:
+        """Triangulate one frame (``uv (C, 15, 2)``, ``visible (C, 15)``) into the
+        measurements, unless :attr:`complete`."""
+        if self.complete:
+            return
+        p = triangulate(self.rig, uv, visible, confidence, threshold_px=self.threshold, min_views=2).points
+        p = _hip_midpoint(p[None])[0]                        # the detector's pelvis is not used
+        self._points.append(p)
+        self._counts += np.isfinite(np.linalg.norm(p[BONE_CHILDREN] - p[BONE_PARENTS], axis=-1))
+
+    def lengths(self, fallback) -> np.ndarray:
+        """The lengths so far, ``(14,)`` metres; ``fallback``'s for a bone not measured yet."""
+        fallback = np.asarray(fallback, float)
+        if not self._points:
+            return fallback.copy()
+        ref = reference_lengths(np.stack(self._points), self.window)
+        return np.where(np.isfinite(ref), ref, fallback)
 
 
 def bone_gate(points: np.ndarray, tolerance: float = BONE_TOLERANCE, window: int = BONE_WINDOW) -> np.ndarray:
