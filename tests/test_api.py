@@ -365,7 +365,7 @@ def test_window_refines_each_frame_as_it_comes(sim):
         fit.lengths = measured.lengths(whole.result.lengths)
         out.append(fit.update(whole.result.estimates[k], uv, visible, confidence))
     np.testing.assert_array_equal(whole.joints, np.concatenate([np.stack(out[2:]), fit.flush()]))
-    assert not np.allclose(fit.lengths, whole.result.lengths)          # measured over more frames
+    np.testing.assert_array_equal(whole.result.lengths, measured.lengths(np.zeros(14)))   # the track's: measured
     assert err(whole.joints) < err(_tracker(sim, smooth="window").track(root).joints)
     one = CameraRig([rig[0]])
     with pytest.raises(ValueError, match="--smooth window.*two cameras or more"):

@@ -34,7 +34,12 @@ frames), the first pose and the root's first velocity; the filter then tracks th
 buffered frames and every later one as it comes.  The first ``START_FRAMES - 1`` calls of
 :meth:`Tracker.step` return ``None``; the next returns the estimate of its own frame,
 the estimates of the frames before it are in :meth:`Tracker.result` (and
-:meth:`Tracker.stream` yields them then, in order).  When a bone is not triangulated in
+:meth:`Tracker.stream` yields them then, in order).  From then on the skeleton is
+measured as frames come (:class:`tracker.baseline.triangulation.CausalLengths`: each
+bone's median over its first 30 triangulated lengths, the start's where a bone has none
+yet) and the filter's body model takes it before each frame: eight frames' medians left
+the bones 10 to 48 mm off on average on the held-out recordings of ``python
+benchmarks/live_track.py``.  When a bone is not triangulated in
 those frames the start waits for more, up to :data:`START_LIMIT` frames.  The offline
 path of the command line (:func:`tracker.pipeline.track_detections`) measures the
 skeleton over the whole sequence instead; a causal track cannot, so the two differ by
@@ -43,10 +48,7 @@ what the later frames would have told the skeleton.
 **Refined as it comes.**  With ``smooth="window"`` (``Tracker.from_preset(...,
 smooth="window")``) each frame's estimate is refined as the frame comes by the causal
 skeleton fit (:class:`tracker.window_fit.WindowFit`), its bones held at the lengths
-measured so far (:class:`tracker.baseline.triangulation.CausalLengths`: each bone's
-median over its first 30 triangulated lengths, the start's skeleton until then; the
-start's eight frames alone gave bones 10 to 48 mm off on average, and tracks 1 to 34 mm
-worse, in ``python benchmarks/live_track.py``):
+measured so far, as the filter's:
 :meth:`Tracker.step` returns the refined joints, and :meth:`Tracker.result` and
 :meth:`Tracker.track` give them as the track's ``joints`` (the filter's own in
 ``result.estimates``).  With ``smooth="window:L"`` each estimate waits for ``L`` more
@@ -287,15 +289,15 @@ class _Run:
                                      anneal_layers=p.anneal, root_model=root_model, proposal=p.proposal,
                                      moves=p.moves, reseeder=reseeder)
         self.init = start.state
+        from tracker.baseline.triangulation import CausalLengths
+
+        self.lengths = CausalLengths(t.rig, t._sigma_px)                  # the skeleton, as frames come
+        self.start_lengths = start.lengths
         name, lag = _presets.smoother_lag(p.smooth)
         if name == "window":
             from tracker.window_fit import WindowFit
 
-            from tracker.baseline.triangulation import CausalLengths
-
             self.window = WindowFit(t._likelihood, t.fps, start.lengths, lag=lag)
-            self.lengths = CausalLengths(t.rig, t._sigma_px)              # the fit's, as frames come
-            self.start_lengths = start.lengths
         rng = np.random.default_rng(self.seed)
         self.state = self.filter.start(start.state, rng, keep_history=self.keep_history, n_frames=self.n_frames)
         buffered, self.buffer = self.buffer, []
@@ -304,13 +306,15 @@ class _Run:
     def _step(self, uv, visible, confidence):
         if self.n_frames is not None and self.state.frame >= self.n_frames:
             raise ValueError(f"the track was started for {self.n_frames} frames")
+        if not self.lengths.complete:                # the bones measured with this frame too
+            self.lengths.add(uv, visible, confidence)
+            self.filter.body.lengths = self.lengths.lengths(self.start_lengths)
+            if self.window is not None:
+                self.window.lengths = self.filter.body.lengths
         r = self.filter.step(self.state, uv, visible, confidence)
         self.records.append(r)
         if self.window is None:
             return r
-        if not self.lengths.complete:
-            self.lengths.add(uv, visible, confidence)
-            self.window.lengths = self.lengths.lengths(self.start_lengths)
         joints = self.window.update(r.estimate, uv, visible, confidence)
         if joints is None:                  # a lag: the first frames wait for the later ones
             return None
