@@ -222,7 +222,7 @@ def test_causal_lengths_measure_the_bones_as_frames_come(walk, rig):
     reference; a bone not seen yet keeps the fallback; complete once every bone has its
     measurements, after which frames change nothing."""
     from observations.triangulation import triangulate
-    from tracker.baseline.triangulation import CausalLengths, detection_threshold_px, reference_lengths
+    from tracker.baseline.triangulation import CausalLengths, bone_gate, detection_threshold_px, reference_lengths
     from tracker.body import BONE_CHILDREN, BONE_PARENTS
 
     truth = walk.positions[:40]
@@ -243,11 +243,14 @@ def test_causal_lengths_measure_the_bones_as_frames_come(walk, rig):
         if not live.complete:
             p = triangulate(rig, kp.uv[:, t], kp.visible[:, t], threshold_px=detection_threshold_px(
                 np.full(15, 5.0)), min_views=2).points
-            p[0] = 0.5 * (p[1] + p[4])
+            p[0] = np.nan
             points.append(p)
         live.add(kp.uv[:, t], kp.visible[:, t])
     assert live.complete and len(points) < 40
-    np.testing.assert_allclose(live.lengths(true), reference_lengths(np.stack(points), 5))
+    gated = np.stack(points)                                      # as the baseline: gate, then the hips
+    gated[bone_gate(gated, window=5)] = np.nan
+    gated[:, 0] = 0.5 * (gated[:, 1] + gated[:, 4])
+    np.testing.assert_allclose(live.lengths(true), reference_lengths(gated, 5))
     assert np.abs(live.lengths(true) - true).mean() < 0.02
     with pytest.raises(ValueError, match="bone_window"):
         CausalLengths(rig, 5.0, window=0)

@@ -36,8 +36,8 @@ buffered frames and every later one as it comes.  The first ``START_FRAMES - 1``
 the estimates of the frames before it are in :meth:`Tracker.result` (and
 :meth:`Tracker.stream` yields them then, in order).  From then on the skeleton is
 measured as frames come (:class:`tracker.baseline.triangulation.CausalLengths`: each
-bone's median over its first 30 triangulated lengths, the start's where a bone has none
-yet) and the filter's body model takes it before each frame: eight frames' medians left
+bone's median over its first 30 triangulated lengths that pass the bone gate, the
+start's where a bone has none yet) and the filter's body model takes it before each frame: eight frames' medians left
 the bones 10 to 48 mm off on average on the held-out recordings of ``python
 benchmarks/live_track.py``.  When a bone is not triangulated in
 those frames the start waits for more, up to :data:`START_LIMIT` frames.  The offline
