@@ -34,24 +34,24 @@ frames), the first pose and the root's first velocity; the filter then tracks th
 buffered frames and every later one as it comes.  The first ``START_FRAMES - 1`` calls of
 :meth:`Tracker.step` return ``None``; the next returns the estimate of its own frame,
 the estimates of the frames before it are in :meth:`Tracker.result` (and
-:meth:`Tracker.stream` yields them then, in order).  From then on the skeleton is
-measured as frames come (:class:`tracker.baseline.triangulation.CausalLengths`: each
-bone's median over its first 30 triangulated lengths that pass the bone gate, the
-start's where a bone has none yet) and the filter's body model takes it before each frame: eight frames' medians left
-the bones 10 to 48 mm off on average on the held-out recordings of ``python
-benchmarks/live_track.py``.  When a bone is not triangulated in
-those frames the start waits for more, up to :data:`START_LIMIT` frames.  The offline
-path of the command line (:func:`tracker.pipeline.track_detections`) measures the
-skeleton over the whole sequence instead; a causal track cannot, so the two differ by
-what the later frames would have told the skeleton.
+:meth:`Tracker.stream` yields them then, in order).  When a bone is not triangulated
+in those frames the start waits for more, up to :data:`START_LIMIT` frames.  From then
+on the skeleton is measured as frames come
+(:class:`tracker.baseline.triangulation.CausalLengths`: each bone's median over its
+first 30 triangulated lengths that pass the bone gate, the start's where a bone has none
+yet), and the filter's body model takes it before each frame: eight frames' medians
+left the bones 10 to 48 mm off on average on the held-out recordings of ``python
+benchmarks/live_track.py``.  The offline path of the command line
+(:func:`tracker.pipeline.track_detections`) measures the skeleton over the whole
+sequence instead; a causal track cannot, so the two differ by what the later frames
+would have told the skeleton.
 
 **Refined as it comes.**  With ``smooth="window"`` (``Tracker.from_preset(...,
 smooth="window")``) each frame's estimate is refined as the frame comes by the causal
 skeleton fit (:class:`tracker.window_fit.WindowFit`), its bones held at the lengths
-measured so far, as the filter's:
-:meth:`Tracker.step` returns the refined joints, and :meth:`Tracker.result` and
-:meth:`Tracker.track` give them as the track's ``joints`` (the filter's own in
-``result.estimates``).  With ``smooth="window:L"`` each estimate waits for ``L`` more
+measured so far, as the filter's: :meth:`Tracker.step` returns the refined joints, and
+:meth:`Tracker.result` and :meth:`Tracker.track` give them as the track's ``joints``
+(the filter's own in ``result.estimates``).  With ``smooth="window:L"`` each estimate waits for ``L`` more
 frames: :meth:`Tracker.step` returns the estimate of the frame ``L`` before the one
 given, and :meth:`Tracker.result` the last ``L`` frames' as the last window has them.
 
