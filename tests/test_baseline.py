@@ -181,7 +181,8 @@ def test_cli_refuses_bad_arguments_before_work(files, capsys):
     with pytest.raises(SystemExit):
         _parser().parse_args(base + ["--smooth", "median", "--estimates", str(files / "x.npz")])
     assert "--smooth" in capsys.readouterr().err
-    for bad, message in (("kalman:2", "expected one of none, kalman"), ("window:10", "from 1 to 9")):
+    for bad, message in (("kalman:2", "expected one of none, kalman"), ("window:10", "from 1 to 9"),
+                         ("window:0", "from 1 to 9")):
         with pytest.raises(SystemExit):
             _parser().parse_args(base + ["--smooth", bad, "--estimates", str(files / "x.npz")])
         assert message in capsys.readouterr().err

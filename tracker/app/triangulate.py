@@ -110,7 +110,7 @@ def smooth_method(text: str) -> tuple[str, int]:
     name, lag = smoother_lag(text)
     if name not in SMOOTH_CHOICES or (":" in text and name != "window"):
         raise ValueError(f"--smooth: expected one of {', '.join(SMOOTH_CHOICES)} or window:LAG, got {text!r}")
-    if lag:
+    if ":" in text:
         check_smooth(text)
     return SMOOTH_CHOICES[name], lag
 
