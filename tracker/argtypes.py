@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Callable
+from typing import Any, Callable
 
-__all__ = ["integer", "real", "integers", "reals", "floor"]
+__all__ = ["integer", "real", "integers", "reals", "floor", "checked"]
 
 
 def _range_text(lo, hi, lo_open, hi_open) -> str:
@@ -70,12 +70,22 @@ def reals(lo: float | None = None, hi: float | None = None, lo_open: bool = Fals
     return _listed(real(lo, hi, lo_open, hi_open))
 
 
+def checked(check: Callable[[str], Any], option: str) -> Callable[[str], Any]:
+    """An ``argparse`` type of a ``check`` that raises ``ValueError`` in the command
+    line's words (``"--smooth: ..."``): its value, or its message as the argument's
+    error (argparse names the option itself, so ``"OPTION: "`` is dropped)."""
+    def parse(text: str):
+        try:
+            return check(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option}: ")) from None
+
+    return parse
+
+
 def floor(text: str) -> str:
     """A ground plane ``AXIS=HEIGHT`` (:meth:`observations.floor.Floor.parse`), kept as
     its canonical text (``"y=0"``)."""
     from observations.floor import Floor
 
-    try:
-        return str(Floor.parse(text))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix("--floor: ")) from None
+    return checked(lambda t: str(Floor.parse(t)), "--floor")(text)

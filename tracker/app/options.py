@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Sequence, TypeVar
 
 from tracker import presets
-from tracker.argtypes import floor, integer, integers, real, reals
+from tracker.argtypes import checked, floor, integer, integers, real, reals
 from tracker.body import PERSON_HEIGHT_M
 
 __all__ = ["REQUIRED", "Option", "option", "OptionGroup", "FitOptions", "PriorOptions", "SubjectOptions",
@@ -199,12 +199,8 @@ def name_list(text: str) -> list[str]:
     return [x for x in text.split(",") if x]
 
 
-def smoother(text: str) -> str:
-    """``--smooth``: a smoother of :data:`tracker.presets.SMOOTHERS` or ``window:LAG``."""
-    try:
-        return presets.check_smooth(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix("--smooth: ")) from None
+#: ``--smooth``: a smoother of :data:`tracker.presets.SMOOTHERS` or ``window:LAG``.
+smoother = checked(presets.check_smooth, "--smooth")
 
 
 def baselines(text: str) -> list[str]:

@@ -59,6 +59,7 @@ DEFAULT_SMOOTH = "rts"
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``triangulate`` on an ``argparse`` sub-parser set; returns its parser."""
+    from tracker.argtypes import checked
     from tracker.baseline.triangulation import BONE_TOLERANCE
 
     p = subparsers.add_parser(
@@ -68,7 +69,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--keypoints", required=True,
                    help="detections: Keypoints2D .npz, COCO JSON, or a folder of per-camera COCO/OpenPose files")
     p.add_argument("--rig", required=True, help="camera rig (.json, .toml, .yaml, .xml), at least two cameras")
-    p.add_argument("--smooth", type=_smooth_choice, default=DEFAULT_SMOOTH,
+    p.add_argument("--smooth", type=checked(_smooth_choice, "--smooth"), default=DEFAULT_SMOOTH,
                    metavar="{" + ",".join(SMOOTH_CHOICES) + ",window:LAG}",
                    help="none (per-frame RANSAC, gaps held), kalman (causal), window (kalman, then the "
                         "skeleton fitted to the last frames' detections as each comes; causal; window:LAG each "
@@ -116,10 +117,7 @@ def smooth_method(text: str) -> tuple[str, int]:
 
 
 def _smooth_choice(text: str) -> str:
-    try:
-        smooth_method(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc).removeprefix("--smooth: ")) from None
+    smooth_method(text)
     return text
 
 
