@@ -333,12 +333,9 @@ class CausalLengths:
         measurements, unless :attr:`complete`."""
         if self.complete:
             return
-        p = triangulate(self.rig, uv, visible, confidence, threshold_px=self.threshold, min_views=2).points
-        p[JOINT_INDEX["pelvis"]] = np.nan                       # the detector's pelvis is not used
-        self._points.append(p)
-        points = np.stack(self._points)
-        points[bone_gate(points, BONE_TOLERANCE, self.window)] = np.nan
-        points = _hip_midpoint(points)
+        self._points.append(triangulate(self.rig, uv, visible, confidence, threshold_px=self.threshold,
+                                        min_views=2).points)
+        points, _ = _gated(np.stack(self._points), BONE_TOLERANCE, self.window)
         self._lengths = reference_lengths(points, self.window)
         seen = np.isfinite(np.linalg.norm(points[:, BONE_CHILDREN] - points[:, BONE_PARENTS], axis=-1)).sum(0)
         self.complete = bool((seen >= self.window).all())
@@ -391,6 +388,17 @@ def _hold(values: np.ndarray, observed: np.ndarray) -> np.ndarray:
     first = np.argmax(observed, axis=0)
     idx = np.where(idx < 0, first[None, :], idx)
     return np.take_along_axis(values, idx.reshape(idx.shape + (1,) * (values.ndim - 2)), axis=0)
+
+
+def _gated(points: np.ndarray, tolerance: float | None, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulations ``(T, 15, 3)`` as the baseline uses them, and the joints the bone
+    gate dropped ``(T, 15)``: the detector's pelvis left out, the gate applied (``None``:
+    none), then the pelvis the hips' midpoint."""
+    p = np.array(points, dtype=float)
+    p[:, JOINT_INDEX["pelvis"]] = np.nan
+    dropped = np.zeros(p.shape[:2], bool) if tolerance is None else bone_gate(p, tolerance, window)
+    p[dropped] = np.nan
+    return _hip_midpoint(p), dropped
 
 
 def _hip_midpoint(points: np.ndarray) -> np.ndarray:
@@ -470,14 +478,8 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     elif sigma_acc is not None or sigma_meas is not None:
         raise ValueError("give either noise or sigma_acc / sigma_meas, not both")
 
-    points = tri.points.copy()
     pelvis, lhip, rhip = JOINT_INDEX["pelvis"], JOINT_INDEX["lhip"], JOINT_INDEX["rhip"]
-    points[:, pelvis] = np.nan                              # the hip midpoint, below
-    gated = np.zeros(points.shape[:2], bool)
-    if bone_tolerance is not None:
-        gated = bone_gate(points, bone_tolerance, bone_window)
-        points[gated] = np.nan
-    points = _hip_midpoint(points)
+    points, gated = _gated(tri.points, bone_tolerance, bone_window)
     observed = np.isfinite(points).all(axis=-1)
     missing = [JOINTS[j] for j in range(N_JOINTS) if not observed[:, j].any()]
     if missing:
