@@ -46,6 +46,8 @@ __all__ = ["TrackOutput", "track_detections", "track_prepared", "fit_root_model"
 #: The smoothers of :func:`track_detections` (None: the causal filter alone; those of
 #: :data:`tracker.presets.CAUSAL_SMOOTHERS` causal).
 SMOOTHERS = (None, *presets.SMOOTHERS)
+#: The smoothers that fit the skeleton to the detections (two cameras or more, the keypoints kept).
+SKELETON_FITS = ("bundle", "window")
 
 #: Root model noise at 30 frames/s when no training recordings are given: the
 #: maximum-likelihood constant-velocity residuals (metres per frame per axis, radians per
@@ -329,11 +331,8 @@ def track_detections(
 def check_smoother(smooth: str | None, n_cameras: int, where: str = "") -> None:
     """Refuse an unknown ``smooth`` (:data:`SMOOTHERS`), and the skeleton fits (``"bundle"``,
     ``"window"``) with fewer than two cameras (``where`` names what has them, for the message)."""
-    name = presets.smoother_lag(smooth)[0]
-    if name not in SMOOTHERS:
-        raise ValueError(f"--smooth: unknown smoother {smooth!r}; choose from {[m for m in SMOOTHERS if m]}")
     presets.check_smooth(smooth)
-    if name in ("bundle", "window") and n_cameras < 2:
+    if presets.smoother_lag(smooth)[0] in SKELETON_FITS and n_cameras < 2:
         raise ValueError(f"--smooth {smooth} fits the skeleton to the detections of two cameras or more; "
                          f"{where or 'the rig'} has {n_cameras}: use --smooth forward-backward")
 
@@ -367,7 +366,7 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     elif smooth in presets.BACKWARD_SMOOTHERS:
         res.smoothed, res.smoothed_spread = forward_backward(res, backward, fps)
     name, lag = presets.smoother_lag(smooth)
-    if name in ("bundle", "window") and (keypoints is None or likelihood is None):
+    if name in SKELETON_FITS and (keypoints is None or likelihood is None):
         raise ValueError(f"smooth={smooth!r} needs the keypoints tracked and their likelihood")
     if name == "window":
         from tracker.window_fit import window_fit

@@ -97,6 +97,7 @@ MAX_LAG = 9
 #: The smoothers that track the detections again in reverse time (and so need the whole sequence).
 BACKWARD_SMOOTHERS = ("forward-backward", "bundle")
 
+
 def smoother_lag(smooth: str | None) -> tuple[str | None, int]:
     """A ``--smooth`` value as its smoother and lag: ``("window", 2)`` of ``"window:2"``,
     ``(smooth, 0)`` of any other (unchecked: :func:`check_smooth` checks)."""
