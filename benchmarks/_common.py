@@ -63,6 +63,16 @@ def multi_camera_scenarios(text: str) -> list[str]:
     return scenarios
 
 
+def add_run_options(ap, test=("cmu_135",), recordings: int = 6, seeds: int = 1) -> None:
+    """The options of :func:`simulated_runs` on ``ap``: ``--test`` subjects, their first
+    ``--recordings``, ``--frames``, ``--seeds`` and the ``--scenarios`` (two cameras or more)."""
+    ap.add_argument("--test", nargs="+", default=list(test))
+    ap.add_argument("--recordings", type=int, default=recordings)
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--seeds", type=int, default=seeds)
+    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+
+
 def simulated_runs(seqs, subjects, recordings: int, scenarios, seeds: int, frames: int | None, fps: float = 30.0):
     """The detections every command simulates, run by run: for each subject of
     ``subjects``, each scenario, each of its first ``recordings`` recordings and seeds

@@ -34,7 +34,7 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
+from _common import add_run_options, corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
 
 TRAIN = ("cmu_05", "cmu_07", "cmu_55", "cmu_64", "cmu_87", "hdm05_bd", "hdm05_dg")
 
@@ -46,11 +46,7 @@ def _rows(a: np.ndarray) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--defaults", action="store_true", help="print the motion density fitted on the training subjects")
-    ap.add_argument("--test", nargs="+", default=["cmu_135"])
-    ap.add_argument("--recordings", type=int, default=6)
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--seeds", type=int, default=1)
-    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+    add_run_options(ap)
     ap.add_argument("--components", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0],
                     help="each density's scales times these (default 1: as fitted)")

@@ -28,18 +28,14 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
+from _common import add_run_options, corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
 
 BASELINES = ("ransac+kalman", "ransac+window")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--test", nargs="+", default=["cmu_131", "hdm05_bk"])
-    ap.add_argument("--recordings", type=int, default=1)
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+    add_run_options(ap, test=("cmu_131", "hdm05_bk"), recordings=1, seeds=2)
     ap.add_argument("--preset", default="recommended")
     ap.add_argument("--smooth", nargs="+", default=["none", "window", "window:2"])
     a = ap.parse_args()

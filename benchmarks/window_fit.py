@@ -28,16 +28,12 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from _common import corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
+from _common import add_run_options, corpus_root, multi_camera_scenarios, simulated_runs  # noqa: E402
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--test", nargs="+", default=["cmu_135"])
-    ap.add_argument("--recordings", type=int, default=6)
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--seeds", type=int, default=1)
-    ap.add_argument("--scenarios", default="multiview,occluded,twoview")
+    add_run_options(ap)
     ap.add_argument("--windows", type=int, nargs="+", default=[5, 10, 20])
     ap.add_argument("--iters", type=int, nargs="+", default=[3, 5, 10])
     ap.add_argument("--lags", type=int, nargs="+", default=[0], help="frames each estimate waits for (0: causal)")
