@@ -321,6 +321,29 @@ def test_forward_backward_smoothing_tracks_the_frames_again_in_reverse(sim):
         live.result()
 
 
+def test_a_causal_track_of_a_take_is_the_stream(sim):
+    """The command line's causal path over a whole take (:func:`tracker.pipeline.track_detections`,
+    no smoother) is the API's stream: the same start from the first frames and the same
+    skeleton measured as the frames come, so the same estimates to the bit; an offline
+    track measures the skeleton from every frame instead."""
+    from tracker.pipeline import track_detections
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig.names)
+    api = _tracker(sim)
+    live = api.track(root)
+    p, (fitted, root_model) = api.preset, api._fitted()
+    common = dict(likelihood=api._likelihood, sigma_px=api._sigma_px, root_model=root_model,
+                  n_particles=p.n_particles, seed=api.seed, proposal=p.proposal, moves=p.moves,
+                  anneal_layers=p.anneal, fps=api.fps)
+    res = track_detections(kp, rig, fitted, **common).result
+    np.testing.assert_array_equal(res.estimates, live.result.estimates)
+    np.testing.assert_array_equal(res.frame_lengths, live.result.frame_lengths)
+    assert len(np.unique(res.frame_lengths, axis=0)) > 2                      # measured as the frames came
+    offline = track_detections(kp, rig, fitted, smooth="rts", **common).result
+    assert len(np.unique(offline.frame_lengths, axis=0)) == 1
+
+
 def test_window_refines_each_frame_as_it_comes(sim):
     """``smooth="window"``: the filter's estimate of each frame refined by the causal
     skeleton fit, live and over the whole sequence alike (what :meth:`Tracker.step`
@@ -328,7 +351,8 @@ def test_window_refines_each_frame_as_it_comes(sim):
     :func:`tracker.window_fit.window_fit` over the filter's track), closer to the truth
     than the filter's own estimate, and refused with one camera."""
     from tracker.pipeline import track_detections
-    from tracker.baseline.triangulation import CausalLengths
+    from tracker.causal_skeleton import CausalSkeleton
+    from tracker.filter.initialise import initialise_causal
     from tracker.window_fit import WindowFit, window_fit
     from observations.keypoints import KeypointLikelihood
 
@@ -338,7 +362,7 @@ def test_window_refines_each_frame_as_it_comes(sim):
     lik = KeypointLikelihood(rig, 5.0, 0.02)
     res = track_detections(kp, rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20, moves=2, seed=0,
                            smooth="window").result
-    np.testing.assert_array_equal(res.smoothed, window_fit(res.estimates, kp, lik, 30.0, res.lengths))
+    np.testing.assert_array_equal(res.smoothed, window_fit(res.estimates, kp, lik, 30.0, res.frame_lengths))
     err = lambda x: np.linalg.norm(x - truth, axis=-1).mean()   # noqa: E731
     assert err(res.smoothed) < 0.9 * err(res.estimates), (err(res.smoothed), err(res.estimates))
     whole = _tracker(sim, smooth="window").track(root, truth=root / "truth.npz")
@@ -356,16 +380,19 @@ def test_window_refines_each_frame_as_it_comes(sim):
     again = _tracker(sim, smooth="window:2")
     whole = again.track(root)
     np.testing.assert_array_equal(lagged.result().joints, whole.joints)
-    # as the docstring says: the fit of the filter's estimates, its bones the lengths measured so far
-    fit = WindowFit(again._likelihood, 30.0, whole.result.lengths, lag=2)
-    measured, out = CausalLengths(rig, again._sigma_px), []
+    # as the docstring says: the fit of the filter's estimates, its bones the lengths measured
+    # so far from the frames' detections and the filter's estimates of the frames before
+    start = initialise_causal(kp, rig, again._sigma_px)[0]
+    skeleton = CausalSkeleton(again._likelihood, 30.0, again._sigma_px, start.lengths)
+    fit, out = WindowFit(again._likelihood, 30.0, start.lengths, lag=2), []
     for k in range(kp.n_frames):
         uv, visible, confidence = again._frame(kp.frame(k))
-        measured.add(uv, visible, confidence)
-        fit.lengths = measured.lengths(whole.result.lengths)
+        fit.lengths = skeleton.see(uv, visible, confidence)
+        np.testing.assert_array_equal(fit.lengths, whole.result.frame_lengths[k])
         out.append(fit.update(whole.result.estimates[k], uv, visible, confidence))
+        skeleton.tracked(whole.result.estimates[k])
     np.testing.assert_array_equal(whole.joints, np.concatenate([np.stack(out[2:]), fit.flush()]))
-    np.testing.assert_array_equal(whole.result.lengths, measured.lengths(np.zeros(14)))   # the track's: measured
+    assert skeleton.fits == [15] and whole.result.frame_lengths[-1].tolist() == skeleton.lengths.tolist()
     assert err(whole.joints) < err(_tracker(sim, smooth="window").track(root).joints)
     one = CameraRig([rig[0]])
     with pytest.raises(ValueError, match="--smooth window.*two cameras or more"):

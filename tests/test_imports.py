@@ -158,7 +158,7 @@ LAYERS = [
     ("tracker.body", "tracker.metrics", "tracker.progress", "tracker.resources", "tracker.argtypes", "tracker.paths",
      "tracker.data"),
     ("tracker.baseline", "tracker.bundle", "tracker.filter", "tracker.viz", "tracker.estimates", "tracker.loglik",
-     "tracker.skeleton", "tracker.window_fit"),
+     "tracker.skeleton", "tracker.window_fit", "tracker.causal_skeleton"),
     ("tracker.pipeline", "tracker.presets"),
     ("tracker.api",),
     ("tracker.app",),

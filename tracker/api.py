@@ -71,13 +71,10 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 
 from tracker import presets as _presets
-from tracker.filter.initialise import START_FRAMES
+from tracker.filter.initialise import START_FRAMES, START_LIMIT
 
 __all__ = ["Tracker", "Track", "FrameEstimate", "match_cameras", "shipped_prior", "builtin_prior", "START_FRAMES",
            "START_LIMIT"]
-
-#: Frames a start may wait for every bone to be triangulated before the track gives up.
-START_LIMIT = 10 * START_FRAMES
 
 
 @dataclass(frozen=True)
@@ -243,7 +240,7 @@ class _Run:
         self.buffer: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]] = []
         self.records: list = []
         self.refined: dict[int, np.ndarray] = {}        # smooth="window": each frame's refined joints
-        self.filter = self.state = self.init = self.window = self.lengths = self.start_lengths = None
+        self.filter = self.state = self.init = self.window = self.skeleton = None
         self.wall = self.cpu = 0.0
 
     @property
@@ -289,10 +286,9 @@ class _Run:
                                      anneal_layers=p.anneal, root_model=root_model, proposal=p.proposal,
                                      moves=p.moves, reseeder=reseeder)
         self.init = start.state
-        from tracker.baseline.triangulation import CausalLengths
+        from tracker.causal_skeleton import CausalSkeleton
 
-        self.lengths = CausalLengths(t.rig, t._sigma_px)                  # the skeleton, as frames come
-        self.start_lengths = start.lengths
+        self.skeleton = CausalSkeleton(t._likelihood, t.fps, t._sigma_px, start.lengths)    # measured as frames come
         name, lag = _presets.smoother_lag(p.smooth)
         if name == "window":
             from tracker.window_fit import WindowFit
@@ -306,12 +302,12 @@ class _Run:
     def _step(self, uv, visible, confidence):
         if self.n_frames is not None and self.state.frame >= self.n_frames:
             raise ValueError(f"the track was started for {self.n_frames} frames")
-        if not self.lengths.complete:                # the bones measured with this frame too
-            self.lengths.add(uv, visible, confidence)
-            self.filter.body.lengths = self.lengths.lengths(self.start_lengths)
-            if self.window is not None:
-                self.window.lengths = self.filter.body.lengths
+        lengths = self.skeleton.see(uv, visible, confidence)       # the bones measured with this frame too
+        self.filter.set_lengths(lengths)
+        if self.window is not None:
+            self.window.lengths = lengths
         r = self.filter.step(self.state, uv, visible, confidence)
+        self.skeleton.tracked(r.estimate)
         self.records.append(r)
         if self.window is None:
             return r

@@ -197,6 +197,11 @@ def track_detections(
     lengths, init : optional
         The skeleton and the first state; found from the detections when not given
         (:func:`tracker.filter.initialise.initialise_multiview`, two cameras or more).
+        A causal track (``smooth`` None, ``"window"`` or ``"window:L"``) measures them
+        as a live stream must: it starts from the first frames
+        (:func:`tracker.filter.initialise.initialise_causal`) and measures the skeleton
+        as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`; the result's
+        ``frame_lengths``); an offline one from every frame's triangulations.
         With one camera the skeleton is the default adult one at ``height``
         (:func:`tracker.filter.initialise.default_lengths`) and the first pose and root
         come from the pose-library search and PnP
@@ -252,7 +257,7 @@ def track_detections(
         last frames' detections (:func:`tracker.window_fit.window_fit`; two cameras or more);
         ``"window:L"``, the same waiting ``L`` frames for each estimate.
     """
-    from tracker.filter.initialise import detection_threshold_px, initialise_multiview
+    from tracker.filter.initialise import detection_threshold_px, initialise_causal, initialise_multiview
     from tracker.filter.root_proposal import DetectionRootProposal
 
     if keypoints.n_cameras != len(rig):
@@ -270,6 +275,7 @@ def track_detections(
     if height is not None and not monocular and lengths is None:
         raise ValueError("--height sets the skeleton of a one-camera track; with two cameras or more the "
                          "skeleton is measured from the triangulated detections")
+    skeleton = None
     if lengths is None or init is None:
         if monocular:
             from tracker.filter.initialise import default_lengths
@@ -279,7 +285,13 @@ def track_detections(
             if init is None:
                 init = initialise_monocular(keypoints, rig, lengths, velocity="ray").state
         else:
-            start = initialise_multiview(keypoints, rig, sigma_px)
+            causal = presets.smoother_lag(smooth)[0] in (None, *presets.CAUSAL_SMOOTHERS)
+            start = (initialise_causal(keypoints, rig, sigma_px)[0] if causal else
+                     initialise_multiview(keypoints, rig, sigma_px))
+            if causal and lengths is None:
+                from tracker.causal_skeleton import CausalSkeleton
+
+                skeleton = CausalSkeleton(likelihood, fps, sigma_px, start.lengths)
             lengths = start.lengths if lengths is None else lengths
             init = start.state if init is None else init
     threshold = detection_threshold_px(np.broadcast_to(np.asarray(sigma_px, float), (15,)))
@@ -313,7 +325,7 @@ def track_detections(
     forward_progress = progress if progress is None or not both else (lambda k, n: progress(k, 2 * n))
     with rerun_log(rrd, rig, keypoints, log_particles, fps) as logger:
         res = pf.run(keypoints, init, np.random.default_rng(seq), log=logger, truth=truth,
-                     progress=forward_progress, keep_history=smooth == "particles")
+                     progress=forward_progress, keep_history=smooth == "particles", skeleton=skeleton)
         log_outcome(logger, res)
     back = None
     if both:
@@ -354,7 +366,7 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too (with
     ``show_progress`` its steps drawn on stderr); ``"window"``, causal, the ``keypoints``
     and ``likelihood`` (:func:`tracker.window_fit.window_fit` of the filter's track, the
-    bones at ``res.lengths``; the spread the filter's), ``"window:L"`` the same with a lag
+    bones at each frame's ``res.frame_lengths``; the spread the filter's), ``"window:L"`` the same with a lag
     of ``L`` frames."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
@@ -371,7 +383,8 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     if name == "window":
         from tracker.window_fit import window_fit
 
-        res.smoothed = window_fit(res.estimates, keypoints, likelihood, fps, res.lengths, lag=lag)
+        held = res.lengths if res.frame_lengths is None else res.frame_lengths
+        res.smoothed = window_fit(res.estimates, keypoints, likelihood, fps, held, lag=lag)
         res.smoothed_spread = res.spread
     if smooth == "bundle":
         from tracker.bundle import bundle_adjust

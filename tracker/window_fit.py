@@ -192,8 +192,12 @@ def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, mo
         The causal track refined (each frame's start), metres.
     keypoints : Keypoints2D-like
         ``uv (C, T, 15, 2)``, ``visible (C, T, 15)`` and optional ``confidence``.
-    likelihood, fps, lengths, motion, window, max_iter, lag
+    likelihood, fps, motion, window, max_iter, lag
         As :class:`WindowFit`.
+    lengths : (14,) or (T, 14)
+        The bone lengths held, metres: the same for every frame, or each frame's (a
+        skeleton measured as the frames came, :class:`tracker.causal_skeleton.CausalSkeleton`:
+        the window ending at frame ``t`` holds frame ``t``'s).
     progress : callable(k, n), optional
         Called after each frame with the frames done and their number.
 
@@ -208,10 +212,15 @@ def window_fit(start: np.ndarray, keypoints, likelihood, fps: float, lengths, mo
     conf = getattr(keypoints, "confidence", None)
     if uv.ndim != 4 or start.shape != (uv.shape[1], N_JOINTS, 3):
         raise ValueError(f"window_fit: start {start.shape} and keypoints {uv.shape} do not match")
-    fit = WindowFit(likelihood, fps, lengths, motion, window, max_iter, lag)
-    out = []
     T = len(start)
+    per_frame = np.asarray(lengths, float)
+    if per_frame.ndim == 2 and per_frame.shape != (T, N_BONES):
+        raise ValueError(f"window_fit: lengths of every frame must be ({T}, {N_BONES}), got {per_frame.shape}")
+    fit = WindowFit(likelihood, fps, per_frame[0] if per_frame.ndim == 2 else per_frame, motion, window, max_iter, lag)
+    out = []
     for t in range(T):
+        if per_frame.ndim == 2:
+            fit.lengths = per_frame[t]
         joints = fit.update(start[t], uv[:, t], visible[:, t], None if conf is None else np.asarray(conf)[:, t])
         if joints is not None:
             out.append(joints)

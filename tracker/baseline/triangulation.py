@@ -45,8 +45,9 @@ a ``(T, 15, 3)`` array finite in every frame:
      linear interpolation of the gaps; offline.
    * ``"ransac+window"``: the ``"ransac+kalman"`` track refined frame by frame by fitting
      the skeleton to the last frames' detections (:func:`tracker.window_fit.window_fit`,
-     the same keypoint term, the bone lengths held at the gate's reference lengths,
-     :func:`reference_lengths`); causal.
+     the same keypoint term, the bone lengths held at those measured as the frames come,
+     as the tracker's: :func:`tracker.causal_skeleton.measured_lengths` with the Kalman
+     track's estimates, its first frames' lengths for a bone not triangulated yet); causal.
    * ``"ransac+bundle"``: the ``"ransac+rts"`` track refined by fitting the skeleton to
      every frame's detections at once (:func:`tracker.bundle.bundle_adjust`, with the
      robust keypoint term of :class:`observations.keypoints.KeypointLikelihood` at
@@ -83,7 +84,9 @@ import numpy as np
 
 from observations.camera import CameraRig
 from observations.triangulation import Triangulation, triangulate
-from tracker.body import BONE_CHILDREN, BONE_PARENTS, JOINT_INDEX, JOINTS, N_JOINTS
+from tracker.body import JOINT_INDEX, JOINTS, N_JOINTS
+from tracker.baseline.lengths import (BONE_TOLERANCE, BONE_WINDOW, CausalLengths, _check_rig, _gated, _hip_midpoint,
+                                      _sigma15, bone_gate, detection_threshold_px, reference_lengths)
 from tracker.baseline.smoothing import ConstantVelocityNoise, kalman, positive, smooth
 
 __all__ = ["BASELINE_METHODS", "SMOOTHER_OF", "BONE_TOLERANCE", "BONE_WINDOW", "MOCAP_SIGMA_ACC",
@@ -100,10 +103,6 @@ SMOOTHER_OF = {"ransac": "none", "ransac+kalman": "kalman", "ransac+window": "ka
 #: The methods that read no detection after the frame they estimate (beyond the first
 #: measurements of the bone gate's reference lengths).
 CAUSAL_METHODS = ("ransac", "ransac+kalman", "ransac+window")
-#: Relative bone-length tolerance of the gate (step 2 of the module notes).
-BONE_TOLERANCE = 0.4
-#: Measured lengths per bone whose median is the gate's reference length.
-BONE_WINDOW = 30
 #: Savitzky-Golay window (frames) of ``"ransac+savgol"``; at 30 Hz 9 frames was the best
 #: of 5, 9 and 15 on the training subjects (multiview).
 SAVGOL_WINDOW = 9
@@ -119,12 +118,6 @@ _PROBE_OFFSETS = np.stack(np.meshgrid(*[[-0.5, 0.0, 0.5]] * 3, indexing="ij"), -
 _FD_STEP_M = 1e-4
 
 
-def detection_threshold_px(sigma_px) -> np.ndarray:
-    """Reprojection threshold of a triangulation's inliers: 4 detector sigmas per joint,
-    at least 10 px."""
-    return np.maximum(4.0 * np.asarray(sigma_px, float), 10.0)
-
-
 def mocap_sigma_acc(fps: float) -> float:
     """:data:`MOCAP_SIGMA_ACC` at ``fps``: linear in the rate between the measured rates,
     the end values outside them."""
@@ -134,24 +127,6 @@ def mocap_sigma_acc(fps: float) -> float:
 
 
 # -- checks ----------------------------------------------------------------------------
-
-
-def _sigma15(sigma_px) -> np.ndarray:
-    s = np.asarray(sigma_px, dtype=float)
-    if s.ndim > 1 or (s.ndim == 1 and s.shape != (N_JOINTS,)):
-        raise ValueError(f"sigma_px: expected a number or {N_JOINTS} per-joint values, got shape {s.shape}")
-    s = np.broadcast_to(s, (N_JOINTS,)).copy()
-    if not (np.isfinite(s).all() and (s > 0).all()):
-        raise ValueError(f"sigma_px: detector noise must be positive pixels, got {s}")
-    return s
-
-
-def _check_rig(rig) -> CameraRig:
-    if not isinstance(rig, CameraRig):
-        raise ValueError(f"rig: expected a CameraRig, got {type(rig).__name__}")
-    if len(rig) < 2:
-        raise ValueError(f"triangulation needs at least two cameras; the rig has {len(rig)}")
-    return rig
 
 
 def _check_method(method) -> str:
@@ -280,105 +255,6 @@ def default_noise(sigma_px, rig: CameraRig, fps: float, triangulation: Triangula
 # -- gate and gaps ---------------------------------------------------------------------
 
 
-def reference_lengths(points: np.ndarray, window: int = BONE_WINDOW) -> np.ndarray:
-    """Each bone's reference length, ``(14,)`` metres: the median of its first ``window``
-    measured lengths in ``points (T, 15, 3)`` (frames where both of its joints are finite;
-    NaN for a bone never measured).  Needs no future beyond those first measurements."""
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-        raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
-    p = np.asarray(points, dtype=float)
-    length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)   # (T, 14)
-    measured = np.isfinite(length)
-    ref = np.full(length.shape[1], np.nan)
-    for b in range(length.shape[1]):
-        seen = length[measured[:, b], b]
-        if seen.size:
-            ref[b] = np.median(seen[:window])
-    return ref
-
-
-class CausalLengths:
-    """Bone lengths measured as frames come, as ``"ransac+window"`` measures them over a
-    take: the frames' triangulations so far through the bone gate (:func:`bone_gate`,
-    whose reference is the median of each bone's first ``window`` measurements), the
-    pelvis the hips' midpoint, then :func:`reference_lengths` (each bone's median over
-    its first ``window`` gated lengths).  For a live track that cannot wait for the whole
-    take.  In the occluded scenario the gate takes the lengths' mean error from 17 to 21 mm
-    to 12 to 17 (the held-out recordings, seeds 0 and 1, 150 frames).
-
-    Parameters
-    ----------
-    rig : CameraRig
-        Two cameras or more.
-    sigma_px : float or (15,)
-        Detector noise, pixels (the inlier threshold, :func:`detection_threshold_px`).
-    window : int
-        Measurements per bone (default :data:`BONE_WINDOW`); frames are triangulated
-        until every bone has that many gated ones (:attr:`complete`).
-    """
-
-    def __init__(self, rig: CameraRig, sigma_px, window: int = BONE_WINDOW):
-        self.rig = _check_rig(rig)
-        self.threshold = detection_threshold_px(_sigma15(sigma_px))
-        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-            raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
-        self.window = int(window)
-        self._points: list[np.ndarray] = []
-        self._lengths = np.full(len(BONE_CHILDREN), np.nan)
-        self.complete = False
-        """Every bone has its ``window`` gated measurements: later frames change nothing."""
-
-    def add(self, uv, visible, confidence=None) -> None:
-        """Triangulate one frame (``uv (C, 15, 2)``, ``visible (C, 15)``) into the
-        measurements, unless :attr:`complete`."""
-        if self.complete:
-            return
-        self._points.append(triangulate(self.rig, uv, visible, confidence, threshold_px=self.threshold,
-                                        min_views=2).points)
-        points, _ = _gated(np.stack(self._points), BONE_TOLERANCE, self.window)
-        self._lengths = reference_lengths(points, self.window)
-        seen = np.isfinite(np.linalg.norm(points[:, BONE_CHILDREN] - points[:, BONE_PARENTS], axis=-1)).sum(0)
-        self.complete = bool((seen >= self.window).all())
-
-    def lengths(self, fallback) -> np.ndarray:
-        """The lengths so far, ``(14,)`` metres; ``fallback``'s for a bone not measured yet."""
-        return np.where(np.isfinite(self._lengths), self._lengths, np.asarray(fallback, float))
-
-
-def bone_gate(points: np.ndarray, tolerance: float = BONE_TOLERANCE, window: int = BONE_WINDOW) -> np.ndarray:
-    """Joints to drop, ``(T, 15)`` bool: those whose measured bones all break their length.
-
-    Parameters
-    ----------
-    points : ndarray, shape (T, 15, 3)
-        Triangulated joints, NaN where none.
-    tolerance : float
-        Relative: a bone is consistent when ``|length - reference| <= tolerance * reference``.
-    window : int
-        The reference length of a bone is the median of its first ``window`` measured
-        lengths (frames where both of its joints are finite).
-
-    Returns
-    -------
-    ndarray of bool, shape (T, 15)
-        True where a joint has at least one measured bone and none consistent.
-    """
-    tolerance = positive(tolerance, "bone_tolerance")
-    p = np.asarray(points, dtype=float)
-    length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)   # (T, 14)
-    measured = np.isfinite(length)
-    ref = reference_lengths(p, window)
-    with np.errstate(invalid="ignore"):
-        good = np.abs(length - ref) <= tolerance * ref                            # NaN: False
-    any_measured = np.zeros(p.shape[:2], bool)
-    any_good = np.zeros(p.shape[:2], bool)
-    for b, (a, c) in enumerate(zip(BONE_PARENTS, BONE_CHILDREN)):
-        for j in (a, c):
-            any_measured[:, j] |= measured[:, b]
-            any_good[:, j] |= good[:, b]
-    return any_measured & ~any_good
-
-
 def _hold(values: np.ndarray, observed: np.ndarray) -> np.ndarray:
     """Each joint's last observed value through gaps (first frames back-filled); ``values``
     ``(T, J, ...)``, ``observed (T, J)``; joints never observed stay as they are (NaN)."""
@@ -388,23 +264,6 @@ def _hold(values: np.ndarray, observed: np.ndarray) -> np.ndarray:
     first = np.argmax(observed, axis=0)
     idx = np.where(idx < 0, first[None, :], idx)
     return np.take_along_axis(values, idx.reshape(idx.shape + (1,) * (values.ndim - 2)), axis=0)
-
-
-def _gated(points: np.ndarray, tolerance: float | None, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulations ``(T, 15, 3)`` as the baseline uses them, and the joints the bone
-    gate dropped ``(T, 15)``: the detector's pelvis left out, the gate applied (``None``:
-    none), then the pelvis the hips' midpoint."""
-    p = np.array(points, dtype=float)
-    p[:, JOINT_INDEX["pelvis"]] = np.nan
-    dropped = np.zeros(p.shape[:2], bool) if tolerance is None else bone_gate(p, tolerance, window)
-    p[dropped] = np.nan
-    return _hip_midpoint(p), dropped
-
-
-def _hip_midpoint(points: np.ndarray) -> np.ndarray:
-    p = np.array(points, dtype=float)
-    p[:, JOINT_INDEX["pelvis"]] = 0.5 * (p[:, JOINT_INDEX["lhip"]] + p[:, JOINT_INDEX["rhip"]])
-    return p
 
 
 # -- the baseline ----------------------------------------------------------------------
@@ -502,12 +361,13 @@ def run_baseline(keypoints, rig: CameraRig, sigma_px, fps: float, method: str = 
     joints = _hip_midpoint(joints)
     if method == "ransac+window":
         from observations.keypoints import KeypointLikelihood
+        from tracker.causal_skeleton import measured_lengths
+        from tracker.filter.initialise import START_FRAMES
         from tracker.window_fit import window_fit
 
-        ref = reference_lengths(points, bone_window)
-        ref = np.where(np.isfinite(ref), ref, reference_lengths(joints, bone_window))
-        joints = window_fit(joints, keypoints, KeypointLikelihood(rig, s, outlier_rate), fps, ref, lag=lag,
-                            progress=progress)
+        likelihood = KeypointLikelihood(rig, s, outlier_rate)
+        held = measured_lengths(keypoints, likelihood, fps, s, joints, reference_lengths(joints, START_FRAMES))
+        joints = window_fit(joints, keypoints, likelihood, fps, held, lag=lag, progress=progress)
     elif method == "ransac+bundle":
         from observations.keypoints import KeypointLikelihood
         from tracker.bundle import bundle_adjust

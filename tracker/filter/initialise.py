@@ -14,6 +14,10 @@ body model's convention), whatever a detector says of it.
   of the first :data:`START_FRAMES` frames, taken at frame 0 (:func:`first_pose`), split
   into root and bone directions by :func:`tracker.body.decompose` (the lengths of that
   one pose are dropped: the track's skeleton is the median one).
+- A causal start (:func:`initialise_causal`, a live stream's, :class:`tracker.api.Tracker`)
+  reads the first :data:`START_FRAMES` frames only, or as many more as it takes (up to
+  :data:`START_LIMIT`) for every bone to be triangulated once; the skeleton is then
+  measured as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`).
 - The root's first velocity: the slope of the hip centre's line (:func:`first_velocity`).
   A root model fitted on real motion changes the velocity by a few millimetres a frame,
   so a person already walking (40 mm a frame) would never be caught by a track that
@@ -33,11 +37,11 @@ import numpy as np
 
 from tracker.body import (BONE_CHILDREN, BONE_PARENTS, BONES, JOINT_INDEX, JOINTS, N_BONES, PERSON_HEIGHT_M,
                           decompose)
-from tracker.baseline.triangulation import bone_gate, detection_threshold_px
+from tracker.baseline.lengths import bone_gate, detection_threshold_px
 from tracker.filter.records import InitialState
 
-__all__ = ["START_FRAMES", "first_velocity", "Initialisation", "skeleton_from_points", "first_pose", "initialise_multiview",
-           "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
+__all__ = ["START_FRAMES", "START_LIMIT", "initialise_causal", "first_velocity", "Initialisation",
+           "skeleton_from_points", "first_pose", "initialise_multiview", "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
 
 #: Bone lengths (metres, :data:`tracker.body.BONES` order) of the default adult skeleton:
 #: the mean over the CMU and HDM05 subjects of ``../shared/data/mocap`` of each subject's
@@ -125,6 +129,9 @@ def skeleton_from_points(points: np.ndarray) -> np.ndarray:
 
 #: Frames whose triangulations start the track (:func:`first_pose`, :func:`first_velocity`).
 START_FRAMES = 8
+#: A causal start waits at most this many frames for every bone to be triangulated
+#: (:func:`initialise_causal`, :class:`tracker.api.Tracker`).
+START_LIMIT = 10 * START_FRAMES
 
 
 def _theil_sen(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -208,3 +215,18 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     rot, trans, dirs, _ = decompose(pose[None], "the first triangulated pose")
     state = InitialState(rot[0], trans[0], dirs[0], first_velocity(points))
     return Initialisation(state, lengths, points)
+
+
+def initialise_causal(keypoints, rig, sigma_px) -> tuple[Initialisation, int]:
+    """The start a stream can make (module docstring): :func:`initialise_multiview` of the
+    first :data:`START_FRAMES` frames, or of the first ``n`` for the least ``n`` up to
+    :data:`START_LIMIT` with every bone triangulated; returns it and ``n``, the frames it
+    read (a stream's start waits for them).  ``ValueError`` when no ``n`` will do."""
+    T = keypoints.uv.shape[1]
+    last = None
+    for n in range(min(START_FRAMES, T), min(START_LIMIT, T) + 1):
+        try:
+            return initialise_multiview(keypoints, rig, sigma_px, window=n), n
+        except ValueError as exc:
+            last = exc
+    raise ValueError(f"no start in the first {min(START_LIMIT, T)} frames: {last}")

@@ -362,7 +362,8 @@ class ParticleFilter:
                            log_evidence=weighting.log_evidence, degenerate=weighting.degenerate, spread=spread,
                            acceptance=acceptance, root_observed=bool(weighting.observed), reseeded=reseeded,
                            reprojection_px=reprojection, resampled=bool(resampled), particles=weighting.joints,
-                           weights=weighting.weights, seconds=time.perf_counter() - t0)
+                           weights=weighting.weights, seconds=time.perf_counter() - t0,
+                           lengths=self.body.lengths.copy())
 
     def result(self, state: FilterState, records: list[FrameRecord]) -> TrackResult:
         """The :class:`TrackResult` of a track's frames (``records``, in order, the
@@ -383,8 +384,20 @@ class ParticleFilter:
             out["reprojection_px"][k] = r.reprojection_px
             if r.acceptance is not None:
                 out["acceptance"][k] = r.acceptance
+        frame_lengths = np.array([self.body.lengths if r.lengths is None else r.lengths for r in records], float)
         return TrackResult(n_resamples=state.n_resamples, n_particles=self.n_particles, history=state.history,
-                           lengths=self.body.lengths.copy(), **out)
+                           lengths=self.body.lengths.copy(), frame_lengths=frame_lengths.reshape(n_frames, -1),
+                           **out)
+
+    def set_lengths(self, lengths) -> None:
+        """Track the next frames with these bone lengths ``(14,)``, metres (the body model's
+        and the reseeder's): a skeleton measured as the frames come."""
+        lengths = np.array(lengths, float)
+        if lengths.shape != self.body.lengths.shape or not (np.isfinite(lengths).all() and (lengths > 0).all()):
+            raise ValueError(f"set_lengths: expected {self.body.lengths.shape[0]} positive bone lengths, got {lengths!r}")
+        self.body.lengths = lengths
+        if self.reseeder is not None:
+            self.reseeder.lengths = lengths.copy()
 
     def run(
         self,
@@ -397,6 +410,7 @@ class ParticleFilter:
         truth: np.ndarray | None = None,
         progress: Callable[[int, int], None] | None = None,
         keep_history: bool = False,
+        skeleton=None,
     ) -> TrackResult:
         """Track a sequence of 2D keypoints: :meth:`start`, then :meth:`step` on every frame.
 
@@ -422,6 +436,11 @@ class ParticleFilter:
         keep_history : bool
             Keep every frame's final particles (``TrackResult.history``, a
             :class:`ParticleHistory`) for a smoother (:mod:`tracker.filter.smoother`).
+        skeleton : CausalSkeleton, optional
+            Bone lengths measured as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`):
+            each frame is shown to it and tracked with the lengths it gives
+            (:meth:`set_lengths`), and its estimate handed back.  None: the body
+            model's lengths throughout.
         """
         uv = np.asarray(keypoints.uv, dtype=float)
         vis = np.asarray(keypoints.visible, dtype=bool)
@@ -442,8 +461,13 @@ class ParticleFilter:
         records = []
         for k in range(n_frames):
             t0 = time.perf_counter()
-            r = self.step(state, uv[:, k], vis[:, k], None if conf is None else conf[:, k],
+            ck = None if conf is None else conf[:, k]
+            if skeleton is not None:
+                self.set_lengths(skeleton.see(uv[:, k], vis[:, k], ck))
+            r = self.step(state, uv[:, k], vis[:, k], ck,
                           root=None if root_truth is None else (rt_rot[k], rt_trans[k]))
+            if skeleton is not None:
+                skeleton.tracked(r.estimate)
             if log is not None:
                 log(k, estimate=r.estimate, particles=r.particles, weights=r.weights, ess=r.ess,
                     log_evidence=r.log_evidence, truth=None if truth is None else truth[k])

@@ -67,7 +67,10 @@ class TrackResult:
         reseeder or with too few detections)
     smoothed, smoothed_spread : (T, 15, 3) and (T, 15), or None: the offline estimate of a
         smoother (:func:`tracker.filter.smoother.smooth_marginal`) and its spread
-    lengths : (14,) the bone lengths tracked with (metres)
+    lengths : (14,) the bone lengths tracked with (metres; the last frame's)
+    frame_lengths : (T, 14) the bone lengths each frame was tracked with (metres): the
+        same in every frame unless the skeleton was measured as the frames came
+        (:meth:`tracker.filter.particle.ParticleFilter.run`'s ``skeleton``)
     """
 
     estimates: np.ndarray
@@ -87,6 +90,7 @@ class TrackResult:
     smoothed: np.ndarray | None = None
     smoothed_spread: np.ndarray | None = None
     lengths: np.ndarray | None = None
+    frame_lengths: np.ndarray | None = None
 
     @property
     def fps(self) -> float:
@@ -207,6 +211,8 @@ class FrameRecord:
         Their normalised whole-body weights.
     seconds : float
         Wall time of the step.
+    lengths : (14,) or None
+        The bone lengths the frame was tracked with, metres.
     """
 
     frame: int
@@ -223,4 +229,5 @@ class FrameRecord:
     resampled: bool = False
     particles: np.ndarray | None = None
     weights: np.ndarray | None = None
+    lengths: np.ndarray | None = None
     seconds: float = 0.0
