@@ -9,10 +9,10 @@ What a user with a live rig gets: for the first ``--recordings`` recordings of e
 command simulates are handed one frame at a time to :meth:`tracker.api.Tracker.step`
 (the preset with each ``--smooth``; ``none``: the filter alone), with the scenario's
 detector noise and outlier rate and the prior that ships with kinetrack
-(:mod:`priors.pretrained`, CMU subjects without cmu_131).  Unlike ``kinetrack
-compare``, whose tracks measure the skeleton over the whole take, nothing here reads a
-later frame: the skeleton comes from the first eight frames' triangulations
-(:data:`tracker.api.START_FRAMES`).  Beside them the causal triangulation rows on the
+(:mod:`priors.pretrained`, CMU subjects without cmu_131).  As the causal rows of
+``kinetrack compare``, nothing here reads a later frame: the track starts from the first
+eight frames' triangulations (:data:`tracker.api.START_FRAMES`) and measures the skeleton
+as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`).  Beside them the causal triangulation rows on the
 same detections (``ransac+kalman``, ``ransac+window``).  Prints MPJPE (mm) per run, then
 the means and each tracker setting's frames per CPU second.
 """

@@ -10,8 +10,9 @@ Kalman-filtered (:func:`tracker.baseline.triangulation.run_baseline`, ``ransac+k
 and that causal track is refined by :func:`tracker.window_fit.window_fit` with every
 window of ``--windows`` frames, at most each ``--iters`` steps a frame and each lag of
 ``--lags`` frames (0: causal), the bones held at the median of each bone's length over
-the Kalman track's first 30 frames (``ransac+window`` takes the gate's reference lengths,
-of the triangulations: within a few tenths of a millimetre).  Prints MPJPE (mm)
+the Kalman track's first 30 frames (the window and steps were chosen so; ``ransac+window``
+now holds the lengths measured as the frames come, :mod:`tracker.causal_skeleton`, which
+take 0.1 mm off in multiview and 0.6 occluded on cmu_135).  Prints MPJPE (mm)
 per recording, scenario and seed, then the means and each setting's frames per CPU
 second.  The default test subject, cmu_135, is neither a training subject nor one of the
 held-out subjects of ``docs/results/tracking.md``: it is where the window is chosen.

@@ -36,15 +36,13 @@ buffered frames and every later one as it comes.  The first ``START_FRAMES - 1``
 the estimates of the frames before it are in :meth:`Tracker.result` (and
 :meth:`Tracker.stream` yields them then, in order).  When a bone is not triangulated
 in those frames the start waits for more, up to :data:`START_LIMIT` frames.  From then
-on the skeleton is measured as frames come
-(:class:`tracker.baseline.triangulation.CausalLengths`: each bone's median over its
-first 30 triangulated lengths that pass the bone gate, the start's where a bone has none
-yet), and the filter's body model takes it before each frame: eight frames' medians
-left the bones 10 to 48 mm off on average on the held-out recordings of ``python
-benchmarks/live_track.py``.  The offline path of the command line
-(:func:`tracker.pipeline.track_detections`) measures the skeleton over the whole
-sequence instead; a causal track cannot, so the two differ by what the later frames
-would have told the skeleton.
+on the skeleton is measured as frames come (:class:`tracker.causal_skeleton.CausalSkeleton`:
+the triangulations' gated medians until 15 frames are tracked, then the skeleton fit over
+the frames tracked so far, refitted whenever they double), and the filter's body model
+takes it before each frame.  The causal path of the command line
+(:func:`tracker.pipeline.track_detections` with no smoother or ``window``) does the same
+over a whole take, so the two give the same track; an offline smoother there measures the
+skeleton from every frame.
 
 **Refined as it comes.**  With ``smooth="window"`` (``Tracker.from_preset(...,
 smooth="window")``) each frame's estimate is refined as the frame comes by the causal

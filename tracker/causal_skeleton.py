@@ -5,7 +5,7 @@ track called causal should not either.  :class:`CausalSkeleton` gives, before ea
 frame, the bone lengths the frames so far say:
 
 - until :data:`FIRST_FIT` frames are tracked, the triangulations'
-  (:class:`tracker.baseline.triangulation.CausalLengths`: each bone's median over its
+  (:class:`tracker.baseline.lengths.CausalLengths`: each bone's median over its
   first gated lengths, this frame's included; the start's where a bone has none yet);
 - from then on, the lengths of the skeleton fit (:func:`tracker.bundle.bundle_adjust`,
   the lengths free) over the last :data:`MOST_FRAMES` frames tracked at most: their
