@@ -382,7 +382,7 @@ def test_window_refines_each_frame_as_it_comes(sim):
     np.testing.assert_array_equal(lagged.result().joints, whole.joints)
     # as the docstring says: the fit of the filter's estimates, its bones the lengths measured
     # so far from the frames' detections and the filter's estimates of the frames before
-    start = initialise_causal(kp, rig, again._sigma_px)[0]
+    start = initialise_causal(kp, rig, again._sigma_px)
     skeleton = CausalSkeleton(again._likelihood, 30.0, again._sigma_px, start.lengths)
     fit, out = WindowFit(again._likelihood, 30.0, start.lengths, lag=2), []
     for k in range(kp.n_frames):

@@ -23,7 +23,7 @@ def scene(walk, rig):
                   np.random.default_rng(0))
     lik = KeypointLikelihood(rig, 5.0, 0.03)
     kalman = run_baseline(kp, rig, 5.0, walk.fps, "ransac+kalman").joints
-    start = initialise_causal(kp, rig, 5.0)[0].lengths
+    start = initialise_causal(kp, rig, 5.0).lengths
     true = np.median(np.linalg.norm(truth[:, BONE_CHILDREN] - truth[:, BONE_PARENTS], axis=-1), axis=0)
     return kp, lik, kalman, start, true, walk.fps
 

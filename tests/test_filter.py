@@ -155,6 +155,16 @@ def test_bad_input(setup):
         pf.run(short, init, np.random.default_rng(0))
     with pytest.raises(ValueError, match="keypoints"):
         pf.run(type("K", (), {"uv": kp.uv[..., :1], "visible": kp.visible})(), init, np.random.default_rng(0))
+    for bad in (test.lengths[:5], np.where(np.arange(14) == 3, np.nan, test.lengths), -test.lengths):
+        with pytest.raises(ValueError, match="set_lengths: expected 14 positive bone lengths"):
+            pf.set_lengths(bad)
+    from tracker.filter.recovery import DetectionReseeder
+
+    pf = ParticleFilter(prior, lik, body.BodyModel(test.lengths), 10, root_model=root,
+                        reseeder=DetectionReseeder(lik.rig, test.lengths))
+    pf.set_lengths(test.lengths * 1.1)                     # the next frames' skeleton, the reseeder's too
+    np.testing.assert_allclose(pf.body.lengths, test.lengths * 1.1)
+    np.testing.assert_allclose(pf.reseeder.lengths, test.lengths * 1.1)
 
 
 # -- partitioned sampling ----------------------------------------------------------------

@@ -286,7 +286,7 @@ def track_detections(
                 init = initialise_monocular(keypoints, rig, lengths, velocity="ray").state
         else:
             causal = presets.smoother_lag(smooth)[0] in (None, *presets.CAUSAL_SMOOTHERS)
-            start = (initialise_causal(keypoints, rig, sigma_px)[0] if causal else
+            start = (initialise_causal(keypoints, rig, sigma_px) if causal else
                      initialise_multiview(keypoints, rig, sigma_px))
             if causal and lengths is None:
                 from tracker.causal_skeleton import CausalSkeleton
@@ -366,8 +366,8 @@ def smooth_track(res: TrackResult, smooth: str | None, fps: float, prior, root_m
     ``"bundle"`` that, the ``keypoints`` tracked and their ``likelihood`` too (with
     ``show_progress`` its steps drawn on stderr); ``"window"``, causal, the ``keypoints``
     and ``likelihood`` (:func:`tracker.window_fit.window_fit` of the filter's track, the
-    bones at each frame's ``res.frame_lengths``; the spread the filter's), ``"window:L"`` the same with a lag
-    of ``L`` frames."""
+    bones at each frame's ``res.frame_lengths``; the spread the filter's), ``"window:L"``
+    the same with a lag of ``L`` frames."""
     if smooth == "particles":
         from tracker.filter.smoother import smooth_marginal
 

@@ -41,7 +41,8 @@ from tracker.baseline.lengths import bone_gate, detection_threshold_px
 from tracker.filter.records import InitialState
 
 __all__ = ["START_FRAMES", "START_LIMIT", "initialise_causal", "first_velocity", "Initialisation",
-           "skeleton_from_points", "first_pose", "initialise_multiview", "DEFAULT_LENGTHS", "DEFAULT_HEIGHT", "default_lengths", "skeleton_height", "detection_threshold_px"]
+           "skeleton_from_points", "first_pose", "initialise_multiview", "DEFAULT_LENGTHS", "DEFAULT_HEIGHT",
+           "default_lengths", "skeleton_height", "detection_threshold_px"]
 
 #: Bone lengths (metres, :data:`tracker.body.BONES` order) of the default adult skeleton:
 #: the mean over the CMU and HDM05 subjects of ``../shared/data/mocap`` of each subject's
@@ -217,16 +218,16 @@ def initialise_multiview(keypoints, rig, sigma_px, window: int | None = None) ->
     return Initialisation(state, lengths, points)
 
 
-def initialise_causal(keypoints, rig, sigma_px) -> tuple[Initialisation, int]:
+def initialise_causal(keypoints, rig, sigma_px) -> Initialisation:
     """The start a stream can make (module docstring): :func:`initialise_multiview` of the
     first :data:`START_FRAMES` frames, or of the first ``n`` for the least ``n`` up to
-    :data:`START_LIMIT` with every bone triangulated; returns it and ``n``, the frames it
-    read (a stream's start waits for them).  ``ValueError`` when no ``n`` will do."""
+    :data:`START_LIMIT` with every bone triangulated, as :class:`tracker.api.Tracker`
+    waits for them.  ``ValueError`` when no ``n`` will do."""
     T = keypoints.uv.shape[1]
     last = None
     for n in range(min(START_FRAMES, T), min(START_LIMIT, T) + 1):
         try:
-            return initialise_multiview(keypoints, rig, sigma_px, window=n), n
+            return initialise_multiview(keypoints, rig, sigma_px, window=n)
         except ValueError as exc:
             last = exc
     raise ValueError(f"no start in the first {min(START_LIMIT, T)} frames: {last}")

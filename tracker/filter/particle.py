@@ -394,7 +394,8 @@ class ParticleFilter:
         and the reseeder's): a skeleton measured as the frames come."""
         lengths = np.array(lengths, float)
         if lengths.shape != self.body.lengths.shape or not (np.isfinite(lengths).all() and (lengths > 0).all()):
-            raise ValueError(f"set_lengths: expected {self.body.lengths.shape[0]} positive bone lengths, got {lengths!r}")
+            raise ValueError(f"set_lengths: expected {self.body.lengths.shape[0]} positive bone lengths, "
+                             f"got {lengths!r}")
         self.body.lengths = lengths
         if self.reseeder is not None:
             self.reseeder.lengths = lengths.copy()
