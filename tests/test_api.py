@@ -344,6 +344,33 @@ def test_a_causal_track_of_a_take_is_the_stream(sim):
     assert len(np.unique(offline.frame_lengths, axis=0)) == 1
 
 
+def test_a_causal_track_reads_no_later_detection(sim):
+    """Scrambling every detection after frame 15 leaves a causal track's frames 0..15
+    exactly as they were, the filter's, the refined and the bones alike (the start reads
+    the first eight frames); an offline track's skeleton reads every frame, so its
+    early frames change."""
+    from tracker.pipeline import track_detections
+    from observations.keypoints import KeypointLikelihood
+
+    root, rig, prior, _ = sim
+    kp = Keypoints2D.load(root, camera_names=rig.names)
+    uv = kp.uv.copy()
+    uv[:, 16:] += np.random.default_rng(4).normal(0.0, 15.0, uv[:, 16:].shape)
+    scrambled = Keypoints2D(uv, kp.visible)
+    lik = KeypointLikelihood(rig, 5.0, 0.02)
+    run = lambda k, smooth: track_detections(k, rig, prior, likelihood=lik, sigma_px=5.0, n_particles=20,  # noqa: E731
+                                             moves=2, seed=0, smooth=smooth).result
+    for smooth in (None, "window"):
+        a, b = run(kp, smooth), run(scrambled, smooth)
+        np.testing.assert_array_equal(a.estimates[:16], b.estimates[:16])
+        np.testing.assert_array_equal(a.frame_lengths[:16], b.frame_lengths[:16])
+        assert not np.array_equal(a.estimates[16:], b.estimates[16:])
+        if smooth:
+            np.testing.assert_array_equal(a.smoothed[:16], b.smoothed[:16])
+    a, b = run(kp, "rts"), run(scrambled, "rts")
+    assert not np.array_equal(a.estimates[:16], b.estimates[:16])
+
+
 def test_window_refines_each_frame_as_it_comes(sim):
     """``smooth="window"``: the filter's estimate of each frame refined by the causal
     skeleton fit, live and over the whole sequence alike (what :meth:`Tracker.step`
