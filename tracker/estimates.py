@@ -148,7 +148,8 @@ class TrackEstimates:
     fps : float
         Frames per second, > 0.
     lengths : ndarray, shape (14,)
-        Bone lengths the tracker used, metres, > 0.
+        Bone lengths the tracker used, metres, > 0 (a causal track measures them as the
+        frames come, :mod:`tracker.causal_skeleton`: those of its last frame).
     meta : dict
         JSON-ready metadata: settings, source files.
 
