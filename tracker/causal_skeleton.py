@@ -28,8 +28,8 @@ error over the frames went from 5.7 to 3.5 mm in multiview and from 13.2 to 8.9 
 occluded, and the fit's MPJPE from 17.60 to 17.02 mm and from 34.93 to 32.71 mm; the
 whole take's triangulated medians, which a causal track cannot have, gave 16.88 and
 32.74 mm.  Started from a track of RANSAC + Kalman's accuracy, 10 steps end where 20 do
-(5 steps: 0.3 mm worse occluded).  Refitting every 30 frames in place of at each
-doubling changed nothing (within 0.1 mm) at twice the fits.
+(5 steps: 0.3 mm worse occluded).  Refitting every 30 frames from the 30th in place of at
+each doubling from the 15th was no better (17.04 and 33.07 mm).
 """
 from __future__ import annotations
 
