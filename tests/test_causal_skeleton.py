@@ -83,6 +83,18 @@ def test_a_fit_spans_the_last_frames_at_most(scene):
     assert skeleton.fits == [4, 8, 16, 32, 64] and len(skeleton._uv) == len(skeleton._joints) == 10
 
 
+def test_a_fit_from_a_lost_track_moves_no_bone_beyond_the_gate(scene):
+    """Handed a track that is nowhere near the person (every estimate 3 m off and twice
+    the size), the fits may end anywhere; each bone keeps a length within the gate's
+    40 % of the one it had."""
+    kp, lik, kalman, start, true, fps = scene
+    wild = 2.0 * kalman + 3.0
+    lengths, skeleton = _measure(kp, lik, wild, start, fps)
+    assert skeleton.fits == [15, 30, 60]
+    assert np.all(np.abs(lengths[1:] - lengths[:-1]) <= 0.4 * lengths[:-1] + 1e-12)
+    assert np.isfinite(lengths).all() and (lengths > 0).all()
+
+
 def test_bad_use_is_refused(scene, rig):
     kp, lik, kalman, start, true, fps = scene
     from observations.camera import CameraRig

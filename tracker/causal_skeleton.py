@@ -11,7 +11,9 @@ frame, the bone lengths the frames so far say:
   the lengths free) over the last :data:`MOST_FRAMES` frames tracked at most: their
   detections, started from the track's own estimates, at most :data:`MAX_ITER` steps.
   It is fitted again whenever the frames tracked have doubled (at 15, 30, 60, 120, 240,
-  480, ... frames).
+  480, ... frames).  A bone the fit moves by more than the bone gate's tolerance
+  (:data:`tracker.baseline.lengths.BONE_TOLERANCE`, 40 %) keeps its length: a fit
+  started from a track that has lost the person may end anywhere.
 
 Every fit reads frames already tracked, so the lengths a frame is tracked with come from
 that frame's detections and the earlier frames' alone.  The same object serves a
@@ -37,6 +39,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from tracker.baseline.lengths import BONE_TOLERANCE, CausalLengths
 from tracker.body import N_BONES, N_JOINTS
 
 __all__ = ["CausalSkeleton", "measured_lengths", "FIRST_FIT", "MOST_FRAMES", "MAX_ITER"]
@@ -76,8 +79,6 @@ class CausalSkeleton:
 
     def __init__(self, likelihood, fps: float, sigma_px, start_lengths, first_fit: int = FIRST_FIT,
                  most: int = MOST_FRAMES, max_iter: int = MAX_ITER):
-        from tracker.baseline.lengths import CausalLengths
-
         rig = likelihood.rig
         if len(rig) < 2:
             raise ValueError(f"the skeleton is measured from two cameras or more; the rig has {len(rig)}")
@@ -155,9 +156,11 @@ class CausalSkeleton:
                                  confidence=np.stack(self._confidence, 1))
         fit = bundle_adjust(np.stack(self._joints), frames, self.likelihood, self.fps, lengths=self._lengths,
                             max_iter=self.max_iter, window=None)
-        if np.isfinite(fit.lengths).all() and (fit.lengths > 0).all():
-            self._lengths = fit.lengths.copy()
-            self._fitted = True
+        new = np.asarray(fit.lengths, float)
+        with np.errstate(invalid="ignore"):
+            sane = np.isfinite(new) & (np.abs(new - self._lengths) <= BONE_TOLERANCE * self._lengths)
+        self._lengths = np.where(sane, new, self._lengths)
+        self._fitted = True
         self.fits.append(self._count)
 
 
