@@ -83,16 +83,20 @@ def test_a_fit_spans_the_last_frames_at_most(scene):
     assert skeleton.fits == [4, 8, 16, 32, 64] and len(skeleton._uv) == len(skeleton._joints) == 10
 
 
-def test_a_fit_from_a_lost_track_moves_no_bone_beyond_the_gate(scene):
-    """Handed a track that is nowhere near the person (every estimate 3 m off and twice
-    the size), the fits may end anywhere; each bone keeps a length within the gate's
-    40 % of the one it had."""
+def test_a_fit_from_a_lost_track_leaves_the_bones_a_person_s(scene):
+    """Handed a track that is nowhere near the person (every estimate 3 m off and three
+    times the size), the fits may end anywhere; no bone changes by more than
+    ``MOST_CHANGE`` times or leaves a person's range."""
+    from tracker.causal_skeleton import MOST_CHANGE
+    from tracker.skeleton import MAX_BONE_M, MIN_BONE_M
+
     kp, lik, kalman, start, true, fps = scene
-    wild = 2.0 * kalman + 3.0
+    wild = 3.0 * kalman + 3.0
     lengths, skeleton = _measure(kp, lik, wild, start, fps)
     assert skeleton.fits == [15, 30, 60]
-    assert np.all(np.abs(lengths[1:] - lengths[:-1]) <= 0.4 * lengths[:-1] + 1e-12)
-    assert np.isfinite(lengths).all() and (lengths > 0).all()
+    ratio = lengths[1:] / lengths[:-1]
+    assert np.all((ratio <= MOST_CHANGE) & (ratio >= 1.0 / MOST_CHANGE))
+    assert np.all((lengths >= MIN_BONE_M) & (lengths <= MAX_BONE_M))
 
 
 def test_bad_use_is_refused(scene, rig):

@@ -11,9 +11,11 @@ frame, the bone lengths the frames so far say:
   the lengths free) over the last :data:`MOST_FRAMES` frames tracked at most: their
   detections, started from the track's own estimates, at most :data:`MAX_ITER` steps.
   It is fitted again whenever the frames tracked have doubled (at 15, 30, 60, 120, 240,
-  480, ... frames).  A bone the fit moves by more than the bone gate's tolerance
-  (:data:`tracker.baseline.lengths.BONE_TOLERANCE`, 40 %) keeps its length: a fit
-  started from a track that has lost the person may end anywhere.
+  480, ... frames).  A bone the fit makes more than :data:`MOST_CHANGE` times longer or
+  shorter than it was, or not a bone of a person (:data:`tracker.skeleton.MIN_BONE_M` to
+  :data:`tracker.skeleton.MAX_BONE_M`), keeps its length: a fit started from a track that
+  has lost the person may end anywhere, while the first frames' medians can be 50 % off
+  on a short bone (a hip offset of 9 cm) and must be mended.
 
 Every fit reads frames already tracked, so the lengths a frame is tracked with come from
 that frame's detections and the earlier frames' alone.  The same object serves a
@@ -39,10 +41,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from tracker.baseline.lengths import BONE_TOLERANCE, CausalLengths
+from tracker.baseline.lengths import CausalLengths
 from tracker.body import N_BONES, N_JOINTS
+from tracker.skeleton import MAX_BONE_M, MIN_BONE_M
 
-__all__ = ["CausalSkeleton", "measured_lengths", "FIRST_FIT", "MOST_FRAMES", "MAX_ITER"]
+__all__ = ["CausalSkeleton", "measured_lengths", "FIRST_FIT", "MOST_FRAMES", "MAX_ITER", "MOST_CHANGE"]
 
 #: Frames tracked before the first fit of the lengths (then at each doubling).
 FIRST_FIT = 15
@@ -50,6 +53,8 @@ FIRST_FIT = 15
 MOST_FRAMES = 300
 #: Levenberg-Marquardt steps of each fit, at most.
 MAX_ITER = 10
+#: A fit may make a bone at most this many times longer or shorter than it was.
+MOST_CHANGE = 2.0
 
 
 class CausalSkeleton:
@@ -158,7 +163,9 @@ class CausalSkeleton:
                             max_iter=self.max_iter, window=None)
         new = np.asarray(fit.lengths, float)
         with np.errstate(invalid="ignore"):
-            sane = np.isfinite(new) & (np.abs(new - self._lengths) <= BONE_TOLERANCE * self._lengths)
+            ratio = new / self._lengths
+            sane = ((new >= MIN_BONE_M) & (new <= MAX_BONE_M) & (ratio >= 1.0 / MOST_CHANGE)
+                    & (ratio <= MOST_CHANGE))                                    # NaN: False
         self._lengths = np.where(sane, new, self._lengths)
         self._fitted = True
         self.fits.append(self._count)
