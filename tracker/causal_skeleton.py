@@ -62,10 +62,9 @@ class CausalSkeleton:
 
     Parameters
     ----------
-    likelihood : KeypointLikelihood
-        The detections' model (``rig``, ``sigma_px``, ``outlier_rate``), two cameras or more.
-    fps : float
-        Frame rate of the detections, Hz.
+    likelihood, fps
+        The fits' keypoint term and the detections' frame rate, as
+        :class:`tracker.window_fit.WindowFit`'s (two cameras or more).
     sigma_px : float or (15,)
         Detector noise, pixels: the triangulations' inlier threshold.
     start_lengths : (14,)
