@@ -300,15 +300,11 @@ class _Run:
     def _step(self, uv, visible, confidence):
         if self.n_frames is not None and self.state.frame >= self.n_frames:
             raise ValueError(f"the track was started for {self.n_frames} frames")
-        lengths = self.skeleton.see(uv, visible, confidence)       # the bones measured with this frame too
-        self.filter.set_lengths(lengths)
-        if self.window is not None:
-            self.window.lengths = lengths
-        r = self.filter.step(self.state, uv, visible, confidence)
-        self.skeleton.tracked(r.estimate)
+        r = self.filter.step(self.state, uv, visible, confidence, skeleton=self.skeleton)
         self.records.append(r)
         if self.window is None:
             return r
+        self.window.lengths = r.lengths                 # the bones the frame was tracked with
         joints = self.window.update(r.estimate, uv, visible, confidence)
         if joints is None:                  # a lag: the first frames wait for the later ones
             return None

@@ -282,6 +282,7 @@ class ParticleFilter:
         visible: np.ndarray,
         confidence: np.ndarray | None = None,
         root: tuple[np.ndarray, np.ndarray] | None = None,
+        skeleton=None,
     ) -> FrameRecord:
         """Track one more frame: propose and weight, resample, move, re-seed (module docstring).
 
@@ -297,6 +298,11 @@ class ParticleFilter:
         confidence : (C, 15), optional
         root : (rotation (3, 3), translation (3,)), optional
             The true root of this frame ("known root"; :meth:`run`'s ``root_truth``).
+        skeleton : CausalSkeleton, optional
+            Bone lengths measured as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`):
+            the frame is shown to it and tracked with the lengths it gives
+            (:meth:`set_lengths`), and its estimate handed back.  None: the body model's
+            lengths as they are.
 
         Returns
         -------
@@ -313,6 +319,8 @@ class ParticleFilter:
         if state.history is not None and state.frame >= len(state.history.weights):
             raise ValueError(f"the particle history was started for {len(state.history.weights)} frames")
         t0 = time.perf_counter()
+        if skeleton is not None:
+            self.set_lengths(skeleton.see(uv, vis, confidence))
         k, n, rng = state.frame, self.n_particles, state.rng
         given = None if root is None else RootState.repeat(np.asarray(root[0], float), np.asarray(root[1], float), n)
         frame = Frame(uv, vis, confidence, k, given)
@@ -358,6 +366,8 @@ class ParticleFilter:
         state.n_resamples += int(resampled)
         state.prev_est = estimate
         state.frame = k + 1
+        if skeleton is not None:
+            skeleton.tracked(estimate)
         return FrameRecord(frame=k, estimate=estimate, best=best, ess=weighting.ess,
                            log_evidence=weighting.log_evidence, degenerate=weighting.degenerate, spread=spread,
                            acceptance=acceptance, root_observed=bool(weighting.observed), reseeded=reseeded,
@@ -438,10 +448,8 @@ class ParticleFilter:
             Keep every frame's final particles (``TrackResult.history``, a
             :class:`ParticleHistory`) for a smoother (:mod:`tracker.filter.smoother`).
         skeleton : CausalSkeleton, optional
-            Bone lengths measured as the frames come (:class:`tracker.causal_skeleton.CausalSkeleton`):
-            each frame is shown to it and tracked with the lengths it gives
-            (:meth:`set_lengths`), and its estimate handed back.  None: the body
-            model's lengths throughout.
+            Bone lengths measured as the frames come, handed to :meth:`step` with every
+            frame.  None: the body model's lengths throughout.
         """
         uv = np.asarray(keypoints.uv, dtype=float)
         vis = np.asarray(keypoints.visible, dtype=bool)
@@ -462,13 +470,8 @@ class ParticleFilter:
         records = []
         for k in range(n_frames):
             t0 = time.perf_counter()
-            ck = None if conf is None else conf[:, k]
-            if skeleton is not None:
-                self.set_lengths(skeleton.see(uv[:, k], vis[:, k], ck))
-            r = self.step(state, uv[:, k], vis[:, k], ck,
-                          root=None if root_truth is None else (rt_rot[k], rt_trans[k]))
-            if skeleton is not None:
-                skeleton.tracked(r.estimate)
+            r = self.step(state, uv[:, k], vis[:, k], None if conf is None else conf[:, k],
+                          root=None if root_truth is None else (rt_rot[k], rt_trans[k]), skeleton=skeleton)
             if log is not None:
                 log(k, estimate=r.estimate, particles=r.particles, weights=r.weights, ess=r.ess,
                     log_evidence=r.log_evidence, truth=None if truth is None else truth[k])
