@@ -44,6 +44,7 @@ import numpy as np
 from tracker.baseline.lengths import CausalLengths
 from tracker.body import N_BONES, N_JOINTS
 from tracker.skeleton import MAX_BONE_M, MIN_BONE_M
+from tracker.window_fit import check_count
 
 __all__ = ["CausalSkeleton", "measured_lengths", "FIRST_FIT", "MOST_FRAMES", "MAX_ITER", "MOST_CHANGE"]
 
@@ -93,17 +94,14 @@ class CausalSkeleton:
         start = np.asarray(start_lengths, float)
         if start.shape != (N_BONES,) or not (np.isfinite(start).all() and (start > 0).all()):
             raise ValueError(f"start_lengths: expected {N_BONES} positive bone lengths, got {start_lengths!r}")
-        for name, value, least in (("first_fit", first_fit, 3), ("most", most, 3), ("max_iter", max_iter, 1)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
-                raise ValueError(f"{name}: expected an integer of at least {least}, got {value!r}")
-        if most < first_fit:
+        self.first_fit = check_count(first_fit, "first_fit", 3)
+        self.most = check_count(most, "most", 3)
+        self.max_iter = check_count(max_iter, "max_iter", 1)
+        if self.most < self.first_fit:
             raise ValueError(f"most: at least first_fit ({first_fit}) frames, got {most}")
-        self.first_fit, self.most, self.max_iter = int(first_fit), int(most), int(max_iter)
         self.start_lengths = start
         self._triangulated = CausalLengths(rig, sigma_px)
         self._lengths = start.copy()
-        self._fitted = False
-        self._next_fit = self.first_fit
         self._uv: list[np.ndarray] = []
         self._visible: list[np.ndarray] = []
         self._confidence: list[np.ndarray] = []
@@ -132,7 +130,7 @@ class CausalSkeleton:
         conf = np.ones((C, N_JOINTS)) if confidence is None else np.asarray(confidence, float)
         for buf, value in ((self._uv, uv), (self._visible, visible), (self._confidence, conf)):
             buf.append(value)
-        if not self._fitted:
+        if not self.fits:                               # the triangulations' until the first fit
             self._triangulated.add(uv, visible, conf)
             self._lengths = self._triangulated.lengths(self.start_lengths)
         return self.lengths
@@ -149,9 +147,8 @@ class CausalSkeleton:
         for buf in (self._uv, self._visible, self._confidence, self._joints):
             del buf[:-self.most]
         self._count += 1
-        if self._count >= self._next_fit:
+        if self._count >= self.first_fit << len(self.fits):           # 15, 30, 60, ... frames
             self._fit()
-            self._next_fit *= 2
 
     def _fit(self) -> None:
         from tracker.bundle import bundle_adjust
@@ -166,7 +163,6 @@ class CausalSkeleton:
             sane = ((new >= MIN_BONE_M) & (new <= MAX_BONE_M) & (ratio >= 1.0 / MOST_CHANGE)
                     & (ratio <= MOST_CHANGE))                                    # NaN: False
         self._lengths = np.where(sane, new, self._lengths)
-        self._fitted = True
         self.fits.append(self._count)
 
 

@@ -48,7 +48,7 @@ from priors.gfmm import one_blas_thread
 from tracker.body import JOINT_INDEX, N_BONES, N_JOINTS
 from tracker.bundle import DEFAULT_MOTION, MotionPrior, _minimise, _Problem
 
-__all__ = ["WindowFit", "window_fit", "WINDOW", "MAX_ITER", "check_lag"]
+__all__ = ["WindowFit", "window_fit", "WINDOW", "MAX_ITER", "check_lag", "check_count"]
 
 #: Frames the causal fit spans (the newest included).
 WINDOW = 10
@@ -58,7 +58,9 @@ MAX_ITER = 5
 _PELVIS, _LHIP, _RHIP = JOINT_INDEX["pelvis"], JOINT_INDEX["lhip"], JOINT_INDEX["rhip"]
 
 
-def _count(value, name: str, least: int) -> int:
+def check_count(value, name: str, least: int) -> int:
+    """``value`` as an int, or a ``ValueError`` naming ``name`` unless it is an integer of
+    at least ``least`` (a bool is not one)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
         raise ValueError(f"{name}: expected an integer of at least {least}, got {value!r}")
     return int(value)
@@ -66,7 +68,7 @@ def _count(value, name: str, least: int) -> int:
 
 def check_lag(lag, window: int = WINDOW) -> int:
     """``lag`` as an int: from 0 to ``window - 1`` frames (the lagged frame is in the window)."""
-    lag = _count(lag, "lag", 0)
+    lag = check_count(lag, "lag", 0)
     if lag >= window:
         raise ValueError(f"lag: at most {window - 1} frames (the window's {window} less the newest), got {lag}")
     return lag
@@ -112,8 +114,8 @@ class WindowFit:
         if self.lengths.shape != (N_BONES,) or not (np.isfinite(self.lengths).all() and (self.lengths > 0).all()):
             raise ValueError(f"lengths: expected {N_BONES} positive bone lengths, got {self.lengths!r}")
         self.motion = DEFAULT_MOTION if motion is None else motion
-        self.window = _count(window, "window", 1)
-        self.max_iter = _count(max_iter, "max_iter", 1)
+        self.window = check_count(window, "window", 1)
+        self.max_iter = check_count(max_iter, "max_iter", 1)
         self.lag = check_lag(lag, self.window)
         self.reset()
 
