@@ -33,9 +33,10 @@ six recordings, three scenarios):
   the fit ends within about 0.5 mm (``docs/results/tracking.md``, "Causal: the skeleton
   fitted to the last frames").
 
-The lengths are the caller's and are held: :func:`tracker.baseline.triangulation.run_baseline`
-gives its bone gate's reference lengths (the median of each bone's first measured
-lengths), the tracker its own skeleton.  Needs two cameras or more, as the offline fit
+The lengths are the caller's and are held, the same for every frame or each frame's
+(:func:`window_fit`'s ``lengths``, :attr:`WindowFit.lengths` between updates): the tracker
+and :func:`tracker.baseline.triangulation.run_baseline` give those measured as the frames
+came (:mod:`tracker.causal_skeleton`).  Needs two cameras or more, as the offline fit
 (:func:`tracker.bundle.bundle_adjust`, which says why).
 """
 from __future__ import annotations
