@@ -52,12 +52,17 @@ def _check_rig(rig) -> CameraRig:
     return rig
 
 
+def _bone_window(window) -> int:
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
+    return int(window)
+
+
 def reference_lengths(points: np.ndarray, window: int = BONE_WINDOW) -> np.ndarray:
     """Each bone's reference length, ``(14,)`` metres: the median of its first ``window``
     measured lengths in ``points (T, 15, 3)`` (frames where both of its joints are finite;
     NaN for a bone never measured).  Needs no future beyond those first measurements."""
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-        raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
+    window = _bone_window(window)
     p = np.asarray(points, dtype=float)
     length = np.linalg.norm(p[:, BONE_CHILDREN] - p[:, BONE_PARENTS], axis=-1)   # (T, 14)
     measured = np.isfinite(length)
@@ -93,9 +98,7 @@ class CausalLengths:
     def __init__(self, rig: CameraRig, sigma_px, window: int = BONE_WINDOW):
         self.rig = _check_rig(rig)
         self.threshold = detection_threshold_px(_sigma15(sigma_px))
-        if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-            raise ValueError(f"bone_window: expected a positive integer, got {window!r}")
-        self.window = int(window)
+        self.window = _bone_window(window)
         self._points: list[np.ndarray] = []
         self._lengths = np.full(len(BONE_CHILDREN), np.nan)
         self.complete = False
